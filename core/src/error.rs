@@ -1,0 +1,222 @@
+//! The typed errors of `direx-core`.
+//!
+//! Every fallible public function returns [`Result`](crate::Result), whose error names the
+//! offending value (which field, which index, which proposal). Plugin crates (policies,
+//! explorers, updaters, tasks) keep their own error enums and convert into
+//! [`Error::Component`] at the trait boundary, so the source error stays inspectable.
+
+use crate::trial::ProposalId;
+use std::fmt;
+
+/// Which pluggable part of a learner an error came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum Component {
+    /// A [`Policy`](crate::Policy) (rendering θ, basis activations).
+    Policy,
+    /// A [`Task`](crate::Task) (running a plan).
+    Task,
+    /// An [`Explorer`](crate::Explorer) (proposing θ).
+    Explorer,
+    /// An [`Updater`](crate::Updater) (computing θ_{i+1}).
+    Updater,
+}
+
+impl fmt::Display for Component {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Component::Policy => "policy",
+            Component::Task => "task",
+            Component::Explorer => "explorer",
+            Component::Updater => "updater",
+        })
+    }
+}
+
+/// What is wrong with an [`Outcome`](crate::Outcome) handed to
+/// [`Learner::tell`](crate::Learner::tell).
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum OutcomeProblem {
+    /// No per-step costs r(1..N): a trial has at least one step.
+    NoSteps,
+    /// A cost (or the phase stamps, or a signal) holds NaN or ±inf.
+    NotFinite {
+        /// Which field: `costs`, `terminal`, `phase`, `parts`, or a signal's name.
+        field: String,
+        /// Index of the first bad value.
+        index: usize,
+        /// The bad value itself.
+        value: f64,
+    },
+    /// The phase stamps are neither empty nor one per cost step.
+    PhaseLength {
+        /// Number of per-step costs N.
+        steps: usize,
+        /// Number of phase stamps given.
+        phase: usize,
+    },
+    /// A signal's stamps and value rows disagree, or it is empty.
+    SignalShape {
+        /// The signal's name.
+        name: String,
+        /// Number of stamps.
+        stamps: usize,
+        /// Number of value rows.
+        rows: usize,
+    },
+}
+
+impl fmt::Display for OutcomeProblem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            OutcomeProblem::NoSteps => f.write_str("no per-step costs (a trial needs N >= 1)"),
+            OutcomeProblem::NotFinite {
+                field,
+                index,
+                value,
+            } => write!(f, "{field}[{index}] is not finite ({value})"),
+            OutcomeProblem::PhaseLength { steps, phase } => write!(
+                f,
+                "{phase} phase stamps for {steps} cost steps (give none or one per step)"
+            ),
+            OutcomeProblem::SignalShape { name, stamps, rows } => write!(
+                f,
+                "signal `{name}` has {stamps} stamps but {rows} rows (must be equal and non-zero)"
+            ),
+        }
+    }
+}
+
+/// The error type of `direx-core`.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A required builder part was not given.
+    #[error("learner builder: no {0} given")]
+    Missing(&'static str),
+    /// A vector or matrix has the wrong size.
+    #[error("{what}: expected length {expected}, found {found}")]
+    DimensionMismatch {
+        /// What was measured (e.g. `theta_1`, `proposed theta`).
+        what: &'static str,
+        /// The length required.
+        expected: usize,
+        /// The length given.
+        found: usize,
+    },
+    /// A value that must be finite is NaN or infinite.
+    #[error("{what}[{index}] is not finite ({value})")]
+    NotFinite {
+        /// Which vector.
+        what: &'static str,
+        /// Index of the first bad entry.
+        index: usize,
+        /// The bad value.
+        value: f64,
+    },
+    /// A scalar setting is out of its valid range.
+    #[error("{what} must be {requirement}, got {value}")]
+    InvalidSetting {
+        /// The setting's name (paper symbol where there is one, e.g. `N_b`).
+        what: &'static str,
+        /// The rule it breaks, e.g. `>= 1`.
+        requirement: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// `tell` named a proposal this learner never issued.
+    #[error("unknown proposal {0}: this learner has not issued it")]
+    UnknownProposal(ProposalId),
+    /// `tell` named a proposal whose outcome was already recorded.
+    #[error("proposal {0} was already told")]
+    AlreadyTold(ProposalId),
+    /// `tell` named a proposal issued by a learner of another series.
+    #[error("proposal {id} belongs to series {}, this learner runs series {expected}", id.series)]
+    ForeignProposal {
+        /// The proposal named.
+        id: ProposalId,
+        /// This learner's series.
+        expected: u64,
+    },
+    /// `ask` was called while every proposal of the current iteration awaits its outcome.
+    #[error("all {batch} proposal(s) of iteration {iteration} await their outcome; tell first")]
+    BatchFull {
+        /// The current iteration (1-based).
+        iteration: usize,
+        /// Trials per iteration.
+        batch: usize,
+    },
+    /// The outcome told for a proposal is malformed.
+    #[error("outcome of proposal {id}: {problem}")]
+    InvalidOutcome {
+        /// The proposal concerned.
+        id: ProposalId,
+        /// What is wrong.
+        problem: OutcomeProblem,
+    },
+    /// A trial lacks a signal that a part needs (e.g. the ILC error).
+    #[error("trial {id} has no signal `{name}`")]
+    MissingSignal {
+        /// The signal's name.
+        name: &'static str,
+        /// The trial's proposal.
+        id: ProposalId,
+    },
+    /// Only the most recently asked, untold proposal can be cancelled.
+    #[error("proposal {0} cannot be cancelled: only the last asked, untold proposal can")]
+    NotCancellable(ProposalId),
+    /// `step` or `evaluate` needs a simulated task and the learner has none.
+    #[error("no simulated task: build the learner with `.task(..)` or use ask/tell")]
+    NoTask,
+    /// A snapshot does not fit the learner it is restored into.
+    #[error("snapshot does not fit this learner: {0}")]
+    Snapshot(String),
+    /// An error raised by a pluggable part; the source keeps the part's own typed error.
+    #[error("{component}: {source}")]
+    Component {
+        /// Which part failed.
+        component: Component,
+        /// The part's own error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+}
+
+impl Error {
+    /// Wraps a plugin crate's error as coming from `component`.
+    pub fn component(
+        component: Component,
+        source: impl std::error::Error + Send + Sync + 'static,
+    ) -> Self {
+        Error::Component {
+            component,
+            source: Box::new(source),
+        }
+    }
+}
+
+/// Checks that every entry of `values` is finite, naming the first that is not.
+pub fn check_finite(what: &'static str, values: &[f64]) -> crate::Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(index) => Err(Error::NotFinite {
+            what,
+            index,
+            value: values[index],
+        }),
+    }
+}
+
+/// Checks that a vector has the expected length.
+pub fn check_len(what: &'static str, expected: usize, found: usize) -> crate::Result<()> {
+    if expected == found {
+        Ok(())
+    } else {
+        Err(Error::DimensionMismatch {
+            what,
+            expected,
+            found,
+        })
+    }
+}

@@ -1,0 +1,611 @@
+//! The learner: Algorithm 1's bookkeeping behind an ask/tell interface.
+
+use crate::error::{Error, check_finite, check_len};
+use crate::history::History;
+use crate::seed::{Purpose, StreamId};
+use crate::traits::{ExploreContext, Explorer, Policy, Task, UpdateContext, Updater};
+use crate::trial::{Exploration, Outcome, Plan, ProposalId, Trial};
+use crate::{Params, Result};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Default N_b, the number of best trials an update draws on.
+pub const DEFAULT_N_BEST: usize = 10;
+
+/// One trial to execute: what [`Learner::ask`] hands out.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Proposal {
+    /// Pass this back to [`Learner::tell`].
+    pub id: ProposalId,
+    /// The iteration i (1-based) it belongs to.
+    pub iteration: usize,
+    /// Its slot within the iteration (0-based; always 0 for one trial per iteration).
+    pub slot: usize,
+    /// The parameters θ to execute.
+    pub theta: Params,
+    /// How θ was produced.
+    pub exploration: Exploration,
+    /// θ rendered by the policy: the trajectory to execute.
+    pub plan: Plan,
+}
+
+/// What [`Learner::tell`] reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Told {
+    /// The proposal whose outcome was recorded.
+    pub id: ProposalId,
+    /// Its total cost C.
+    pub total: f64,
+    /// `true` when this outcome completed the iteration, so θ_{i+1} is now current.
+    pub iteration_done: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Slot {
+    proposal: Proposal,
+    outcome: Option<Outcome>,
+}
+
+/// A learner's whole state, serialisable: restore it with [`LearnerBuilder::restore`] into a
+/// learner built from the same parts and it continues exactly where the original stood,
+/// including proposals that were asked but not yet told.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Snapshot {
+    /// Master seed.
+    pub seed: u64,
+    /// Monte Carlo series.
+    pub series: u64,
+    /// N_b.
+    pub n_best: usize,
+    /// θ₁.
+    pub theta_1: Params,
+    /// θ_i.
+    pub theta: Params,
+    /// The current iteration (1-based).
+    pub iteration: usize,
+    /// The next proposal index.
+    pub next_index: u64,
+    /// Every recorded trial.
+    pub history: History,
+    /// Proposals of the current iteration with the outcomes told so far.
+    pending: Vec<Slot>,
+    /// The explorer's own state.
+    pub explorer: serde_json::Value,
+    /// The updater's own state.
+    pub updater: serde_json::Value,
+}
+
+/// Policy search as in the paper's Algorithm 1, assembled from parts.
+///
+/// Per iteration i the learner asks its [`Explorer`] for `batch` proposals around θ_i, waits
+/// until each has been told its [`Outcome`], records the trials in the [`History`], and then
+/// sets θ_{i+1}: while fewer than N_b trials exist θ_{i+1} = θ₁ (Algorithm 1's
+/// `if i < N_b`), afterwards θ_{i+1} comes from the [`Updater`].
+///
+/// Drive it trial by trial with [`ask`](Self::ask) / [`tell`](Self::tell) (a real robot), or
+/// with [`step`](Self::step) when it was built with a simulated [`Task`]. Both give identical
+/// histories for the same seed.
+pub struct Learner {
+    policy: Arc<dyn Policy>,
+    explorer: Box<dyn Explorer>,
+    updater: Box<dyn Updater>,
+    task: Option<Arc<dyn Task>>,
+    seed: u64,
+    series: u64,
+    n_best: usize,
+    batch: usize,
+    theta_1: Params,
+    theta: Params,
+    iteration: usize,
+    next_index: u64,
+    history: History,
+    slots: Vec<Slot>,
+}
+
+impl std::fmt::Debug for Learner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Learner")
+            .field("seed", &self.seed)
+            .field("series", &self.series)
+            .field("n_best", &self.n_best)
+            .field("batch", &self.batch)
+            .field("iteration", &self.iteration)
+            .field("trials", &self.history.len())
+            .field("pending", &self.slots.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Learner {
+    /// Starts assembling a learner.
+    pub fn builder() -> LearnerBuilder {
+        LearnerBuilder::default()
+    }
+
+    fn stream(&self, slot: u64) -> StreamId {
+        StreamId {
+            seed: self.seed,
+            series: self.series,
+            iteration: self.iteration as u64,
+            slot,
+        }
+    }
+
+    /// Proposes the next trial of the current iteration: θ from the explorer and its plan.
+    ///
+    /// Errors with [`Error::BatchFull`] when every trial of the iteration is already out.
+    pub fn ask(&mut self) -> Result<Proposal> {
+        if self.slots.len() >= self.batch {
+            return Err(Error::BatchFull {
+                iteration: self.iteration,
+                batch: self.batch,
+            });
+        }
+        let slot = self.slots.len();
+        let mut rng = self.stream(slot as u64).rng(Purpose::Explore);
+        let ctx = ExploreContext {
+            theta: &self.theta,
+            history: &self.history,
+            policy: self.policy.as_ref(),
+            iteration: self.iteration,
+            slot,
+        };
+        let explored = self.explorer.propose(&ctx, &mut rng)?;
+        check_len(
+            "proposed theta",
+            self.policy.n_params(),
+            explored.theta.len(),
+        )?;
+        check_finite("proposed theta", explored.theta.as_slice())?;
+        let plan = self.policy.plan(&explored.theta)?;
+        let proposal = Proposal {
+            id: ProposalId {
+                series: self.series,
+                index: self.next_index,
+            },
+            iteration: self.iteration,
+            slot,
+            theta: explored.theta,
+            exploration: explored.kind,
+            plan,
+        };
+        self.next_index += 1;
+        self.slots.push(Slot {
+            proposal: proposal.clone(),
+            outcome: None,
+        });
+        Ok(proposal)
+    }
+
+    /// Which slot of the current iteration `id` names, or why it names none.
+    fn slot_of(&self, id: ProposalId) -> Result<usize> {
+        if id.series != self.series {
+            return Err(Error::ForeignProposal {
+                id,
+                expected: self.series,
+            });
+        }
+        let first = self.next_index - self.slots.len() as u64;
+        if id.index >= self.next_index {
+            return Err(Error::UnknownProposal(id));
+        }
+        if id.index < first {
+            return Err(Error::AlreadyTold(id));
+        }
+        Ok((id.index - first) as usize)
+    }
+
+    /// Records what executing proposal `id` produced. When it completes the iteration, the
+    /// trials enter the history and θ_{i+1} is computed.
+    ///
+    /// An unknown, foreign or already-told id, or a malformed outcome, is a typed error and
+    /// changes nothing; so is a failing update, which is rolled back.
+    pub fn tell(&mut self, id: ProposalId, outcome: Outcome) -> Result<Told> {
+        let k = self.slot_of(id)?;
+        if self.slots[k].outcome.is_some() {
+            return Err(Error::AlreadyTold(id));
+        }
+        outcome
+            .check()
+            .map_err(|problem| Error::InvalidOutcome { id, problem })?;
+        let total = outcome.total();
+        self.slots[k].outcome = Some(outcome);
+        let complete =
+            self.slots.len() == self.batch && self.slots.iter().all(|s| s.outcome.is_some());
+        if complete && let Err(e) = self.complete_iteration() {
+            self.slots[k].outcome = None;
+            return Err(e);
+        }
+        Ok(Told {
+            id,
+            total,
+            iteration_done: complete,
+        })
+    }
+
+    /// Moves the told slots into the history (in slot order, whatever the order of the tells)
+    /// and sets θ_{i+1}. On error everything is as before.
+    fn complete_iteration(&mut self) -> Result<()> {
+        let before = self.history.len();
+        let saved_updater = self.updater.save_state();
+        let saved_explorer = self.explorer.save_state();
+        for slot in &self.slots {
+            let outcome = slot.outcome.clone().expect("complete iteration");
+            self.history.push(Trial {
+                id: slot.proposal.id,
+                iteration: slot.proposal.iteration,
+                theta: slot.proposal.theta.clone(),
+                base: self.theta.clone(),
+                exploration: slot.proposal.exploration,
+                total: outcome.total(),
+                outcome,
+            });
+        }
+        let result = self.next_theta().and_then(|theta| {
+            for t in &self.history.trials()[before..] {
+                self.explorer.observe(t, &self.history)?;
+            }
+            Ok(theta)
+        });
+        match result {
+            Ok(theta) => {
+                self.theta = theta;
+                self.slots.clear();
+                self.iteration += 1;
+                Ok(())
+            }
+            Err(e) => {
+                self.history.truncate(before);
+                // Restoring what the parts themselves saved cannot fail for well-behaved
+                // parts; if it does, the original error is still the one to report.
+                let _ = self.updater.restore_state(&saved_updater);
+                let _ = self.explorer.restore_state(&saved_explorer);
+                Err(e)
+            }
+        }
+    }
+
+    /// θ_{i+1}: θ₁ while fewer than N_b trials exist, else the updater's result.
+    fn next_theta(&mut self) -> Result<Params> {
+        if self.history.len() < self.n_best {
+            return Ok(self.theta_1.clone());
+        }
+        let ctx = UpdateContext {
+            theta: &self.theta,
+            history: &self.history,
+            policy: self.policy.as_ref(),
+            n_best: self.n_best,
+            iteration: self.iteration,
+        };
+        let theta = self.updater.update(&ctx)?;
+        check_len("updated theta", self.policy.n_params(), theta.len())?;
+        check_finite("updated theta", theta.as_slice())?;
+        Ok(theta)
+    }
+
+    /// Withdraws the most recently asked proposal if it has not been told (e.g. the robot
+    /// trial was aborted). Asking again re-issues the same id with the same θ, since every
+    /// random stream is a function of its position.
+    pub fn cancel(&mut self, id: ProposalId) -> Result<()> {
+        let k = self.slot_of(id)?;
+        if self.slots[k].outcome.is_some() {
+            return Err(Error::AlreadyTold(id));
+        }
+        if k + 1 != self.slots.len() {
+            return Err(Error::NotCancellable(id));
+        }
+        self.slots.pop();
+        self.next_index -= 1;
+        Ok(())
+    }
+
+    /// One simulated trial: [`ask`](Self::ask), run the task, [`tell`](Self::tell).
+    pub fn step(&mut self) -> Result<Told> {
+        let task = self.task.clone().ok_or(Error::NoTask)?;
+        let proposal = self.ask()?;
+        let mut rng = self.stream(proposal.slot as u64).rng(Purpose::Task);
+        match task.run(&proposal.plan, &proposal.theta, &mut rng) {
+            Ok(outcome) => self.tell(proposal.id, outcome).inspect_err(|_| {
+                // A malformed simulated outcome must not leave a dangling proposal.
+                let _ = self.cancel(proposal.id);
+            }),
+            Err(e) => {
+                self.cancel(proposal.id)?;
+                Err(e)
+            }
+        }
+    }
+
+    /// Runs the simulated task on the current policy θ_i without exploration and without
+    /// recording a trial: the noiseless evaluation rollout used for learning curves.
+    pub fn evaluate(&self) -> Result<Outcome> {
+        let task = self.task.as_ref().ok_or(Error::NoTask)?;
+        let plan = self.policy.plan(&self.theta)?;
+        let mut rng = self.stream(u64::MAX).rng(Purpose::Task);
+        let outcome = task.run(&plan, &self.theta, &mut rng)?;
+        outcome.check().map_err(|problem| Error::InvalidOutcome {
+            id: ProposalId {
+                series: self.series,
+                index: u64::MAX,
+            },
+            problem,
+        })?;
+        Ok(outcome)
+    }
+
+    /// θ_i, the current policy.
+    pub fn theta(&self) -> &Params {
+        &self.theta
+    }
+
+    /// θ₁, the initial policy.
+    pub fn theta_1(&self) -> &Params {
+        &self.theta_1
+    }
+
+    /// Every recorded trial.
+    pub fn history(&self) -> &History {
+        &self.history
+    }
+
+    /// The current iteration i (1-based): the one the next `ask` proposes for.
+    pub fn iteration(&self) -> usize {
+        self.iteration
+    }
+
+    /// N_b.
+    pub fn n_best(&self) -> usize {
+        self.n_best
+    }
+
+    /// Trials per iteration, as the updater asks.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// The master seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// The Monte Carlo series.
+    pub fn series(&self) -> u64 {
+        self.series
+    }
+
+    /// The policy.
+    pub fn policy(&self) -> &dyn Policy {
+        self.policy.as_ref()
+    }
+
+    /// Proposals asked in the current iteration whose outcome is not yet told.
+    pub fn pending(&self) -> Vec<&Proposal> {
+        self.slots
+            .iter()
+            .filter(|s| s.outcome.is_none())
+            .map(|s| &s.proposal)
+            .collect()
+    }
+
+    /// The learner's whole state (see [`Snapshot`]).
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            seed: self.seed,
+            series: self.series,
+            n_best: self.n_best,
+            theta_1: self.theta_1.clone(),
+            theta: self.theta.clone(),
+            iteration: self.iteration,
+            next_index: self.next_index,
+            history: self.history.clone(),
+            pending: self.slots.clone(),
+            explorer: self.explorer.save_state(),
+            updater: self.updater.save_state(),
+        }
+    }
+}
+
+/// Assembles a [`Learner`]; [`build`](Self::build) validates the parts.
+///
+/// Required: a policy, an explorer, an updater and θ₁. Defaults: seed 0, series 0,
+/// N_b = [`DEFAULT_N_BEST`], no simulated task.
+pub struct LearnerBuilder {
+    policy: Option<Arc<dyn Policy>>,
+    explorer: Option<Box<dyn Explorer>>,
+    updater: Option<Box<dyn Updater>>,
+    task: Option<Arc<dyn Task>>,
+    theta_1: Option<Params>,
+    seed: u64,
+    series: u64,
+    n_best: usize,
+    snapshot: Option<Snapshot>,
+}
+
+impl Default for LearnerBuilder {
+    fn default() -> Self {
+        Self {
+            policy: None,
+            explorer: None,
+            updater: None,
+            task: None,
+            theta_1: None,
+            seed: 0,
+            series: 0,
+            n_best: DEFAULT_N_BEST,
+            snapshot: None,
+        }
+    }
+}
+
+impl LearnerBuilder {
+    /// The policy that renders θ.
+    #[must_use]
+    pub fn policy(self, policy: impl Policy + 'static) -> Self {
+        self.shared_policy(Arc::new(policy))
+    }
+
+    /// A policy shared with other learners (e.g. across Monte Carlo series).
+    #[must_use]
+    pub fn shared_policy(mut self, policy: Arc<dyn Policy>) -> Self {
+        self.policy = Some(policy);
+        self
+    }
+
+    /// The explorer that proposes θ.
+    #[must_use]
+    pub fn explorer(mut self, explorer: impl Explorer + 'static) -> Self {
+        self.explorer = Some(Box::new(explorer));
+        self
+    }
+
+    /// An already boxed explorer.
+    #[must_use]
+    pub fn boxed_explorer(mut self, explorer: Box<dyn Explorer>) -> Self {
+        self.explorer = Some(explorer);
+        self
+    }
+
+    /// The updater that computes θ_{i+1}.
+    #[must_use]
+    pub fn updater(mut self, updater: impl Updater + 'static) -> Self {
+        self.updater = Some(Box::new(updater));
+        self
+    }
+
+    /// An already boxed updater.
+    #[must_use]
+    pub fn boxed_updater(mut self, updater: Box<dyn Updater>) -> Self {
+        self.updater = Some(updater);
+        self
+    }
+
+    /// A simulated task, enabling [`Learner::step`] and [`Learner::evaluate`].
+    #[must_use]
+    pub fn task(self, task: impl Task + 'static) -> Self {
+        self.shared_task(Arc::new(task))
+    }
+
+    /// A simulated task shared with other learners.
+    #[must_use]
+    pub fn shared_task(mut self, task: Arc<dyn Task>) -> Self {
+        self.task = Some(task);
+        self
+    }
+
+    /// θ₁, the initial policy (e.g. fitted to a demonstration).
+    #[must_use]
+    pub fn theta_1(mut self, theta: Params) -> Self {
+        self.theta_1 = Some(theta);
+        self
+    }
+
+    /// The master seed from which every random stream is derived.
+    #[must_use]
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// The Monte Carlo series index (a second coordinate of every stream).
+    #[must_use]
+    pub fn series(mut self, series: u64) -> Self {
+        self.series = series;
+        self
+    }
+
+    /// N_b: how many best trials an update uses, and how many trials keep θ₁.
+    #[must_use]
+    pub fn n_best(mut self, n_best: usize) -> Self {
+        self.n_best = n_best;
+        self
+    }
+
+    /// Continue from a saved [`Snapshot`] instead of starting fresh; it overrides θ₁, seed,
+    /// series and N_b. The parts must be configured as they were when it was taken.
+    #[must_use]
+    pub fn restore(mut self, snapshot: Snapshot) -> Self {
+        self.snapshot = Some(snapshot);
+        self
+    }
+
+    /// Validates the parts and builds the learner.
+    pub fn build(self) -> Result<Learner> {
+        let policy = self.policy.ok_or(Error::Missing("policy"))?;
+        let mut explorer = self.explorer.ok_or(Error::Missing("explorer"))?;
+        let mut updater = self.updater.ok_or(Error::Missing("updater"))?;
+        let n = policy.n_params();
+        let batch = updater.batch();
+        if batch == 0 {
+            return Err(Error::InvalidSetting {
+                what: "updater batch",
+                requirement: ">= 1",
+                value: 0.0,
+            });
+        }
+        if let Some(snap) = self.snapshot {
+            check_len("snapshot theta_1", n, snap.theta_1.len())?;
+            check_len("snapshot theta", n, snap.theta.len())?;
+            let valid_slots = snap.pending.len() <= batch
+                && snap.pending.iter().enumerate().all(|(k, s)| {
+                    s.proposal.slot == k
+                        && s.proposal.iteration == snap.iteration
+                        && s.proposal.id.index + (snap.pending.len() - k) as u64 == snap.next_index
+                });
+            if !valid_slots {
+                return Err(Error::Snapshot(format!(
+                    "pending proposals do not match iteration {} with batch {batch}",
+                    snap.iteration
+                )));
+            }
+            explorer.restore_state(&snap.explorer)?;
+            updater.restore_state(&snap.updater)?;
+            return Ok(Learner {
+                policy,
+                explorer,
+                updater,
+                task: self.task,
+                seed: snap.seed,
+                series: snap.series,
+                n_best: check_n_best(snap.n_best)?,
+                batch,
+                theta_1: snap.theta_1,
+                theta: snap.theta,
+                iteration: snap.iteration,
+                next_index: snap.next_index,
+                history: snap.history,
+                slots: snap.pending,
+            });
+        }
+        let theta_1 = self.theta_1.ok_or(Error::Missing("theta_1"))?;
+        check_len("theta_1", n, theta_1.len())?;
+        check_finite("theta_1", theta_1.as_slice())?;
+        let n_best = check_n_best(self.n_best)?;
+        Ok(Learner {
+            policy,
+            explorer,
+            updater,
+            task: self.task,
+            seed: self.seed,
+            series: self.series,
+            n_best,
+            batch,
+            theta: theta_1.clone(),
+            theta_1,
+            iteration: 1,
+            next_index: 0,
+            history: History::new(),
+            slots: Vec::new(),
+        })
+    }
+}
+
+fn check_n_best(n_best: usize) -> Result<usize> {
+    if n_best == 0 {
+        return Err(Error::InvalidSetting {
+            what: "N_b",
+            requirement: ">= 1",
+            value: 0.0,
+        });
+    }
+    Ok(n_best)
+}

@@ -1,0 +1,104 @@
+//! Seeding: every random stream is a pure function of its position.
+//!
+//! A stream is identified by `(seed, series, iteration, slot, purpose)` and derived with
+//! SplitMix64 finalisers into a 256-bit ChaCha8 key. It never depends on the thread that
+//! draws from it, on time or on the OS, so serial and parallel runs are bit-identical.
+
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+/// The generator behind every stream: ChaCha8, portable and reproducible across platforms.
+pub type StreamRng = rand_chacha::ChaCha8Rng;
+
+/// What a stream is used for, so two consumers at the same position never share draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum Purpose {
+    /// The explorer's draws for a proposal (e.g. ε ~ N(0, Σ)).
+    Explore,
+    /// A simulated task's own noise (sensor noise, disturbances).
+    Task,
+}
+
+impl Purpose {
+    fn tag(self) -> u64 {
+        match self {
+            Purpose::Explore => 0x45_58_50_4c, // "EXPL"
+            Purpose::Task => 0x54_41_53_4b,    // "TASK"
+        }
+    }
+}
+
+/// The position of one random stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct StreamId {
+    /// The run's master seed.
+    pub seed: u64,
+    /// Monte Carlo series index.
+    pub series: u64,
+    /// Iteration i (1-based).
+    pub iteration: u64,
+    /// Trial slot within the iteration (0 for one trial per iteration).
+    pub slot: u64,
+}
+
+/// SplitMix64's output function: a bijective, well-mixing map of 64-bit words.
+fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+impl StreamId {
+    /// The generator for this position and purpose.
+    pub fn rng(self, purpose: Purpose) -> StreamRng {
+        let mut h = mix(self.seed ^ 0x9e37_79b9_7f4a_7c15);
+        for word in [self.series, self.iteration, self.slot, purpose.tag()] {
+            h = mix(h ^ mix(word.wrapping_add(0x9e37_79b9_7f4a_7c15)));
+        }
+        let mut key = [0u8; 32];
+        for (i, chunk) in key.chunks_exact_mut(8).enumerate() {
+            chunk.copy_from_slice(&mix(h.wrapping_add(i as u64 + 1)).to_le_bytes());
+        }
+        StreamRng::from_seed(key)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    fn first(id: StreamId, p: Purpose) -> u64 {
+        id.rng(p).next_u64()
+    }
+
+    #[test]
+    fn same_position_same_stream_and_neighbours_differ() {
+        let id = StreamId {
+            seed: 1,
+            series: 2,
+            iteration: 3,
+            slot: 0,
+        };
+        assert_eq!(first(id, Purpose::Explore), first(id, Purpose::Explore));
+        let others = [
+            StreamId { seed: 2, ..id },
+            StreamId { series: 3, ..id },
+            StreamId { iteration: 4, ..id },
+            StreamId { slot: 1, ..id },
+        ];
+        let base = first(id, Purpose::Explore);
+        for o in others {
+            assert_ne!(base, first(o, Purpose::Explore), "{o:?}");
+        }
+        assert_ne!(base, first(id, Purpose::Task));
+        // Swapping two coordinates must not collide either.
+        let swapped = StreamId {
+            series: 3,
+            iteration: 2,
+            ..id
+        };
+        assert_ne!(base, first(swapped, Purpose::Explore));
+    }
+}

@@ -1,0 +1,167 @@
+//! The roles a learner is assembled from: [`Policy`], [`Task`], [`Explorer`], [`Updater`].
+//!
+//! Each is a small object-safe trait, so a learner holds `dyn` parts and public signatures
+//! carry no generic parameters. Parts that keep state across iterations expose it as JSON
+//! through `save_state` / `restore_state`, so a whole learner can be saved and restored
+//! (see [`Learner::snapshot`](crate::Learner::snapshot)).
+
+use crate::history::History;
+use crate::seed::StreamRng;
+use crate::trial::{Exploration, Outcome, Plan, Signal, Trial, signal};
+use crate::{Error, Params, Result};
+
+/// Parameters θ ↔ what is executed.
+pub trait Policy: Send + Sync {
+    /// Length of θ.
+    fn n_params(&self) -> usize;
+
+    /// Renders θ as a plan (e.g. integrates a DMP, eqs. 2–6 or 9–11).
+    fn plan(&self, theta: &Params) -> Result<Plan>;
+
+    /// The basis of a linear-in-parameters policy, which PI²-type updaters need for the
+    /// projection M and the time averaging; `None` for other policies.
+    fn basis(&self) -> Option<&dyn LinearBasis> {
+        None
+    }
+}
+
+/// The activations of a linear-in-parameters policy.
+///
+/// θ is `blocks()` blocks (one per DOF, DOF-major) of `per_block()` weights each, and all
+/// blocks share one activation vector g(x) at phase x. For the paper's DMP (eq. 4)
+/// g_i(x) = Ψ_i(x) x / Σ_j Ψ_j(x); for the speed profile (eq. 14) g_j(x) = Ψ_j(x) / Σ Ψ(x).
+pub trait LinearBasis: Send + Sync {
+    /// Number of blocks (degrees of freedom sharing the basis).
+    fn blocks(&self) -> usize;
+
+    /// Weights per block (kernels).
+    fn per_block(&self) -> usize;
+
+    /// Writes g(x) into `out` (length `per_block()`), without allocating.
+    fn activations_into(&self, phase: f64, out: &mut [f64]);
+
+    /// g(x) as a new vector.
+    fn activations(&self, phase: f64) -> Params {
+        let mut g = Params::zeros(self.per_block());
+        self.activations_into(phase, g.as_mut_slice());
+        g
+    }
+}
+
+/// Runs a plan and reports what happened: the simulated counterpart of a robot.
+pub trait Task: Send + Sync {
+    /// Executes `plan` (rendered from `theta`) and returns the per-step costs, terminal cost,
+    /// phase stamps and measured signals. `rng` is this trial's own task stream, for tasks
+    /// with noise; deterministic tasks ignore it.
+    fn run(&self, plan: &Plan, theta: &Params, rng: &mut StreamRng) -> Result<Outcome>;
+}
+
+/// What ILC needs from a task that supports it: the signed error e, the signal u that ILC
+/// corrects, and the map from a corrected u back to θ (eq. 15 and Section 3).
+///
+/// By default e and u are read from the trial's signals [`signal::ILC_ERROR`] and
+/// [`signal::ILC_CONTROL`], which a simulated task fills in and a robot driver measures.
+pub trait IlcModel: Send + Sync {
+    /// The signed error e(k, j) of trial j.
+    fn error(&self, trial: &Trial) -> Result<Signal> {
+        named_signal(trial, signal::ILC_ERROR)
+    }
+
+    /// The signal u(k, j) of trial j that ILC corrects.
+    fn control(&self, trial: &Trial) -> Result<Signal> {
+        named_signal(trial, signal::ILC_CONTROL)
+    }
+
+    /// θ whose execution reproduces the corrected signal `u` (e.g. inverse kinematics, then
+    /// the policy's least-squares fit, eq. 8), starting from `trial`.
+    fn to_params(&self, u: &Signal, trial: &Trial) -> Result<Params>;
+}
+
+fn named_signal(trial: &Trial, name: &'static str) -> Result<Signal> {
+    trial
+        .signal(name)
+        .cloned()
+        .ok_or(Error::MissingSignal { name, id: trial.id })
+}
+
+/// What an explorer sees when it proposes the next θ.
+#[derive(Clone, Copy)]
+pub struct ExploreContext<'a> {
+    /// θ_i, the current policy.
+    pub theta: &'a Params,
+    /// Every trial so far.
+    pub history: &'a History,
+    /// The policy, e.g. for its basis.
+    pub policy: &'a dyn Policy,
+    /// The iteration i being proposed for (1-based).
+    pub iteration: usize,
+    /// The trial slot within the iteration (0-based).
+    pub slot: usize,
+}
+
+/// An explorer's proposal: θ and how it was produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Explored {
+    /// The parameters to execute.
+    pub theta: Params,
+    /// How they were produced.
+    pub kind: Exploration,
+}
+
+/// Proposes the next θ to try (Algorithm 1, "calculate exploration step").
+pub trait Explorer: Send {
+    /// Proposes θ for the trial at `ctx.iteration`, `ctx.slot`, drawing any randomness from
+    /// `rng`, the stream derived for exactly that position.
+    fn propose(&mut self, ctx: &ExploreContext<'_>, rng: &mut StreamRng) -> Result<Explored>;
+
+    /// Sees each trial once it is recorded (e.g. a schedule watching the cost).
+    fn observe(&mut self, _trial: &Trial, _history: &History) -> Result<()> {
+        Ok(())
+    }
+
+    /// State that must survive a save/restore, as JSON (`Null` for stateless explorers).
+    fn save_state(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
+
+    /// Restores what [`save_state`](Self::save_state) returned.
+    fn restore_state(&mut self, _state: &serde_json::Value) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// What an updater sees when it computes θ_{i+1}.
+#[derive(Clone, Copy)]
+pub struct UpdateContext<'a> {
+    /// θ_i, the current policy.
+    pub theta: &'a Params,
+    /// Every trial so far, including the ones of this iteration.
+    pub history: &'a History,
+    /// The policy, e.g. for its basis activations.
+    pub policy: &'a dyn Policy,
+    /// N_b, how many of the best trials the update may use (Algorithm 1).
+    pub n_best: usize,
+    /// The iteration i just completed (1-based).
+    pub iteration: usize,
+}
+
+/// Computes θ_{i+1} from the history (Algorithm 1, "update policy").
+pub trait Updater: Send {
+    /// Trials per iteration: 1 for Algorithm 1, K for batch PI².
+    fn batch(&self) -> usize {
+        1
+    }
+
+    /// θ_{i+1}.
+    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<Params>;
+
+    /// State that must survive a save/restore, as JSON (`Null` for stateless updaters).
+    fn save_state(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
+
+    /// Restores what [`save_state`](Self::save_state) returned.
+    fn restore_state(&mut self, _state: &serde_json::Value) -> Result<()> {
+        Ok(())
+    }
+}

@@ -1,0 +1,2 @@
+//! direx facade
+pub use direx_core as core;
