@@ -32,8 +32,7 @@ pub use history::History;
 pub use learner::{DEFAULT_N_BEST, Learner, LearnerBuilder, Proposal, Snapshot, Told};
 pub use seed::{Purpose, StreamId, StreamRng};
 pub use traits::{
-    ExploreContext, Explored, Explorer, IlcModel, LinearBasis, Policy, Task, UpdateContext,
-    Updater,
+    ExploreContext, Explored, Explorer, IlcModel, LinearBasis, Policy, Task, UpdateContext, Updater,
 };
 pub use trial::{CostPart, Exploration, Outcome, Plan, ProposalId, Signal, Signals, Trial, signal};
 

@@ -1,0 +1,451 @@
+//! Learner bookkeeping with small stand-in parts (the real ones live in other crates).
+
+use direx_core::*;
+use nalgebra::{DMatrix, DVector};
+use rand::Rng;
+
+/// y(t) = θ₀ + θ₁ t sampled at t = 0.1 … 1.0.
+struct Line;
+
+impl Policy for Line {
+    fn n_params(&self) -> usize {
+        2
+    }
+    fn plan(&self, theta: &Params) -> Result<Plan> {
+        let time: Vec<f64> = (1..=10).map(|k| k as f64 / 10.0).collect();
+        let y = DMatrix::from_fn(10, 1, |k, _| theta[0] + theta[1] * time[k]);
+        Ok(Plan {
+            phase: time.iter().map(|t| 1.0 - t).collect(),
+            velocity: DMatrix::from_element(10, 1, theta[1]),
+            acceleration: DMatrix::zeros(10, 1),
+            position: y,
+            time,
+        })
+    }
+}
+
+/// Per-step cost (y − 1)², terminal cost y(T)².
+struct Target;
+
+impl Task for Target {
+    fn run(&self, plan: &Plan, _theta: &Params, _rng: &mut StreamRng) -> Result<Outcome> {
+        let costs = plan.position.iter().map(|y| (y - 1.0).powi(2)).collect();
+        Ok(Outcome::new(costs, plan.position[plan.len() - 1].powi(2))
+            .with_phase(plan.phase.clone()))
+    }
+}
+
+/// θ_i plus uniform noise in [−0.5, 0.5).
+struct Jitter;
+
+impl Explorer for Jitter {
+    fn propose(&mut self, ctx: &ExploreContext<'_>, rng: &mut StreamRng) -> Result<Explored> {
+        let eps = DVector::from_fn(ctx.theta.len(), |_, _| {
+            (rng.next_u64() as f64 / u64::MAX as f64) - 0.5
+        });
+        Ok(Explored {
+            theta: ctx.theta + eps,
+            kind: Exploration::Random,
+        })
+    }
+}
+
+/// θ_{i+1} = θ of the best trial among the N_b best.
+struct Greedy;
+
+impl Updater for Greedy {
+    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<Params> {
+        Ok(ctx.history.best(ctx.n_best)[0].theta.clone())
+    }
+}
+
+/// Counts its updates, so snapshots must carry its state; `batch` trials per iteration.
+struct Counting {
+    updates: u64,
+    batch: usize,
+}
+
+impl Updater for Counting {
+    fn batch(&self) -> usize {
+        self.batch
+    }
+    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<Params> {
+        self.updates += 1;
+        let mut theta = ctx.history.best(1)[0].theta.clone();
+        theta[0] += 1e-3 * self.updates as f64;
+        Ok(theta)
+    }
+    fn save_state(&self) -> serde_json::Value {
+        serde_json::json!(self.updates)
+    }
+    fn restore_state(&mut self, state: &serde_json::Value) -> Result<()> {
+        self.updates = state.as_u64().unwrap_or(0);
+        Ok(())
+    }
+}
+
+/// Always fails.
+struct Broken;
+
+impl Updater for Broken {
+    fn update(&mut self, _ctx: &UpdateContext<'_>) -> Result<Params> {
+        Err(Error::InvalidSetting {
+            what: "lambda",
+            requirement: "> 0",
+            value: -1.0,
+        })
+    }
+}
+
+fn learner(seed: u64) -> Learner {
+    Learner::builder()
+        .policy(Line)
+        .explorer(Jitter)
+        .updater(Greedy)
+        .task(Target)
+        .theta_1(DVector::from_vec(vec![0.0, 0.0]))
+        .seed(seed)
+        .n_best(3)
+        .build()
+        .unwrap()
+}
+
+#[test]
+fn assembled_learner_runs_and_improves() {
+    let mut l = learner(7);
+    let start = l.evaluate().unwrap().total();
+    for _ in 0..60 {
+        l.step().unwrap();
+    }
+    assert_eq!(l.history().len(), 60);
+    assert_eq!(l.iteration(), 61);
+    let end = l.evaluate().unwrap().total();
+    assert!(end < 0.2 * start, "policy cost {start} -> {end}");
+}
+
+#[test]
+fn first_n_best_trials_keep_theta_1() {
+    let mut l = learner(3);
+    for i in 1..=3 {
+        let p = l.ask().unwrap();
+        assert_eq!(p.iteration, i);
+        let out = Target
+            .run(
+                &p.plan,
+                &p.theta,
+                &mut StreamId {
+                    seed: 0,
+                    series: 0,
+                    iteration: 0,
+                    slot: 0,
+                }
+                .rng(Purpose::Task),
+            )
+            .unwrap();
+        l.tell(p.id, out).unwrap();
+        if i < 3 {
+            assert_eq!(l.theta(), l.theta_1(), "after trial {i}");
+        }
+    }
+    // After N_b = 3 trials the greedy update moves to the best trial so far.
+    assert_ne!(l.theta(), l.theta_1());
+    assert_eq!(l.theta(), &l.history().best(1)[0].theta);
+}
+
+#[test]
+fn ask_tell_by_hand_equals_step() {
+    let mut a = learner(11);
+    let mut b = learner(11);
+    for _ in 0..25 {
+        a.step().unwrap();
+        let p = b.ask().unwrap();
+        let mut rng = StreamId {
+            seed: 11,
+            series: 0,
+            iteration: p.iteration as u64,
+            slot: p.slot as u64,
+        }
+        .rng(Purpose::Task);
+        let out = Target.run(&p.plan, &p.theta, &mut rng).unwrap();
+        b.tell(p.id, out).unwrap();
+    }
+    assert_eq!(a.history(), b.history());
+    assert_eq!(a.theta(), b.theta());
+    let c = {
+        let mut c = learner(12);
+        for _ in 0..25 {
+            c.step().unwrap();
+        }
+        c
+    };
+    assert_ne!(a.history().trials()[0].theta, c.history().trials()[0].theta);
+}
+
+#[test]
+fn tell_errors_are_typed_and_change_nothing() {
+    let mut l = learner(1);
+    let p = l.ask().unwrap();
+    let good = Outcome::new(vec![1.0; 10], 0.0);
+    let before = l.snapshot();
+
+    let unknown = ProposalId {
+        series: 0,
+        index: 5,
+    };
+    assert!(
+        matches!(l.tell(unknown, good.clone()), Err(Error::UnknownProposal(id)) if id == unknown)
+    );
+    let foreign = ProposalId {
+        series: 9,
+        index: 0,
+    };
+    assert!(matches!(
+        l.tell(foreign, good.clone()),
+        Err(Error::ForeignProposal { expected: 0, .. })
+    ));
+    let nan = Outcome::new(vec![1.0, f64::NAN], 0.0);
+    assert!(matches!(
+        l.tell(p.id, nan),
+        Err(Error::InvalidOutcome {
+            problem: OutcomeProblem::NotFinite { index: 1, .. },
+            ..
+        })
+    ));
+    assert!(matches!(
+        l.tell(p.id, Outcome::new(vec![], 0.0)),
+        Err(Error::InvalidOutcome {
+            problem: OutcomeProblem::NoSteps,
+            ..
+        })
+    ));
+    let short_phase = Outcome::new(vec![1.0; 10], 0.0).with_phase(vec![0.5; 3]);
+    assert!(matches!(
+        l.tell(p.id, short_phase),
+        Err(Error::InvalidOutcome {
+            problem: OutcomeProblem::PhaseLength {
+                steps: 10,
+                phase: 3
+            },
+            ..
+        })
+    ));
+    let bad_signal = Outcome::new(vec![1.0; 10], 0.0)
+        .with_signal("e", Signal::new(vec![0.0, 1.0], DMatrix::zeros(3, 2)));
+    assert!(matches!(
+        l.tell(p.id, bad_signal),
+        Err(Error::InvalidOutcome {
+            problem: OutcomeProblem::SignalShape {
+                stamps: 2,
+                rows: 3,
+                ..
+            },
+            ..
+        })
+    ));
+    assert_eq!(l.snapshot(), before, "failed tells changed the learner");
+
+    l.tell(p.id, good.clone()).unwrap();
+    assert!(matches!(l.tell(p.id, good), Err(Error::AlreadyTold(id)) if id == p.id));
+    assert_eq!(l.history().len(), 1);
+}
+
+#[test]
+fn asking_beyond_the_batch_is_an_error() {
+    let mut l = learner(1);
+    l.ask().unwrap();
+    assert!(matches!(
+        l.ask(),
+        Err(Error::BatchFull {
+            iteration: 1,
+            batch: 1
+        })
+    ));
+}
+
+#[test]
+fn failing_update_rolls_back() {
+    let mut l = Learner::builder()
+        .policy(Line)
+        .explorer(Jitter)
+        .updater(Broken)
+        .task(Target)
+        .theta_1(DVector::zeros(2))
+        .n_best(1)
+        .build()
+        .unwrap();
+    let p = l.ask().unwrap();
+    let before = l.snapshot();
+    let err = l.tell(p.id, Outcome::new(vec![1.0], 0.0)).unwrap_err();
+    assert!(matches!(err, Error::InvalidSetting { what: "lambda", .. }));
+    assert_eq!(l.snapshot(), before);
+    assert_eq!(l.pending().len(), 1);
+}
+
+#[test]
+fn batches_record_in_slot_order_whatever_the_tell_order() {
+    let build = || {
+        Learner::builder()
+            .policy(Line)
+            .explorer(Jitter)
+            .updater(Counting {
+                updates: 0,
+                batch: 3,
+            })
+            .task(Target)
+            .theta_1(DVector::zeros(2))
+            .n_best(2)
+            .seed(5)
+            .build()
+            .unwrap()
+    };
+    let (mut a, mut b) = (build(), build());
+    for _ in 0..4 {
+        let pa: Vec<_> = (0..3).map(|_| a.ask().unwrap()).collect();
+        let pb: Vec<_> = (0..3).map(|_| b.ask().unwrap()).collect();
+        let run = |p: &Proposal| {
+            Target
+                .run(
+                    &p.plan,
+                    &p.theta,
+                    &mut StreamId {
+                        seed: 0,
+                        series: 0,
+                        iteration: 0,
+                        slot: 0,
+                    }
+                    .rng(Purpose::Task),
+                )
+                .unwrap()
+        };
+        for p in &pa {
+            a.tell(p.id, run(p)).unwrap();
+        }
+        for p in pb.iter().rev() {
+            b.tell(p.id, run(p)).unwrap();
+        }
+    }
+    assert_eq!(a.history(), b.history());
+    assert_eq!(a.history().len(), 12);
+    assert_eq!(a.iteration(), 5);
+}
+
+#[test]
+fn snapshot_restores_mid_iteration_and_continues_identically() {
+    let build = || {
+        Learner::builder()
+            .policy(Line)
+            .explorer(Jitter)
+            .updater(Counting {
+                updates: 0,
+                batch: 2,
+            })
+            .task(Target)
+            .theta_1(DVector::zeros(2))
+            .n_best(2)
+            .seed(9)
+    };
+    let mut straight = build().build().unwrap();
+    let mut first = build().build().unwrap();
+    for _ in 0..7 {
+        straight.step().unwrap();
+        first.step().unwrap();
+    }
+    // Mid-iteration: one proposal asked and not told when the "crash" happens.
+    let asked = first.ask().unwrap();
+    let json = serde_json::to_string(&first.snapshot()).unwrap();
+    drop(first);
+    let snap: Snapshot = serde_json::from_str(&json).unwrap();
+    let mut resumed = build().restore(snap).build().unwrap();
+    assert_eq!(resumed.pending()[0], &asked);
+    let out = Target
+        .run(
+            &asked.plan,
+            &asked.theta,
+            &mut StreamId {
+                seed: 9,
+                series: 0,
+                iteration: asked.iteration as u64,
+                slot: asked.slot as u64,
+            }
+            .rng(Purpose::Task),
+        )
+        .unwrap();
+    resumed.tell(asked.id, out).unwrap();
+    for _ in 0..8 {
+        straight.step().unwrap();
+    }
+    for _ in 0..7 {
+        resumed.step().unwrap();
+    }
+    assert_eq!(straight.history(), resumed.history());
+    assert_eq!(straight.theta(), resumed.theta());
+}
+
+#[test]
+fn cancelled_proposal_is_reissued_identically() {
+    let mut l = learner(4);
+    let p = l.ask().unwrap();
+    l.cancel(p.id).unwrap();
+    let q = l.ask().unwrap();
+    assert_eq!(p, q);
+}
+
+#[test]
+fn builder_misuse_is_rejected() {
+    let base = || {
+        Learner::builder()
+            .policy(Line)
+            .explorer(Jitter)
+            .updater(Greedy)
+            .theta_1(DVector::zeros(2))
+    };
+    let e = Learner::builder()
+        .explorer(Jitter)
+        .updater(Greedy)
+        .theta_1(DVector::zeros(2))
+        .build();
+    assert!(matches!(e, Err(Error::Missing("policy"))));
+    let e = Learner::builder()
+        .policy(Line)
+        .updater(Greedy)
+        .theta_1(DVector::zeros(2))
+        .build();
+    assert!(matches!(e, Err(Error::Missing("explorer"))));
+    let e = Learner::builder()
+        .policy(Line)
+        .explorer(Jitter)
+        .theta_1(DVector::zeros(2))
+        .build();
+    assert!(matches!(e, Err(Error::Missing("updater"))));
+    let e = Learner::builder()
+        .policy(Line)
+        .explorer(Jitter)
+        .updater(Greedy)
+        .build();
+    assert!(matches!(e, Err(Error::Missing("theta_1"))));
+    let e = base().theta_1(DVector::zeros(3)).build();
+    assert!(matches!(
+        e,
+        Err(Error::DimensionMismatch {
+            what: "theta_1",
+            expected: 2,
+            found: 3
+        })
+    ));
+    let e = base().n_best(0).build();
+    assert!(matches!(e, Err(Error::InvalidSetting { what: "N_b", .. })));
+    let e = base()
+        .theta_1(DVector::from_vec(vec![0.0, f64::NAN]))
+        .build();
+    assert!(matches!(
+        e,
+        Err(Error::NotFinite {
+            what: "theta_1",
+            index: 1,
+            ..
+        })
+    ));
+    let mut no_task = base().build().unwrap();
+    assert!(matches!(no_task.step(), Err(Error::NoTask)));
+    assert!(base().build().is_ok());
+}
