@@ -1,0 +1,37 @@
+//! Typed errors of `direx-explorers`.
+
+/// Why an explorer configuration was rejected or a proposal failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ExplorerError {
+    /// A scalar setting is out of range.
+    #[error("{name} must be {requirement}, got {value}")]
+    InvalidSetting {
+        /// The setting (paper symbol where there is one, e.g. `kappa`).
+        name: &'static str,
+        /// The rule it breaks.
+        requirement: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// The covariance Σ is not square, not symmetric or not positive definite.
+    #[error("covariance Σ is not symmetric positive definite: {0}")]
+    NotPositiveDefinite(String),
+    /// θ_i has a different length than Σ.
+    #[error("θ has length {theta} but Σ is {sigma}×{sigma}")]
+    DimensionMismatch {
+        /// Length of θ_i.
+        theta: usize,
+        /// Size of Σ.
+        sigma: usize,
+    },
+}
+
+impl From<ExplorerError> for direx_core::Error {
+    fn from(e: ExplorerError) -> Self {
+        direx_core::Error::component(direx_core::Component::Explorer, e)
+    }
+}
+
+/// The result type of `direx-explorers`.
+pub type Result<T, E = ExplorerError> = std::result::Result<T, E>;

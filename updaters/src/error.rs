@@ -1,0 +1,29 @@
+//! Typed errors of `direx-updaters`.
+
+/// Why an updater configuration was rejected or an update failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum UpdaterError {
+    /// A scalar setting is out of range.
+    #[error("{name} must be {requirement}, got {value}")]
+    InvalidSetting {
+        /// The setting (paper symbol where there is one, e.g. `h`, `lambda`).
+        name: &'static str,
+        /// The rule it breaks.
+        requirement: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// The update was asked for with no trials to draw on.
+    #[error("no trials to update from")]
+    NoTrials,
+}
+
+impl From<UpdaterError> for direx_core::Error {
+    fn from(e: UpdaterError) -> Self {
+        direx_core::Error::component(direx_core::Component::Updater, e)
+    }
+}
+
+/// The result type of `direx-updaters`.
+pub type Result<T, E = UpdaterError> = std::result::Result<T, E>;

@@ -1,0 +1,61 @@
+//! Cost → weight transforms shared by the updaters.
+
+/// Eliteness weights P_k = exp(−h (S_k − min S)/(max S − min S)), normalised to sum 1.
+///
+/// This is λ chosen from the spread of the costs, as in Theodorou et al.'s reference code
+/// (h = 10) and in PI-BB. It is invariant to adding a constant to every cost and to scaling
+/// them by a positive factor. Equal costs (zero spread) give uniform weights. The
+/// subtraction of the minimum before exponentiating keeps it finite for costs near 1e300.
+pub fn eliteness(costs: &[f64], h: f64) -> Vec<f64> {
+    let min = costs.iter().copied().fold(f64::INFINITY, f64::min);
+    let max = costs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    // max − min can overflow to inf for costs of opposite sign near f64::MAX; halving both
+    // first keeps the ratio exact.
+    let spread = max / 2.0 - min / 2.0;
+    let raw: Vec<f64> = if spread > 0.0 && spread.is_finite() {
+        costs
+            .iter()
+            .map(|c| (-h * ((c / 2.0 - min / 2.0) / spread)).exp())
+            .collect()
+    } else {
+        vec![1.0; costs.len()]
+    };
+    normalise(raw)
+}
+
+/// Divides by the sum (the largest raw weight is 1 for [`eliteness`], so the sum ≥ 1).
+fn normalise(mut w: Vec<f64>) -> Vec<f64> {
+    let sum: f64 = w.iter().sum();
+    if sum > 0.0 && sum.is_finite() {
+        w.iter_mut().for_each(|x| *x /= sum);
+    } else if !w.is_empty() {
+        let n = w.len() as f64;
+        w.iter_mut().for_each(|x| *x = 1.0 / n);
+    }
+    w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn best_gets_most_and_shape_is_exponential() {
+        let w = eliteness(&[0.0, 1.0, 0.5], 10.0);
+        let z = 1.0 + (-10.0f64).exp() + (-5.0f64).exp();
+        assert!((w[0] - 1.0 / z).abs() < 1e-15);
+        assert!((w[1] - (-10.0f64).exp() / z).abs() < 1e-15);
+        assert!((w[2] - (-5.0f64).exp() / z).abs() < 1e-15);
+    }
+
+    #[test]
+    fn degenerate_inputs_stay_finite() {
+        assert_eq!(eliteness(&[3.0, 3.0], 10.0), vec![0.5, 0.5]);
+        assert_eq!(eliteness(&[7.0], 10.0), vec![1.0]);
+        let w = eliteness(&[1e300, -1e300, 1.7e308], 10.0);
+        assert!(w.iter().all(|x| x.is_finite()));
+        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        // 1e300 and −1e300 are both near the bottom of a range of 1.7e308.
+        assert!((w[0] - w[1]).abs() < 1e-6 && w[2] < 1e-4, "{w:?}");
+    }
+}
