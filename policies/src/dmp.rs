@@ -1,0 +1,482 @@
+//! The discrete multi-DOF DMP of the paper, eqs. (2)–(6), with the optional speed profile of
+//! eqs. (9)–(11).
+//!
+//! # Formulation (exactly the paper's)
+//! For each DOF d, with one phase x shared by all DOFs:
+//!
+//! ```text
+//! τ ż = ν(x) (α_z (β_z (g − y) − z) + f(x))        (2), (9)
+//! τ ẏ = ν(x) z                                      (3), (10)
+//! τ ẋ = −ν(x) α_x x                                 (6), (11)
+//! f(x) = Σ_i w_i Ψ_i(x) / Σ_i Ψ_i(x) · x           (4)
+//! Ψ_i(x) = exp(−h_i (x − c_i)²)                     (5)
+//! ```
+//!
+//! ν ≡ 1 without a speed profile. There is **no (g − y₀) scaling** of the forcing term, so
+//! weights are in units of τ²·acceleration, and late kernels (small x) need large weights.
+//! Defaults ([`Gains::default`]): α_z = 25, β_z = α_z/4 (critically damped), α_x = −ln 0.01
+//! (x(τ) = 0.01 at ν ≡ 1); kernels placed by [`Kernels::spaced`](crate::Kernels::spaced).
+//!
+//! # Integration
+//! Explicit (forward) Euler on (z, y, x) with step dt: every derivative is evaluated at the
+//! state of step n, then all three are advanced together. A sample at step n reports
+//! t_n = n dt, x_n, y_n, ẏ_n = ν z_n/τ and the DMP's own acceleration
+//! ÿ_n = (ν ż_n + ν̇ z_n)/τ, with ν̇ = (dν/dx) ẋ.
+//! Without a speed profile the run lasts `duration` (τ by default) = round(duration/dt)
+//! steps. With one, the duration is an output: the run stops at the first step whose phase
+//! has reached the phase the plain DMP has at the end, so the same path is traversed.
+
+use crate::basis::Kernels;
+use crate::error::{PolicyError, Result, finite, positive, same};
+use crate::speed::{SpeedProfile, dot};
+use direx_core::Plan;
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// The gains of the transformation and canonical systems.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gains {
+    /// α_z.
+    pub alpha_z: f64,
+    /// β_z; α_z = 4 β_z is critically damped.
+    pub beta_z: f64,
+    /// α_x of the canonical system (eq. 6).
+    pub alpha_x: f64,
+}
+
+impl Default for Gains {
+    /// α_z = 25, β_z = α_z/4, α_x = −ln 0.01.
+    fn default() -> Self {
+        Self {
+            alpha_z: 25.0,
+            beta_z: 25.0 / 4.0,
+            alpha_x: -(0.01f64.ln()),
+        }
+    }
+}
+
+impl Gains {
+    fn check(&self) -> Result<()> {
+        positive("alpha_z", self.alpha_z)?;
+        positive("beta_z", self.beta_z)?;
+        positive("alpha_x", self.alpha_x)?;
+        Ok(())
+    }
+}
+
+/// How a rollout is integrated and sampled.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Sampling {
+    /// Euler step dt in seconds.
+    pub dt: f64,
+    /// Record every `every`-th step (1 = every step).
+    pub every: usize,
+    /// Whether to record the initial state at t = 0.
+    pub include_start: bool,
+    /// Length of the run at ν ≡ 1 in seconds; `None` = τ.
+    pub duration: Option<f64>,
+}
+
+impl Sampling {
+    /// Every step recorded from t = 0 to τ.
+    pub fn every_step(dt: f64) -> Self {
+        Self {
+            dt,
+            every: 1,
+            include_start: true,
+            duration: None,
+        }
+    }
+
+    /// Number of Euler steps for a DMP of duration τ, after validating the settings.
+    pub(crate) fn steps(&self, tau: f64) -> Result<usize> {
+        positive("dt", self.dt)?;
+        if self.every == 0 {
+            return Err(PolicyError::InvalidSetting {
+                name: "every",
+                requirement: ">= 1",
+                value: 0.0,
+            });
+        }
+        let t = positive("duration", self.duration.unwrap_or(tau))?;
+        let n = (t / self.dt).round();
+        if n < 1.0 || n > 1e9 {
+            return Err(PolicyError::InvalidSetting {
+                name: "dt",
+                requirement: "between duration/1e9 and duration",
+                value: self.dt,
+            });
+        }
+        Ok(n as usize)
+    }
+}
+
+/// A discrete DMP with D DOFs and K kernels per DOF (see the module docs for the equations).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(into = "crate::file::DmpFile", try_from = "crate::file::DmpFile")]
+pub struct Dmp {
+    pub(crate) tau: f64,
+    pub(crate) gains: Gains,
+    pub(crate) kernels: Kernels,
+    /// Row-major D × K: DOF-major like θ.
+    pub(crate) weights: Vec<f64>,
+    pub(crate) start: Vec<f64>,
+    pub(crate) goal: Vec<f64>,
+    pub(crate) speed: Option<SpeedProfile>,
+}
+
+/// The integration state of a DMP, for stepping it one dt at a time (e.g. in a 1 kHz loop).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DmpState {
+    /// Time since the start, s.
+    pub t: f64,
+    /// Phase x.
+    pub x: f64,
+    /// Positions y, one per DOF.
+    pub y: Vec<f64>,
+    /// Scaled velocities z = τ ẏ / ν, one per DOF.
+    pub z: Vec<f64>,
+    psi: Vec<f64>,
+    dpsi: Vec<f64>,
+    speed_psi: Vec<f64>,
+}
+
+impl Dmp {
+    /// A DMP from its parts; `weights` is D × K (one row per DOF).
+    pub fn new(
+        tau: f64,
+        gains: Gains,
+        kernels: Kernels,
+        weights: DMatrix<f64>,
+        start: DVector<f64>,
+        goal: DVector<f64>,
+    ) -> Result<Self> {
+        positive("tau", tau)?;
+        gains.check()?;
+        let d = start.len();
+        if d == 0 {
+            return Err(PolicyError::InvalidSetting {
+                name: "dof",
+                requirement: ">= 1",
+                value: 0.0,
+            });
+        }
+        same("goal length", d, goal.len())?;
+        same("weight rows (DOF)", d, weights.nrows())?;
+        same("weight columns (kernels)", kernels.len(), weights.ncols())?;
+        finite("start", start.as_slice())?;
+        finite("goal", goal.as_slice())?;
+        let w: Vec<f64> = (0..d)
+            .flat_map(|r| weights.row(r).iter().copied().collect::<Vec<_>>())
+            .collect();
+        finite("weights", &w)?;
+        Ok(Self {
+            tau,
+            gains,
+            kernels,
+            weights: w,
+            start: start.as_slice().to_vec(),
+            goal: goal.as_slice().to_vec(),
+            speed: None,
+        })
+    }
+
+    /// A DMP with zero weights: the critically damped response from `start` to `goal`.
+    pub fn zero(
+        tau: f64,
+        gains: Gains,
+        kernels: Kernels,
+        start: DVector<f64>,
+        goal: DVector<f64>,
+    ) -> Result<Self> {
+        let w = DMatrix::zeros(start.len(), kernels.len());
+        Self::new(tau, gains, kernels, w, start, goal)
+    }
+
+    /// Adds (or replaces) the speed profile ν(x) (eqs. 9–14).
+    #[must_use = "returns the changed DMP"]
+    pub fn with_speed(mut self, speed: SpeedProfile) -> Self {
+        self.speed = Some(speed);
+        self
+    }
+
+    /// Removes the speed profile.
+    #[must_use = "returns the changed DMP"]
+    pub fn without_speed(mut self) -> Self {
+        self.speed = None;
+        self
+    }
+
+    /// Sets τ (> 0): uniform time scaling; the path is unchanged.
+    pub fn set_tau(&mut self, tau: f64) -> Result<()> {
+        self.tau = positive("tau", tau)?;
+        Ok(())
+    }
+
+    /// Sets the weights from θ, stacked DOF-major (D·K entries).
+    pub fn set_theta(&mut self, theta: &[f64]) -> Result<()> {
+        same("theta length", self.weights.len(), theta.len())?;
+        finite("theta", theta)?;
+        self.weights.copy_from_slice(theta);
+        Ok(())
+    }
+
+    /// Number of DOFs D.
+    pub fn dof(&self) -> usize {
+        self.start.len()
+    }
+
+    /// Kernels per DOF K.
+    pub fn n_kernels(&self) -> usize {
+        self.kernels.len()
+    }
+
+    /// τ.
+    pub fn tau(&self) -> f64 {
+        self.tau
+    }
+
+    /// The gains.
+    pub fn gains(&self) -> Gains {
+        self.gains
+    }
+
+    /// The kernels Ψ_i of the forcing term.
+    pub fn kernels(&self) -> &Kernels {
+        &self.kernels
+    }
+
+    /// The weights, D × K.
+    pub fn weights(&self) -> DMatrix<f64> {
+        DMatrix::from_row_slice(self.dof(), self.n_kernels(), &self.weights)
+    }
+
+    /// θ: the weights stacked DOF-major.
+    pub fn theta(&self) -> DVector<f64> {
+        DVector::from_column_slice(&self.weights)
+    }
+
+    /// The start y₀.
+    pub fn start(&self) -> &[f64] {
+        &self.start
+    }
+
+    /// The goal g.
+    pub fn goal(&self) -> &[f64] {
+        &self.goal
+    }
+
+    /// The speed profile, if any.
+    pub fn speed(&self) -> Option<&SpeedProfile> {
+        self.speed.as_ref()
+    }
+
+    /// The state at t = 0: x = 1, y = y₀, z = 0.
+    pub fn initial_state(&self) -> DmpState {
+        let k = self.n_kernels();
+        let m = self.speed.as_ref().map_or(0, |s| s.kernels().len());
+        DmpState {
+            t: 0.0,
+            x: 1.0,
+            y: self.start.clone(),
+            z: vec![0.0; self.dof()],
+            psi: vec![0.0; k],
+            dpsi: vec![0.0; m],
+            speed_psi: vec![0.0; m],
+        }
+    }
+
+    /// Advances `state` by one explicit Euler step of length `dt`, without allocating.
+    ///
+    /// The state must come from [`initial_state`](Self::initial_state) of this DMP.
+    pub fn step(&self, state: &mut DmpState, dt: f64) {
+        let DmpState {
+            t,
+            x,
+            y,
+            z,
+            psi,
+            dpsi,
+            speed_psi,
+        } = state;
+        let (nu, _) = match &self.speed {
+            Some(s) => s.nu_and_slope(*x, speed_psi, dpsi),
+            None => (1.0, 0.0),
+        };
+        self.kernels.forcing_into(*x, psi);
+        self.advance(&self.weights, psi, nu, y, z, dt, |_, _, _, _| {});
+        *x += -(nu * self.gains.alpha_x * *x) / self.tau * dt;
+        *t += dt;
+    }
+
+    /// One Euler step of the transformation systems at phase x, forcing regressors `g`
+    /// (x Ψ̄(x)), speed ν; `record(y, ẏ, ż, z)` sees the pre-step values of each DOF in turn.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn advance(
+        &self,
+        weights: &[f64],
+        g: &[f64],
+        nu: f64,
+        y: &mut [f64],
+        z: &mut [f64],
+        dt: f64,
+        mut record: impl FnMut(f64, f64, f64, f64),
+    ) {
+        let k = g.len();
+        let Gains {
+            alpha_z, beta_z, ..
+        } = self.gains;
+        let tau = self.tau;
+        for (d, w) in weights.chunks_exact(k).enumerate() {
+            let f = dot(w, g);
+            let zd = nu * (alpha_z * (beta_z * (self.goal[d] - y[d]) - z[d]) + f) / tau;
+            let yd = nu * z[d] / tau;
+            record(y[d], yd, zd, z[d]);
+            z[d] += zd * dt;
+            y[d] += yd * dt;
+        }
+    }
+
+    /// Integrates the DMP (see the module docs) and returns the sampled trajectory.
+    pub fn rollout(&self, sampling: &Sampling) -> Result<Plan> {
+        self.integrate(&self.weights, sampling, None)
+    }
+
+    /// The integrator behind [`rollout`](Self::rollout) and the cached policy path: weights
+    /// given separately so a policy renders θ without copying the DMP.
+    pub(crate) fn integrate(
+        &self,
+        weights: &[f64],
+        sampling: &Sampling,
+        cache: Option<&PhaseCache>,
+    ) -> Result<Plan> {
+        let n_steps = sampling.steps(self.tau)?;
+        if let Some(s) = &self.speed {
+            s.check_kernels()?;
+        }
+        let dof = self.dof();
+        let k = self.n_kernels();
+        let alpha_x = self.gains.alpha_x;
+        let tau = self.tau;
+        let dt = sampling.dt;
+        // The plain DMP's phase at the end of its run: a speed-profile run stops there.
+        let x_end = if self.speed.is_some() {
+            let mut x = 1.0f64;
+            for _ in 0..n_steps {
+                x += -(1.0 * alpha_x * x) / tau * dt;
+            }
+            x
+        } else {
+            f64::NAN
+        };
+        let max_steps = match &self.speed {
+            Some(s) => ((n_steps as f64) / s.nu_min()).ceil() as usize + 16,
+            None => n_steps,
+        };
+        let capacity = max_steps / sampling.every + 2;
+        let mut time = Vec::with_capacity(capacity);
+        let mut phase = Vec::with_capacity(capacity);
+        let mut pos: Vec<f64> = Vec::with_capacity(capacity * dof);
+        let mut vel: Vec<f64> = Vec::with_capacity(capacity * dof);
+        let mut acc: Vec<f64> = Vec::with_capacity(capacity * dof);
+
+        let mut y = self.start.clone();
+        let mut z = vec![0.0; dof];
+        let mut x = 1.0f64;
+        let mut g_buf = vec![0.0; k];
+        let m = self.speed.as_ref().map_or(0, |s| s.kernels().len());
+        let (mut spsi, mut sdpsi) = (vec![0.0; m], vec![0.0; m]);
+        let mut n = 0usize;
+        loop {
+            let last = match &self.speed {
+                None => n == n_steps,
+                Some(_) => x <= x_end || n == max_steps,
+            };
+            if x <= 0.0 {
+                return Err(PolicyError::InvalidSetting {
+                    name: "dt",
+                    requirement: "small enough that nu * alpha_x * dt / tau < 1",
+                    value: dt,
+                });
+            }
+            let (nu, nu_dot) = match &self.speed {
+                Some(s) => {
+                    let (nu, slope) = s.nu_and_slope(x, &mut spsi, &mut sdpsi);
+                    (nu, slope * (-(nu * alpha_x * x) / tau))
+                }
+                None => (1.0, 0.0),
+            };
+            let g: &[f64] = match cache {
+                Some(c) => {
+                    x = c.x[n];
+                    &c.g[n * k..(n + 1) * k]
+                }
+                None => {
+                    self.kernels.forcing_into(x, &mut g_buf);
+                    &g_buf
+                }
+            };
+            let due = n % sampling.every == 0 && (n > 0 || sampling.include_start);
+            if due {
+                time.push(n as f64 * dt);
+                phase.push(x);
+            }
+            self.advance(weights, g, nu, &mut y, &mut z, dt, |yv, ydv, zd, zv| {
+                if due {
+                    pos.push(yv);
+                    vel.push(ydv);
+                    acc.push((nu * zd + nu_dot * zv) / tau);
+                }
+            });
+            if last {
+                break;
+            }
+            if cache.is_none() {
+                x += -(nu * alpha_x * x) / tau * dt;
+            }
+            n += 1;
+        }
+        if time.is_empty() {
+            return Err(PolicyError::InvalidSetting {
+                name: "every",
+                requirement: "at most the number of steps",
+                value: sampling.every as f64,
+            });
+        }
+        let rows = time.len();
+        Ok(Plan {
+            time,
+            phase,
+            position: DMatrix::from_row_slice(rows, dof, &pos),
+            velocity: DMatrix::from_row_slice(rows, dof, &vel),
+            acceleration: DMatrix::from_row_slice(rows, dof, &acc),
+        })
+    }
+}
+
+/// θ-independent parts of a plain-DMP rollout at fixed timing: the phase x_n at every
+/// Euler step and the forcing regressors x_n Ψ̄(x_n), row-major (steps + 1) × K.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct PhaseCache {
+    pub(crate) x: Vec<f64>,
+    pub(crate) g: Vec<f64>,
+}
+
+impl PhaseCache {
+    /// The cache for `dmp` (its τ, α_x and kernels) at `sampling`; the same recurrence as
+    /// [`Dmp::integrate`] at ν ≡ 1, so cached and uncached rollouts agree bit for bit.
+    pub(crate) fn new(dmp: &Dmp, sampling: &Sampling) -> Result<Self> {
+        let n_steps = sampling.steps(dmp.tau)?;
+        let k = dmp.n_kernels();
+        let mut x = Vec::with_capacity(n_steps + 1);
+        let mut g = vec![0.0; (n_steps + 1) * k];
+        let mut xn = 1.0f64;
+        for n in 0..=n_steps {
+            x.push(xn);
+            dmp.kernels.forcing_into(xn, &mut g[n * k..(n + 1) * k]);
+            xn += -(1.0 * dmp.gains.alpha_x * xn) / dmp.tau * sampling.dt;
+        }
+        Ok(Self { x, g })
+    }
+}

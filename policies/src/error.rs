@@ -1,0 +1,127 @@
+//! Typed errors of `direx-policies`.
+
+/// Why a DMP could not be built, fitted, loaded or integrated.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum PolicyError {
+    /// A value that must be finite is NaN or infinite.
+    #[error("{what}[{index}] is not finite ({value})")]
+    NotFinite {
+        /// Which input (e.g. `demo.y`, `weights`).
+        what: &'static str,
+        /// Flat index of the first bad entry (row-major for matrices).
+        index: usize,
+        /// The bad value.
+        value: f64,
+    },
+    /// Sizes that must agree do not.
+    #[error("{what}: expected {expected}, found {found}")]
+    DimensionMismatch {
+        /// What was measured.
+        what: &'static str,
+        /// The size required.
+        expected: usize,
+        /// The size given.
+        found: usize,
+    },
+    /// A scalar setting is out of range.
+    #[error("{name} must be {requirement}, got {value}")]
+    InvalidSetting {
+        /// The setting (paper symbol, e.g. `tau`, `alpha_z`, `dt`).
+        name: &'static str,
+        /// The rule it breaks.
+        requirement: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// Sample times are not strictly increasing.
+    #[error("time is not strictly increasing at sample {index}: {previous} then {value}")]
+    NonIncreasingTime {
+        /// Index of the offending sample.
+        index: usize,
+        /// The time before it.
+        previous: f64,
+        /// Its time.
+        value: f64,
+    },
+    /// The demonstration spans no time (τ = t_T − t_1 = 0).
+    #[error("the demonstration has zero duration")]
+    ZeroDuration,
+    /// Fewer samples than kernels: the least-squares problem (eq. 8) is underdetermined.
+    #[error("{samples} samples cannot determine {kernels} kernel weights")]
+    TooFewSamples {
+        /// Samples given.
+        samples: usize,
+        /// Kernels to fit.
+        kernels: usize,
+    },
+    /// The regression matrix is rank deficient (kernels no sample activates).
+    #[error("singular fit: regression matrix has numerical rank {rank} < {kernels} kernels")]
+    SingularFit {
+        /// Numerical rank found by column-pivoted QR.
+        rank: usize,
+        /// Kernels to fit.
+        kernels: usize,
+    },
+    /// The constrained fit has no solution, or the QP solver failed.
+    #[error("constrained fit of DOF {dof} failed: clarabel status {status}")]
+    SolverFailed {
+        /// Degree of freedom being fitted.
+        dof: usize,
+        /// Clarabel's status, e.g. `PrimalInfeasible`.
+        status: String,
+    },
+    /// A constraint set contradicts itself before solving (e.g. lower > upper bound).
+    #[error("invalid constraints: {0}")]
+    InvalidConstraints(String),
+    /// A DMP file could not be parsed.
+    #[error("malformed DMP JSON: {0}")]
+    Malformed(String),
+}
+
+impl From<PolicyError> for direx_core::Error {
+    fn from(e: PolicyError) -> Self {
+        direx_core::Error::component(direx_core::Component::Policy, e)
+    }
+}
+
+/// The result type of `direx-policies`.
+pub type Result<T, E = PolicyError> = std::result::Result<T, E>;
+
+/// Checks every value is finite, naming the first that is not.
+pub(crate) fn finite(what: &'static str, values: &[f64]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(index) => Err(PolicyError::NotFinite {
+            what,
+            index,
+            value: values[index],
+        }),
+    }
+}
+
+/// Checks a scalar is finite and strictly positive.
+pub(crate) fn positive(name: &'static str, value: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(PolicyError::InvalidSetting {
+            name,
+            requirement: "finite and > 0",
+            value,
+        })
+    }
+}
+
+/// Checks two sizes agree.
+pub(crate) fn same(what: &'static str, expected: usize, found: usize) -> Result<()> {
+    if expected == found {
+        Ok(())
+    } else {
+        Err(PolicyError::DimensionMismatch {
+            what,
+            expected,
+            found,
+        })
+    }
+}

@@ -1,0 +1,272 @@
+//! Dense least squares (faer) and the constrained fit as a QP (clarabel).
+
+use crate::error::{PolicyError, Result, finite};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use faer::Mat;
+use faer::linalg::solvers::SolveLstsq;
+use serde::{Deserialize, Serialize};
+
+/// Relative size below which a pivot of R counts as zero in the rank test.
+const RANK_TOL: f64 = 1e-11;
+
+/// Solves min ‖G w − f‖² for `rhs` right-hand sides at once by column-pivoted QR.
+///
+/// `g` is rows × cols and `f` rows × rhs, both row-major. The result holds one block of
+/// `cols` weights per right-hand side (DOF-major, like θ).
+pub(crate) fn least_squares(
+    g: &[f64],
+    rows: usize,
+    cols: usize,
+    f: &[f64],
+    rhs: usize,
+) -> Result<Vec<f64>> {
+    if rows < cols {
+        return Err(PolicyError::TooFewSamples {
+            samples: rows,
+            kernels: cols,
+        });
+    }
+    let a = Mat::from_fn(rows, cols, |i, j| g[i * cols + j]);
+    let b = Mat::from_fn(rows, rhs, |i, j| f[i * rhs + j]);
+    let qr = a.col_piv_qr();
+    let r = qr.R();
+    let r0 = r[(0, 0)].abs();
+    let rank = (0..cols)
+        .take_while(|&k| r[(k, k)].abs() > RANK_TOL * r0 && r[(k, k)].is_finite())
+        .count();
+    if r0 == 0.0 || rank < cols {
+        return Err(PolicyError::SingularFit {
+            rank: if r0 == 0.0 { 0 } else { rank },
+            kernels: cols,
+        });
+    }
+    let x = qr.solve_lstsq(&b);
+    let mut out = vec![0.0; cols * rhs];
+    for d in 0..rhs {
+        for j in 0..cols {
+            out[d * cols + j] = x[(j, d)];
+        }
+    }
+    finite("fitted weights", &out)?;
+    Ok(out)
+}
+
+/// Linear constraints on each DOF's kernel weights w in the constrained fit of eq. (8).
+///
+/// The same constraints apply to every DOF. Bounds are element-wise; each equality is
+/// aᵀw = b with one coefficient per kernel (e.g. [`Constraints::zero_forcing_at`]).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Constraints {
+    /// Lower bound on every weight.
+    pub lower: Option<f64>,
+    /// Upper bound on every weight.
+    pub upper: Option<f64>,
+    /// Equalities aᵀw = b as (a, b).
+    pub equalities: Vec<(Vec<f64>, f64)>,
+}
+
+impl Constraints {
+    /// No constraints.
+    pub fn none() -> Self {
+        Self::default()
+    }
+
+    /// `true` when there is nothing to constrain.
+    pub fn is_empty(&self) -> bool {
+        self.lower.is_none() && self.upper.is_none() && self.equalities.is_empty()
+    }
+
+    /// Box bounds lower ≤ w_i ≤ upper.
+    #[must_use]
+    pub fn with_bounds(mut self, lower: f64, upper: f64) -> Self {
+        self.lower = Some(lower);
+        self.upper = Some(upper);
+        self
+    }
+
+    /// Adds aᵀw = b.
+    #[must_use]
+    pub fn with_equality(mut self, a: Vec<f64>, b: f64) -> Self {
+        self.equalities.push((a, b));
+        self
+    }
+
+    /// Adds f(x) = 0 for the forcing term of eq. (4) at phase x (e.g. the end of the
+    /// movement), i.e. Σ_i w_i x Ψ_i(x)/ΣΨ(x) = 0.
+    #[must_use]
+    pub fn zero_forcing_at(self, kernels: &crate::Kernels, x: f64) -> Self {
+        let mut a = vec![0.0; kernels.len()];
+        kernels.forcing_into(x, &mut a);
+        self.with_equality(a, 0.0)
+    }
+
+    fn check(&self, n: usize) -> Result<()> {
+        for (name, b) in [("lower", self.lower), ("upper", self.upper)] {
+            if let Some(v) = b
+                && v.is_nan()
+            {
+                return Err(PolicyError::InvalidConstraints(format!("{name} bound is NaN")));
+            }
+        }
+        if let (Some(l), Some(u)) = (self.lower, self.upper)
+            && l > u
+        {
+            return Err(PolicyError::InvalidConstraints(format!(
+                "lower bound {l} exceeds upper bound {u}"
+            )));
+        }
+        for (k, (a, b)) in self.equalities.iter().enumerate() {
+            if a.len() != n {
+                return Err(PolicyError::InvalidConstraints(format!(
+                    "equality {k} has {} coefficients for {n} kernels",
+                    a.len()
+                )));
+            }
+            if a.iter().chain([b]).any(|v| !v.is_finite()) {
+                return Err(PolicyError::InvalidConstraints(format!(
+                    "equality {k} has a non-finite coefficient"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Solves min ‖G w − f_d‖² subject to `constraints` for each DOF d with clarabel, posed as
+/// the QP min ½ wᵀ(GᵀG)w − (Gᵀf_d)ᵀw (objective scaled by 1/max diag GᵀG).
+///
+/// Same layout as [`least_squares`]. A status other than `Solved` is an error naming it.
+pub(crate) fn constrained_least_squares(
+    g: &[f64],
+    rows: usize,
+    cols: usize,
+    f: &[f64],
+    rhs: usize,
+    constraints: &Constraints,
+) -> Result<Vec<f64>> {
+    if rows < cols {
+        return Err(PolicyError::TooFewSamples {
+            samples: rows,
+            kernels: cols,
+        });
+    }
+    constraints.check(cols)?;
+    // Normal matrix GᵀG, upper triangle in CSC (clarabel reads only the upper triangle).
+    let mut gtg = vec![0.0; cols * cols];
+    for row in g.chunks_exact(cols) {
+        for i in 0..cols {
+            for j in i..cols {
+                gtg[i * cols + j] += row[i] * row[j];
+            }
+        }
+    }
+    let scale = (0..cols).map(|i| gtg[i * cols + i]).fold(0.0, f64::max);
+    if scale <= 0.0 || !scale.is_finite() {
+        return Err(PolicyError::SingularFit { rank: 0, kernels: cols });
+    }
+    let mut colptr = vec![0usize];
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    for j in 0..cols {
+        for i in 0..=j {
+            rowval.push(i);
+            nzval.push(gtg[i * cols + j] / scale);
+        }
+        colptr.push(rowval.len());
+    }
+    let p = CscMatrix::new(cols, cols, colptr, rowval, nzval);
+    check_csc(&p)?;
+
+    // Constraint rows: equalities (zero cone), then w ≤ u and −w ≤ −l (non-negative cone).
+    let mut dense_rows: Vec<Vec<f64>> = Vec::new();
+    let mut b = Vec::new();
+    for (a, rhs_v) in &constraints.equalities {
+        dense_rows.push(a.clone());
+        b.push(*rhs_v);
+    }
+    let n_eq = dense_rows.len();
+    let unit = |i: usize, s: f64| -> Vec<f64> {
+        let mut r = vec![0.0; cols];
+        r[i] = s;
+        r
+    };
+    if let Some(u) = constraints.upper {
+        for i in 0..cols {
+            dense_rows.push(unit(i, 1.0));
+            b.push(u);
+        }
+    }
+    if let Some(l) = constraints.lower {
+        for i in 0..cols {
+            dense_rows.push(unit(i, -1.0));
+            b.push(-l);
+        }
+    }
+    let m = dense_rows.len();
+    let mut colptr = vec![0usize];
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    for j in 0..cols {
+        for (i, r) in dense_rows.iter().enumerate() {
+            if r[j] != 0.0 {
+                rowval.push(i);
+                nzval.push(r[j]);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    let a_mat = CscMatrix::new(m, cols, colptr, rowval, nzval);
+    check_csc(&a_mat)?;
+    let mut cones = Vec::new();
+    if n_eq > 0 {
+        cones.push(SupportedConeT::ZeroConeT(n_eq));
+    }
+    if m > n_eq {
+        cones.push(SupportedConeT::NonnegativeConeT(m - n_eq));
+    }
+
+    let mut out = vec![0.0; cols * rhs];
+    for d in 0..rhs {
+        let mut q = vec![0.0; cols];
+        for (k, row) in g.chunks_exact(cols).enumerate() {
+            let fk = f[k * rhs + d];
+            for j in 0..cols {
+                q[j] -= row[j] * fk / scale;
+            }
+        }
+        let settings = DefaultSettings {
+            verbose: false,
+            tol_gap_abs: 1e-12,
+            tol_gap_rel: 1e-12,
+            tol_feas: 1e-12,
+            max_iter: 400,
+            ..DefaultSettings::default()
+        };
+        let mut solver = DefaultSolver::new(&p, &q, &a_mat, &b, &cones, settings).map_err(|e| {
+            PolicyError::SolverFailed {
+                dof: d,
+                status: format!("setup error: {e}"),
+            }
+        })?;
+        solver.solve();
+        let status = solver.solution.status;
+        if status != SolverStatus::Solved {
+            return Err(PolicyError::SolverFailed {
+                dof: d,
+                status: format!("{status:?}"),
+            });
+        }
+        out[d * cols..(d + 1) * cols].copy_from_slice(&solver.solution.x);
+    }
+    finite("fitted weights", &out)?;
+    Ok(out)
+}
+
+/// `CscMatrix::new` does not validate; a malformed matrix is a bug here, reported as such.
+fn check_csc(m: &CscMatrix<f64>) -> Result<()> {
+    m.check_format()
+        .map_err(|e| PolicyError::InvalidConstraints(format!("internal CSC matrix: {e:?}")))
+}

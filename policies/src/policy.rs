@@ -1,0 +1,143 @@
+//! DMPs as [`Policy`]s: θ = the shape weights, or θ = the speed-profile weights v.
+
+use crate::basis::Kernels;
+use crate::dmp::{Dmp, PhaseCache, Sampling};
+use crate::error::PolicyError;
+use crate::speed::SpeedProfile;
+use direx_core::{LinearBasis, Params, Plan, Policy};
+
+/// A DMP whose parameters θ are its shape weights w, stacked DOF-major (D·K entries);
+/// τ, g, y₀ and the sampling are fixed.
+///
+/// The phase and the forcing regressors of every Euler step do not depend on θ and are
+/// computed once, so a plan costs only the transformation systems.
+#[derive(Debug, Clone)]
+pub struct DmpPolicy {
+    dmp: Dmp,
+    sampling: Sampling,
+    cache: PhaseCache,
+}
+
+impl DmpPolicy {
+    /// A shape policy for `dmp` rendered at `sampling`. Its speed profile, if any, is dropped
+    /// (use [`SpeedPolicy`] to learn ν).
+    pub fn new(dmp: Dmp, sampling: Sampling) -> Result<Self, PolicyError> {
+        let dmp = dmp.without_speed();
+        let cache = PhaseCache::new(&dmp, &sampling)?;
+        Ok(Self {
+            dmp,
+            sampling,
+            cache,
+        })
+    }
+
+    /// The template DMP (its weights are θ₁ if it was fitted).
+    pub fn dmp(&self) -> &Dmp {
+        &self.dmp
+    }
+
+    /// The sampling of plans.
+    pub fn sampling(&self) -> &Sampling {
+        &self.sampling
+    }
+}
+
+impl Policy for DmpPolicy {
+    fn n_params(&self) -> usize {
+        self.dmp.dof() * self.dmp.n_kernels()
+    }
+
+    fn plan(&self, theta: &Params) -> direx_core::Result<Plan> {
+        direx_core::check_len("theta", self.n_params(), theta.len())?;
+        direx_core::check_finite("theta", theta.as_slice())?;
+        Ok(self
+            .dmp
+            .integrate(theta.as_slice(), &self.sampling, Some(&self.cache))?)
+    }
+
+    fn basis(&self) -> Option<&dyn LinearBasis> {
+        Some(self)
+    }
+}
+
+impl LinearBasis for DmpPolicy {
+    fn blocks(&self) -> usize {
+        self.dmp.dof()
+    }
+
+    fn per_block(&self) -> usize {
+        self.dmp.n_kernels()
+    }
+
+    /// g(x) = x Ψ(x)/ΣΨ(x), the regressors of eq. (4).
+    fn activations_into(&self, phase: f64, out: &mut [f64]) {
+        self.dmp.kernels().forcing_into(phase, out);
+    }
+}
+
+/// A DMP whose parameters θ are the speed-profile weights v of eq. (12) (M entries); the
+/// shape weights, τ, g and y₀ are fixed. Plans differ in length as ν changes the duration.
+#[derive(Debug, Clone)]
+pub struct SpeedPolicy {
+    dmp: Dmp,
+    kernels: Kernels,
+    nu_min: f64,
+    sampling: Sampling,
+}
+
+impl SpeedPolicy {
+    /// A speed policy over `kernels` for the shape of `dmp`; ν is floored at `nu_min`.
+    pub fn new(
+        dmp: Dmp,
+        kernels: Kernels,
+        nu_min: f64,
+        sampling: Sampling,
+    ) -> Result<Self, PolicyError> {
+        // Validate ν_min and the sampling once, up front.
+        SpeedProfile::neutral(kernels.clone()).with_nu_min(nu_min)?;
+        sampling.steps(dmp.tau())?;
+        Ok(Self {
+            dmp: dmp.without_speed(),
+            kernels,
+            nu_min,
+            sampling,
+        })
+    }
+
+    /// The DMP with the speed profile v = θ.
+    pub fn dmp_with(&self, theta: &Params) -> Result<Dmp, PolicyError> {
+        let profile = SpeedProfile::new(self.kernels.clone(), theta.as_slice().to_vec())?
+            .with_nu_min(self.nu_min)?;
+        Ok(self.dmp.clone().with_speed(profile))
+    }
+}
+
+impl Policy for SpeedPolicy {
+    fn n_params(&self) -> usize {
+        self.kernels.len()
+    }
+
+    fn plan(&self, theta: &Params) -> direx_core::Result<Plan> {
+        direx_core::check_len("theta", self.n_params(), theta.len())?;
+        Ok(self.dmp_with(theta)?.rollout(&self.sampling)?)
+    }
+
+    fn basis(&self) -> Option<&dyn LinearBasis> {
+        Some(self)
+    }
+}
+
+impl LinearBasis for SpeedPolicy {
+    fn blocks(&self) -> usize {
+        1
+    }
+
+    fn per_block(&self) -> usize {
+        self.kernels.len()
+    }
+
+    /// Ψ̄(x) = Ψ(x)/ΣΨ(x), eq. (14).
+    fn activations_into(&self, phase: f64, out: &mut [f64]) {
+        self.kernels.normalised_into(phase, out);
+    }
+}

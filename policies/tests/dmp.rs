@@ -1,0 +1,255 @@
+//! Properties of the DMP, its speed profile and its fits (issue: DMP policies).
+
+use direx_core::{Params, Policy};
+use direx_policies::*;
+use nalgebra::{DMatrix, DVector};
+use proptest::prelude::*;
+
+/// A smooth random demonstration: minimum-jerk from start to goal plus a bump that vanishes
+/// with its derivatives at both ends, sampled every 1 ms over τ.
+fn smooth_demo(start: &[f64], goal: &[f64], bump: &[f64], tau: f64) -> Demo {
+    let n = (tau / 0.001).round() as usize;
+    let t: Vec<f64> = (0..=n).map(|k| k as f64 * 0.001).collect();
+    let d = start.len();
+    let y = DMatrix::from_fn(n + 1, d, |k, j| {
+        let s = t[k] / tau;
+        let mj = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+        let b = (s * (1.0 - s)).powi(3) * 64.0 * (1.0 + (3.0 * s).sin());
+        start[j] + (goal[j] - start[j]) * mj + bump[j] * b
+    });
+    Demo::from_positions(t, y).unwrap()
+}
+
+/// RMS difference at the demo's samples, integrating at 0.1 ms so that explicit Euler's own
+/// error (≈ 0.4 % at 1 ms with α_z = 25) does not hide the fit's.
+fn rms_error(dmp: &Dmp, demo: &Demo) -> f64 {
+    let fine = Sampling { every: 10, ..Sampling::every_step(0.0001) };
+    let plan = dmp.rollout(&fine).unwrap();
+    let y = demo.positions();
+    assert_eq!(plan.len(), y.nrows());
+    ((&plan.position - y).map(|e| e * e).sum() / y.len() as f64).sqrt()
+}
+
+fn fit_n(demo: &Demo, n: usize) -> Dmp {
+    fit(demo, &FitOptions::with_kernels(n).unwrap()).unwrap()
+}
+
+fn vec3() -> impl Strategy<Value = Vec<f64>> {
+    proptest::collection::vec(-1.0..1.0f64, 2)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    #[test]
+    fn fit_reproduces_demos_better_with_more_kernels(
+        start in vec3(), goal in vec3(), bump in vec3(), tau in 0.5..2.0f64
+    ) {
+        let demo = smooth_demo(&start, &goal, &bump, tau);
+        let errs: Vec<f64> = [4, 10, 30].iter().map(|&n| rms_error(&fit_n(&demo, n), &demo)).collect();
+        let scale = start.iter().chain(&goal).chain(&bump).fold(0.1f64, |a, v| a.max(v.abs()));
+        prop_assert!(errs[1] < errs[0] && errs[2] < errs[1], "rms {errs:?}");
+        prop_assert!(errs[2] < 5e-3 * scale, "rms with 30 kernels {} (scale {scale})", errs[2]);
+    }
+
+    #[test]
+    fn zero_weights_give_critically_damped_convergence(y0 in -2.0..2.0f64, g in -2.0..2.0f64, tau in 0.3..3.0f64) {
+        let k = Kernels::spaced(5, Gains::default().alpha_x).unwrap();
+        let dmp = Dmp::zero(tau, Gains::default(), k, DVector::from_vec(vec![y0]), DVector::from_vec(vec![g])).unwrap();
+        let plan = dmp.rollout(&Sampling { duration: Some(4.0 * tau), ..Sampling::every_step(tau / 1000.0) }).unwrap();
+        let y: Vec<f64> = plan.position.column(0).iter().copied().collect();
+        // Converges to g, never overshoots, and approaches monotonically.
+        prop_assert!((y[y.len() - 1] - g).abs() <= 1e-6 * (1.0 + (g - y0).abs()));
+        for w in y.windows(2) {
+            prop_assert!((w[1] - w[0]) * (g - y0) >= -1e-15);
+            prop_assert!((w[1] - g) * (y0 - g) >= -1e-12);
+        }
+    }
+
+    #[test]
+    fn tau_rescales_time_and_keeps_the_path(scale in 0.25..4.0f64, bump in vec3()) {
+        let dmp = fit_n(&smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &bump, 1.0), 10);
+        let mut slow = dmp.clone();
+        slow.set_tau(scale).unwrap();
+        let a = dmp.rollout(&Sampling::every_step(0.001)).unwrap();
+        let b = slow.rollout(&Sampling::every_step(0.001 * scale)).unwrap();
+        prop_assert_eq!(a.len(), b.len());
+        prop_assert!((&a.position - &b.position).amax() < 1e-9);
+        prop_assert!((b.duration() - scale * a.duration()).abs() < 1e-9);
+        prop_assert!((&a.velocity - &b.velocity * scale).amax() < 1e-7);
+    }
+
+    #[test]
+    fn constant_nu_traverses_the_same_path_c_times_faster(c in 0.5..3.0f64, bump in vec3()) {
+        let dmp = fit_n(&smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &bump, 1.0), 8);
+        let m = Kernels::spaced(6, dmp.gains().alpha_x).unwrap();
+        // ν(x) = 1 + (c − 1) Σ Ψ̄ = c for every x.
+        let fast = dmp.clone().with_speed(SpeedProfile::new(m, vec![c - 1.0; 6]).unwrap());
+        let dt = 0.0005;
+        let a = fast.rollout(&Sampling::every_step(dt)).unwrap();
+        let b = dmp.rollout(&Sampling::every_step(dt * c)).unwrap();
+        let n = a.len().min(b.len());
+        prop_assert!(n + 3 >= b.len() && a.len() <= b.len() + 3, "{} vs {}", a.len(), b.len());
+        let rows = |p: &direx_core::Plan| p.position.rows(0, n).into_owned();
+        prop_assert!((rows(&a) - rows(&b)).amax() < 1e-8);
+        // Euler's phase recurrence (1 − ν α_x dt/τ)^n ends within a relative α_x ν dt/τ of
+        // the exact duration 1/c.
+        let tol = dmp.gains().alpha_x * dt * c.max(1.0) / c + 2.0 * dt;
+        prop_assert!((a.duration() - 1.0 / c).abs() < tol, "duration {}", a.duration());
+    }
+}
+
+#[test]
+fn zero_speed_weights_change_nothing_bit_for_bit() {
+    let dmp = fit_n(&smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8), 7);
+    let m = Kernels::spaced(4, dmp.gains().alpha_x).unwrap();
+    let with = dmp.clone().with_speed(SpeedProfile::neutral(m.clone()));
+    for s in [Sampling::every_step(0.001), Sampling { every: 10, include_start: false, ..Sampling::every_step(0.001) }] {
+        assert_eq!(dmp.rollout(&s).unwrap(), with.rollout(&s).unwrap());
+        // The cached shape policy and the speed policy at v = 0 render the same plan too.
+        let shape = DmpPolicy::new(dmp.clone(), s).unwrap();
+        assert_eq!(shape.plan(&dmp.theta()).unwrap(), dmp.rollout(&s).unwrap());
+        let speed = SpeedPolicy::new(dmp.clone(), m.clone(), DEFAULT_NU_MIN, s).unwrap();
+        assert_eq!(speed.plan(&Params::zeros(4)).unwrap(), dmp.rollout(&s).unwrap());
+    }
+}
+
+#[test]
+fn rollouts_are_deterministic_and_step_matches_rollout() {
+    let dmp = fit_n(&smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8), 7);
+    let s = Sampling::every_step(0.001);
+    let a = dmp.rollout(&s).unwrap();
+    assert_eq!(a, dmp.rollout(&s).unwrap());
+    let mut state = dmp.initial_state();
+    for k in 1..a.len() {
+        dmp.step(&mut state, 0.001);
+        assert_eq!(state.y[0], a.position[(k, 0)], "step {k}");
+        assert_eq!(state.y[1], a.position[(k, 1)]);
+        assert_eq!(state.x, a.phase[k]);
+    }
+}
+
+#[test]
+fn speed_profile_changes_duration_and_slows_where_nu_is_small() {
+    let dmp = fit_n(&smooth_demo(&[0.0], &[1.0], &[0.2], 1.0), 8);
+    let m = Kernels::spaced(5, dmp.gains().alpha_x).unwrap();
+    let slow = dmp.clone().with_speed(SpeedProfile::new(m, vec![-0.5; 5]).unwrap());
+    let plan = slow.rollout(&Sampling::every_step(0.001)).unwrap();
+    assert!((plan.duration() - 2.0).abs() < 0.01, "ν = 0.5 doubles τ: {}", plan.duration());
+    // The fitted inverse map recovers v from sampled ν.
+    let k = Kernels::spaced(5, 4.6).unwrap();
+    let truth = SpeedProfile::new(k.clone(), vec![0.3, -0.2, 0.5, 0.0, -0.4]).unwrap();
+    let x: Vec<f64> = (0..200).map(|i| (-4.6 * i as f64 / 199.0).exp()).collect();
+    let nu: Vec<f64> = x.iter().map(|&x| truth.nu(x)).collect();
+    let back = SpeedProfile::fit(k, &x, &nu).unwrap();
+    for (a, b) in back.weights().iter().zip(truth.weights()) {
+        assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+    }
+}
+
+#[test]
+fn speed_profile_acceleration_is_the_derivative_of_velocity() {
+    let dmp = fit_n(&smooth_demo(&[0.0], &[1.0], &[0.2], 1.0), 8);
+    let m = Kernels::spaced(5, dmp.gains().alpha_x).unwrap();
+    let varied = dmp.with_speed(SpeedProfile::new(m, vec![0.8, -0.3, 0.4, -0.2, 0.1]).unwrap());
+    let p = varied.rollout(&Sampling::every_step(0.0001)).unwrap();
+    for k in (100..p.len() - 100).step_by(500) {
+        let fd = (p.velocity[(k + 1, 0)] - p.velocity[(k - 1, 0)]) / 0.0002;
+        assert!((fd - p.acceleration[(k, 0)]).abs() < 1e-2 * (1.0 + fd.abs()), "k {k}: {fd} vs {}", p.acceleration[(k, 0)]);
+    }
+}
+
+#[test]
+fn faer_and_clarabel_agree_and_constraints_bind() {
+    let demo = smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &[0.3, -0.2], 1.0);
+    let mut opts = FitOptions::with_kernels(10).unwrap();
+    opts.solver = Solver::Direct;
+    let direct = fit(&demo, &opts).unwrap().theta();
+    opts.solver = Solver::Qp;
+    let qp = fit(&demo, &opts).unwrap().theta();
+    let rel = (&direct - &qp).norm() / direct.norm();
+    assert!(rel < 1e-8, "relative difference {rel}");
+
+    // Box bounds bind: every weight within them, some at them.
+    let (lo, hi) = (-50.0, 50.0);
+    assert!(direct.amax() > hi, "test needs a fit that exceeds the bounds");
+    opts.constraints = Constraints::none().with_bounds(lo, hi);
+    let boxed = fit(&demo, &opts).unwrap().theta();
+    assert!(boxed.iter().all(|w| *w >= lo - 1e-6 && *w <= hi + 1e-6));
+    assert!(boxed.iter().any(|w| (w - hi).abs() < 1e-4 || (w - lo).abs() < 1e-4));
+
+    // Zero forcing at the end of the movement holds for every DOF.
+    let k = opts.kernels.clone();
+    let x_end = (-opts.gains.alpha_x).exp();
+    opts.constraints = Constraints::none().zero_forcing_at(&k, x_end);
+    let dmp = fit(&demo, &opts).unwrap();
+    let g = {
+        let mut g = vec![0.0; 10];
+        k.forcing_into(x_end, &mut g);
+        g
+    };
+    for d in 0..2 {
+        let f: f64 = dmp.weights().row(d).iter().zip(&g).map(|(w, g)| w * g).sum();
+        assert!(f.abs() < 1e-6, "f(x_end) = {f} for DOF {d}");
+    }
+}
+
+#[test]
+fn bad_input_gives_typed_errors() {
+    let t: Vec<f64> = (0..50).map(|k| k as f64 * 0.01).collect();
+    let y = DMatrix::from_fn(50, 2, |k, j| (k + j) as f64 * 0.01);
+    let mut nan = y.clone();
+    nan[(7, 1)] = f64::NAN;
+    assert!(matches!(Demo::from_positions(t.clone(), nan), Err(PolicyError::NotFinite { what: "demo.y", index: 15, .. })));
+    let mut inf_t = t.clone();
+    inf_t[3] = f64::INFINITY;
+    assert!(matches!(Demo::from_positions(inf_t, y.clone()), Err(PolicyError::NotFinite { what: "t", index: 3, .. })));
+    let mut back = t.clone();
+    back[10] = back[9];
+    assert!(matches!(Demo::from_positions(back, y.clone()), Err(PolicyError::NonIncreasingTime { index: 10, .. })));
+    assert!(matches!(Demo::from_positions(t[..40].to_vec(), y.clone()), Err(PolicyError::DimensionMismatch { .. })));
+    assert!(matches!(Demo::from_positions(vec![0.0], DMatrix::zeros(1, 1)), Err(PolicyError::ZeroDuration)));
+    let demo = Demo::from_positions(t.clone(), y.clone()).unwrap();
+    assert!(matches!(fit(&demo, &FitOptions::with_kernels(60).unwrap()), Err(PolicyError::TooFewSamples { samples: 50, kernels: 60 })));
+    // Kernels no sample activates make the regression singular.
+    let mut opts = FitOptions::with_kernels(3).unwrap();
+    opts.kernels = Kernels::new(vec![1.0, 0.5, 1e-9], vec![50.0, 50.0, 1e9]).unwrap();
+    let short = Demo::from_positions(t[..10].to_vec(), y.rows(0, 10).into_owned()).unwrap();
+    assert!(matches!(fit(&short, &opts), Err(PolicyError::SingularFit { .. })), "{:?}", fit(&short, &opts));
+    // Infeasible constraints: all weights in [1, 2] yet summing to 0.
+    let mut opts = FitOptions::with_kernels(5).unwrap();
+    opts.constraints = Constraints::none().with_bounds(1.0, 2.0).with_equality(vec![1.0; 5], 0.0);
+    match fit(&demo, &opts) {
+        Err(PolicyError::SolverFailed { status, .. }) => assert!(status.contains("Infeasible"), "{status}"),
+        other => panic!("expected infeasible, got {other:?}"),
+    }
+    opts.constraints = Constraints::none().with_bounds(2.0, 1.0);
+    assert!(matches!(fit(&demo, &opts), Err(PolicyError::InvalidConstraints(_))));
+    // Zero durations and wrong sizes elsewhere.
+    let k = Kernels::spaced(3, 4.6).unwrap();
+    assert!(matches!(
+        Dmp::zero(0.0, Gains::default(), k.clone(), DVector::zeros(1), DVector::zeros(1)),
+        Err(PolicyError::InvalidSetting { name: "tau", .. })
+    ));
+    let dmp = Dmp::zero(1.0, Gains::default(), k, DVector::zeros(2), DVector::zeros(2)).unwrap();
+    assert!(matches!(dmp.rollout(&Sampling { duration: Some(0.0), ..Sampling::every_step(0.01) }), Err(PolicyError::InvalidSetting { name: "duration", .. })));
+    assert!(matches!(dmp.rollout(&Sampling::every_step(f64::NAN)), Err(PolicyError::InvalidSetting { name: "dt", .. })));
+    let policy = DmpPolicy::new(dmp, Sampling::every_step(0.01)).unwrap();
+    assert!(matches!(policy.plan(&Params::zeros(5)), Err(direx_core::Error::DimensionMismatch { expected: 6, found: 5, .. })));
+}
+
+#[test]
+fn json_round_trips_exactly_with_the_papers_field_names() {
+    let dmp = fit_n(&smooth_demo(&[0.1, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8), 7);
+    let m = Kernels::spaced(4, dmp.gains().alpha_x).unwrap();
+    let dmp = dmp.with_speed(SpeedProfile::new(m, vec![0.1, -0.2, 1.0 / 3.0, 0.0]).unwrap());
+    let text = dmp.to_json();
+    for key in ["\"tau\"", "\"alpha_z\"", "\"beta_z\"", "\"alpha_x\"", "\"centers\"", "\"widths\"", "\"weights\"", "\"goal\"", "\"start\"", "\"speed\""] {
+        assert!(text.contains(key), "{key} missing");
+    }
+    let back = Dmp::from_json(&text).unwrap();
+    assert_eq!(back, dmp);
+    assert!(matches!(Dmp::from_json("{\"tau\": 1}"), Err(PolicyError::Malformed(_))));
+    let ragged = text.replacen("\"weights\": [\n    [", "\"weights\": [\n    [1.0, ", 1);
+    assert!(matches!(Dmp::from_json(&ragged), Err(PolicyError::Malformed(m)) if m.contains("row 0")), "{:?}", Dmp::from_json(&ragged));
+}
