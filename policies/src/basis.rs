@@ -178,7 +178,10 @@ mod tests {
 
     #[test]
     fn invalid_kernels_are_rejected() {
-        assert!(matches!(Kernels::new(vec![], vec![]), Err(PolicyError::InvalidSetting { .. })));
+        assert!(matches!(
+            Kernels::new(vec![], vec![]),
+            Err(PolicyError::InvalidSetting { .. })
+        ));
         assert!(matches!(
             Kernels::new(vec![0.5], vec![1.0, 2.0]),
             Err(PolicyError::DimensionMismatch { .. })
@@ -189,7 +192,10 @@ mod tests {
         ));
         assert!(matches!(
             Kernels::new(vec![f64::NAN], vec![1.0]),
-            Err(PolicyError::NotFinite { what: "centers", .. })
+            Err(PolicyError::NotFinite {
+                what: "centers",
+                ..
+            })
         ));
         assert!(Kernels::spaced(0, 1.0).is_err());
     }

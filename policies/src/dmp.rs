@@ -100,7 +100,7 @@ impl Sampling {
         }
         let t = positive("duration", self.duration.unwrap_or(tau))?;
         let n = (t / self.dt).round();
-        if n < 1.0 || n > 1e9 {
+        if !(1.0..=1e9).contains(&n) {
             return Err(PolicyError::InvalidSetting {
                 name: "dt",
                 requirement: "between duration/1e9 and duration",
@@ -417,7 +417,7 @@ impl Dmp {
                     &g_buf
                 }
             };
-            let due = n % sampling.every == 0 && (n > 0 || sampling.include_start);
+            let due = n.is_multiple_of(sampling.every) && (n > 0 || sampling.include_start);
             if due {
                 time.push(n as f64 * dt);
                 phase.push(x);

@@ -89,11 +89,7 @@ impl TryFrom<DmpFile> for Dmp {
                 f.weights[r].len()
             )));
         }
-        let w = DMatrix::from_row_iterator(
-            f.weights.len(),
-            k,
-            f.weights.iter().flatten().copied(),
-        );
+        let w = DMatrix::from_row_iterator(f.weights.len(), k, f.weights.iter().flatten().copied());
         let gains = Gains {
             alpha_z: f.alpha_z,
             beta_z: f.beta_z,

@@ -101,12 +101,7 @@ impl Demo {
     }
 
     /// A demonstration with measured positions, velocities and accelerations.
-    pub fn new(
-        t: Vec<f64>,
-        y: DMatrix<f64>,
-        yd: DMatrix<f64>,
-        ydd: DMatrix<f64>,
-    ) -> Result<Self> {
+    pub fn new(t: Vec<f64>, y: DMatrix<f64>, yd: DMatrix<f64>, ydd: DMatrix<f64>) -> Result<Self> {
         check_time(&t)?;
         if y.ncols() == 0 {
             return Err(PolicyError::InvalidSetting {

@@ -2,9 +2,7 @@
 
 use crate::error::{PolicyError, Result, finite};
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
-};
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use faer::Mat;
 use faer::linalg::solvers::SolveLstsq;
 use serde::{Deserialize, Serialize};
@@ -108,7 +106,9 @@ impl Constraints {
             if let Some(v) = b
                 && v.is_nan()
             {
-                return Err(PolicyError::InvalidConstraints(format!("{name} bound is NaN")));
+                return Err(PolicyError::InvalidConstraints(format!(
+                    "{name} bound is NaN"
+                )));
             }
         }
         if let (Some(l), Some(u)) = (self.lower, self.upper)
@@ -165,7 +165,10 @@ pub(crate) fn constrained_least_squares(
     }
     let scale = (0..cols).map(|i| gtg[i * cols + i]).fold(0.0, f64::max);
     if scale <= 0.0 || !scale.is_finite() {
-        return Err(PolicyError::SingularFit { rank: 0, kernels: cols });
+        return Err(PolicyError::SingularFit {
+            rank: 0,
+            kernels: cols,
+        });
     }
     let mut colptr = vec![0usize];
     let mut rowval = Vec::new();

@@ -23,7 +23,10 @@ fn smooth_demo(start: &[f64], goal: &[f64], bump: &[f64], tau: f64) -> Demo {
 /// RMS difference at the demo's samples, integrating at 0.1 ms so that explicit Euler's own
 /// error (≈ 0.4 % at 1 ms with α_z = 25) does not hide the fit's.
 fn rms_error(dmp: &Dmp, demo: &Demo) -> f64 {
-    let fine = Sampling { every: 10, ..Sampling::every_step(0.0001) };
+    let fine = Sampling {
+        every: 10,
+        ..Sampling::every_step(0.0001)
+    };
     let plan = dmp.rollout(&fine).unwrap();
     let y = demo.positions();
     assert_eq!(plan.len(), y.nrows());
@@ -101,22 +104,38 @@ proptest! {
 
 #[test]
 fn zero_speed_weights_change_nothing_bit_for_bit() {
-    let dmp = fit_n(&smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8), 7);
+    let dmp = fit_n(
+        &smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8),
+        7,
+    );
     let m = Kernels::spaced(4, dmp.gains().alpha_x).unwrap();
     let with = dmp.clone().with_speed(SpeedProfile::neutral(m.clone()));
-    for s in [Sampling::every_step(0.001), Sampling { every: 10, include_start: false, ..Sampling::every_step(0.001) }] {
+    for s in [
+        Sampling::every_step(0.001),
+        Sampling {
+            every: 10,
+            include_start: false,
+            ..Sampling::every_step(0.001)
+        },
+    ] {
         assert_eq!(dmp.rollout(&s).unwrap(), with.rollout(&s).unwrap());
         // The cached shape policy and the speed policy at v = 0 render the same plan too.
         let shape = DmpPolicy::new(dmp.clone(), s).unwrap();
         assert_eq!(shape.plan(&dmp.theta()).unwrap(), dmp.rollout(&s).unwrap());
         let speed = SpeedPolicy::new(dmp.clone(), m.clone(), DEFAULT_NU_MIN, s).unwrap();
-        assert_eq!(speed.plan(&Params::zeros(4)).unwrap(), dmp.rollout(&s).unwrap());
+        assert_eq!(
+            speed.plan(&Params::zeros(4)).unwrap(),
+            dmp.rollout(&s).unwrap()
+        );
     }
 }
 
 #[test]
 fn rollouts_are_deterministic_and_step_matches_rollout() {
-    let dmp = fit_n(&smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8), 7);
+    let dmp = fit_n(
+        &smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8),
+        7,
+    );
     let s = Sampling::every_step(0.001);
     let a = dmp.rollout(&s).unwrap();
     assert_eq!(a, dmp.rollout(&s).unwrap());
@@ -133,9 +152,15 @@ fn rollouts_are_deterministic_and_step_matches_rollout() {
 fn speed_profile_changes_duration_and_slows_where_nu_is_small() {
     let dmp = fit_n(&smooth_demo(&[0.0], &[1.0], &[0.2], 1.0), 8);
     let m = Kernels::spaced(5, dmp.gains().alpha_x).unwrap();
-    let slow = dmp.clone().with_speed(SpeedProfile::new(m, vec![-0.5; 5]).unwrap());
+    let slow = dmp
+        .clone()
+        .with_speed(SpeedProfile::new(m, vec![-0.5; 5]).unwrap());
     let plan = slow.rollout(&Sampling::every_step(0.001)).unwrap();
-    assert!((plan.duration() - 2.0).abs() < 0.01, "ν = 0.5 doubles τ: {}", plan.duration());
+    assert!(
+        (plan.duration() - 2.0).abs() < 0.01,
+        "ν = 0.5 doubles τ: {}",
+        plan.duration()
+    );
     // The fitted inverse map recovers v from sampled ν.
     let k = Kernels::spaced(5, 4.6).unwrap();
     let truth = SpeedProfile::new(k.clone(), vec![0.3, -0.2, 0.5, 0.0, -0.4]).unwrap();
@@ -155,7 +180,11 @@ fn speed_profile_acceleration_is_the_derivative_of_velocity() {
     let p = varied.rollout(&Sampling::every_step(0.0001)).unwrap();
     for k in (100..p.len() - 100).step_by(500) {
         let fd = (p.velocity[(k + 1, 0)] - p.velocity[(k - 1, 0)]) / 0.0002;
-        assert!((fd - p.acceleration[(k, 0)]).abs() < 1e-2 * (1.0 + fd.abs()), "k {k}: {fd} vs {}", p.acceleration[(k, 0)]);
+        assert!(
+            (fd - p.acceleration[(k, 0)]).abs() < 1e-2 * (1.0 + fd.abs()),
+            "k {k}: {fd} vs {}",
+            p.acceleration[(k, 0)]
+        );
     }
 }
 
@@ -172,11 +201,18 @@ fn faer_and_clarabel_agree_and_constraints_bind() {
 
     // Box bounds bind: every weight within them, some at them.
     let (lo, hi) = (-50.0, 50.0);
-    assert!(direct.amax() > hi, "test needs a fit that exceeds the bounds");
+    assert!(
+        direct.amax() > hi,
+        "test needs a fit that exceeds the bounds"
+    );
     opts.constraints = Constraints::none().with_bounds(lo, hi);
     let boxed = fit(&demo, &opts).unwrap().theta();
     assert!(boxed.iter().all(|w| *w >= lo - 1e-6 && *w <= hi + 1e-6));
-    assert!(boxed.iter().any(|w| (w - hi).abs() < 1e-4 || (w - lo).abs() < 1e-4));
+    assert!(
+        boxed
+            .iter()
+            .any(|w| (w - hi).abs() < 1e-4 || (w - lo).abs() < 1e-4)
+    );
 
     // Zero forcing at the end of the movement holds for every DOF.
     let k = opts.kernels.clone();
@@ -189,7 +225,13 @@ fn faer_and_clarabel_agree_and_constraints_bind() {
         g
     };
     for d in 0..2 {
-        let f: f64 = dmp.weights().row(d).iter().zip(&g).map(|(w, g)| w * g).sum();
+        let f: f64 = dmp
+            .weights()
+            .row(d)
+            .iter()
+            .zip(&g)
+            .map(|(w, g)| w * g)
+            .sum();
         assert!(f.abs() < 1e-6, "f(x_end) = {f} for DOF {d}");
     }
 }
@@ -200,56 +242,149 @@ fn bad_input_gives_typed_errors() {
     let y = DMatrix::from_fn(50, 2, |k, j| (k + j) as f64 * 0.01);
     let mut nan = y.clone();
     nan[(7, 1)] = f64::NAN;
-    assert!(matches!(Demo::from_positions(t.clone(), nan), Err(PolicyError::NotFinite { what: "demo.y", index: 15, .. })));
+    assert!(matches!(
+        Demo::from_positions(t.clone(), nan),
+        Err(PolicyError::NotFinite {
+            what: "demo.y",
+            index: 15,
+            ..
+        })
+    ));
     let mut inf_t = t.clone();
     inf_t[3] = f64::INFINITY;
-    assert!(matches!(Demo::from_positions(inf_t, y.clone()), Err(PolicyError::NotFinite { what: "t", index: 3, .. })));
+    assert!(matches!(
+        Demo::from_positions(inf_t, y.clone()),
+        Err(PolicyError::NotFinite {
+            what: "t",
+            index: 3,
+            ..
+        })
+    ));
     let mut back = t.clone();
     back[10] = back[9];
-    assert!(matches!(Demo::from_positions(back, y.clone()), Err(PolicyError::NonIncreasingTime { index: 10, .. })));
-    assert!(matches!(Demo::from_positions(t[..40].to_vec(), y.clone()), Err(PolicyError::DimensionMismatch { .. })));
-    assert!(matches!(Demo::from_positions(vec![0.0], DMatrix::zeros(1, 1)), Err(PolicyError::ZeroDuration)));
+    assert!(matches!(
+        Demo::from_positions(back, y.clone()),
+        Err(PolicyError::NonIncreasingTime { index: 10, .. })
+    ));
+    assert!(matches!(
+        Demo::from_positions(t[..40].to_vec(), y.clone()),
+        Err(PolicyError::DimensionMismatch { .. })
+    ));
+    assert!(matches!(
+        Demo::from_positions(vec![0.0], DMatrix::zeros(1, 1)),
+        Err(PolicyError::ZeroDuration)
+    ));
     let demo = Demo::from_positions(t.clone(), y.clone()).unwrap();
-    assert!(matches!(fit(&demo, &FitOptions::with_kernels(60).unwrap()), Err(PolicyError::TooFewSamples { samples: 50, kernels: 60 })));
+    assert!(matches!(
+        fit(&demo, &FitOptions::with_kernels(60).unwrap()),
+        Err(PolicyError::TooFewSamples {
+            samples: 50,
+            kernels: 60
+        })
+    ));
     // Kernels no sample activates make the regression singular.
     let mut opts = FitOptions::with_kernels(3).unwrap();
     opts.kernels = Kernels::new(vec![1.0, 0.5, 1e-9], vec![50.0, 50.0, 1e9]).unwrap();
     let short = Demo::from_positions(t[..10].to_vec(), y.rows(0, 10).into_owned()).unwrap();
-    assert!(matches!(fit(&short, &opts), Err(PolicyError::SingularFit { .. })), "{:?}", fit(&short, &opts));
+    assert!(
+        matches!(fit(&short, &opts), Err(PolicyError::SingularFit { .. })),
+        "{:?}",
+        fit(&short, &opts)
+    );
     // Infeasible constraints: all weights in [1, 2] yet summing to 0.
     let mut opts = FitOptions::with_kernels(5).unwrap();
-    opts.constraints = Constraints::none().with_bounds(1.0, 2.0).with_equality(vec![1.0; 5], 0.0);
+    opts.constraints = Constraints::none()
+        .with_bounds(1.0, 2.0)
+        .with_equality(vec![1.0; 5], 0.0);
     match fit(&demo, &opts) {
-        Err(PolicyError::SolverFailed { status, .. }) => assert!(status.contains("Infeasible"), "{status}"),
+        Err(PolicyError::SolverFailed { status, .. }) => {
+            assert!(status.contains("Infeasible"), "{status}")
+        }
         other => panic!("expected infeasible, got {other:?}"),
     }
     opts.constraints = Constraints::none().with_bounds(2.0, 1.0);
-    assert!(matches!(fit(&demo, &opts), Err(PolicyError::InvalidConstraints(_))));
+    assert!(matches!(
+        fit(&demo, &opts),
+        Err(PolicyError::InvalidConstraints(_))
+    ));
     // Zero durations and wrong sizes elsewhere.
     let k = Kernels::spaced(3, 4.6).unwrap();
     assert!(matches!(
-        Dmp::zero(0.0, Gains::default(), k.clone(), DVector::zeros(1), DVector::zeros(1)),
+        Dmp::zero(
+            0.0,
+            Gains::default(),
+            k.clone(),
+            DVector::zeros(1),
+            DVector::zeros(1)
+        ),
         Err(PolicyError::InvalidSetting { name: "tau", .. })
     ));
-    let dmp = Dmp::zero(1.0, Gains::default(), k, DVector::zeros(2), DVector::zeros(2)).unwrap();
-    assert!(matches!(dmp.rollout(&Sampling { duration: Some(0.0), ..Sampling::every_step(0.01) }), Err(PolicyError::InvalidSetting { name: "duration", .. })));
-    assert!(matches!(dmp.rollout(&Sampling::every_step(f64::NAN)), Err(PolicyError::InvalidSetting { name: "dt", .. })));
+    let dmp = Dmp::zero(
+        1.0,
+        Gains::default(),
+        k,
+        DVector::zeros(2),
+        DVector::zeros(2),
+    )
+    .unwrap();
+    assert!(matches!(
+        dmp.rollout(&Sampling {
+            duration: Some(0.0),
+            ..Sampling::every_step(0.01)
+        }),
+        Err(PolicyError::InvalidSetting {
+            name: "duration",
+            ..
+        })
+    ));
+    assert!(matches!(
+        dmp.rollout(&Sampling::every_step(f64::NAN)),
+        Err(PolicyError::InvalidSetting { name: "dt", .. })
+    ));
     let policy = DmpPolicy::new(dmp, Sampling::every_step(0.01)).unwrap();
-    assert!(matches!(policy.plan(&Params::zeros(5)), Err(direx_core::Error::DimensionMismatch { expected: 6, found: 5, .. })));
+    assert!(matches!(
+        policy.plan(&Params::zeros(5)),
+        Err(direx_core::Error::DimensionMismatch {
+            expected: 6,
+            found: 5,
+            ..
+        })
+    ));
 }
 
 #[test]
 fn json_round_trips_exactly_with_the_papers_field_names() {
-    let dmp = fit_n(&smooth_demo(&[0.1, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8), 7);
+    let dmp = fit_n(
+        &smooth_demo(&[0.1, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8),
+        7,
+    );
     let m = Kernels::spaced(4, dmp.gains().alpha_x).unwrap();
     let dmp = dmp.with_speed(SpeedProfile::new(m, vec![0.1, -0.2, 1.0 / 3.0, 0.0]).unwrap());
     let text = dmp.to_json();
-    for key in ["\"tau\"", "\"alpha_z\"", "\"beta_z\"", "\"alpha_x\"", "\"centers\"", "\"widths\"", "\"weights\"", "\"goal\"", "\"start\"", "\"speed\""] {
+    for key in [
+        "\"tau\"",
+        "\"alpha_z\"",
+        "\"beta_z\"",
+        "\"alpha_x\"",
+        "\"centers\"",
+        "\"widths\"",
+        "\"weights\"",
+        "\"goal\"",
+        "\"start\"",
+        "\"speed\"",
+    ] {
         assert!(text.contains(key), "{key} missing");
     }
     let back = Dmp::from_json(&text).unwrap();
     assert_eq!(back, dmp);
-    assert!(matches!(Dmp::from_json("{\"tau\": 1}"), Err(PolicyError::Malformed(_))));
+    assert!(matches!(
+        Dmp::from_json("{\"tau\": 1}"),
+        Err(PolicyError::Malformed(_))
+    ));
     let ragged = text.replacen("\"weights\": [\n    [", "\"weights\": [\n    [1.0, ", 1);
-    assert!(matches!(Dmp::from_json(&ragged), Err(PolicyError::Malformed(m)) if m.contains("row 0")), "{:?}", Dmp::from_json(&ragged));
+    assert!(
+        matches!(Dmp::from_json(&ragged), Err(PolicyError::Malformed(m)) if m.contains("row 0")),
+        "{:?}",
+        Dmp::from_json(&ragged)
+    );
 }
