@@ -1,2 +1,22 @@
-//! direx facade
+#![doc = include_str!("../README.md")]
+#![warn(missing_docs)]
+
+pub mod demo;
+pub mod io;
+
 pub use direx_core as core;
+pub use direx_explorers as explorers;
+pub use direx_policies as policies;
+pub use direx_tasks as tasks;
+pub use direx_updaters as updaters;
+
+/// The names most programs need: `use direx::prelude::*;`.
+pub mod prelude {
+    pub use direx_core::{
+        Error, Exploration, Explorer, History, Learner, Outcome, Params, Plan, Policy, Proposal,
+        Task, Trial, Updater,
+    };
+    pub use direx_explorers::{Gaussian, GaussianConfig};
+    pub use direx_policies::{Demo, Dmp, DmpPolicy, FitOptions, Sampling, SpeedPolicy, fit};
+    pub use direx_updaters::{RewardWeighted, RwrConfig};
+}

@@ -1,0 +1,248 @@
+//! Reading demonstrations and writing trajectories as CSV.
+//!
+//! A demonstration file has the header `t,y1,…,yD`, optionally followed by `yd1,…,ydD`
+//! (velocities) and then `ydd1,…,yddD` (accelerations). Missing derivatives come from the
+//! second-order finite differences of [`direx_policies::derivative`]. A trajectory file
+//! written by [`write_plan_csv`] has the header `t,y1..yD,yd1..ydD,ydd1..yddD`.
+
+use direx_core::Plan;
+use direx_policies::{Demo, PolicyError};
+use nalgebra::DMatrix;
+use std::fmt;
+use std::io::Write;
+use std::path::Path;
+
+/// A malformed input file: which file, and where in it when that is known.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InputError {
+    /// The file's name as given.
+    pub file: String,
+    /// 1-based line number (the header is row 1), when the problem is in one row.
+    pub row: Option<usize>,
+    /// The column's header name, when the problem is in one column.
+    pub column: Option<String>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl fmt::Display for InputError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file)?;
+        if let Some(r) = self.row {
+            write!(f, ": row {r}")?;
+        }
+        if let Some(c) = &self.column {
+            write!(f, ", column {c}")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for InputError {}
+
+impl InputError {
+    fn new(
+        file: &str,
+        row: Option<usize>,
+        column: Option<&str>,
+        message: impl Into<String>,
+    ) -> Self {
+        Self {
+            file: file.to_owned(),
+            row,
+            column: column.map(str::to_owned),
+            message: message.into(),
+        }
+    }
+}
+
+/// Reads a demonstration CSV file (see the module docs).
+pub fn read_demo_csv(path: &Path) -> Result<Demo, InputError> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| InputError::new(&name, None, None, format!("cannot read: {e}")))?;
+    parse_demo_csv(&text, &name)
+}
+
+/// Which derivative columns a header declares.
+fn layout(header: &[String], file: &str) -> Result<(usize, bool, bool), InputError> {
+    let bad = |col: Option<&str>, msg: String| InputError::new(file, Some(1), col, msg);
+    if header.first().map(String::as_str) != Some("t") {
+        return Err(bad(
+            header.first().map(String::as_str),
+            "the first column must be `t`".into(),
+        ));
+    }
+    let d = header[1..]
+        .iter()
+        .take_while(|h| h.starts_with('y') && !h.starts_with("yd"))
+        .count();
+    if d == 0 {
+        return Err(bad(None, "no position columns `y1`..`yD`".into()));
+    }
+    let expect: Vec<String> = (1..=d)
+        .map(|i| format!("y{i}"))
+        .chain((1..=d).map(|i| format!("yd{i}")))
+        .chain((1..=d).map(|i| format!("ydd{i}")))
+        .collect();
+    let rest = &header[1..];
+    for (i, h) in rest.iter().enumerate() {
+        if i >= expect.len() || *h != expect[i] {
+            return Err(bad(
+                Some(h),
+                format!(
+                    "unexpected column (expected {}): header must be t,y1..yD[,yd1..ydD[,ydd1..yddD]]",
+                    expect.get(i).map_or("no more columns", String::as_str)
+                ),
+            ));
+        }
+    }
+    match rest.len() {
+        n if n == d => Ok((d, false, false)),
+        n if n == 2 * d => Ok((d, true, false)),
+        n if n == 3 * d => Ok((d, true, true)),
+        n => Err(bad(
+            None,
+            format!("{n} data columns do not form complete groups of {d}"),
+        )),
+    }
+}
+
+/// Parses a demonstration CSV from text; `file` names it in errors.
+pub fn parse_demo_csv(text: &str, file: &str) -> Result<Demo, InputError> {
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .from_reader(text.as_bytes());
+    let header: Vec<String> = reader
+        .headers()
+        .map_err(|e| InputError::new(file, Some(1), None, e.to_string()))?
+        .iter()
+        .map(str::to_owned)
+        .collect();
+    let (d, has_yd, has_ydd) = layout(&header, file)?;
+    let cols = header.len();
+    let mut t = Vec::new();
+    let mut data: Vec<f64> = Vec::new();
+    for (k, record) in reader.records().enumerate() {
+        let row = k + 2;
+        let record = record.map_err(|e| InputError::new(file, Some(row), None, e.to_string()))?;
+        if record.len() != cols {
+            return Err(InputError::new(
+                file,
+                Some(row),
+                None,
+                format!("{} fields, expected {cols}", record.len()),
+            ));
+        }
+        for (c, field) in record.iter().enumerate() {
+            let v: f64 = field.parse().map_err(|_| {
+                InputError::new(
+                    file,
+                    Some(row),
+                    Some(&header[c]),
+                    format!("not a number: `{field}`"),
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(InputError::new(
+                    file,
+                    Some(row),
+                    Some(&header[c]),
+                    format!("not finite: {field}"),
+                ));
+            }
+            if c == 0 {
+                if let Some(&prev) = t.last()
+                    && v <= prev
+                {
+                    return Err(InputError::new(
+                        file,
+                        Some(row),
+                        Some("t"),
+                        format!("time {v} does not increase (previous {prev})"),
+                    ));
+                }
+                t.push(v);
+            } else {
+                data.push(v);
+            }
+        }
+    }
+    if t.len() < 2 {
+        return Err(InputError::new(
+            file,
+            None,
+            None,
+            format!("{} data rows; a demonstration needs at least 2", t.len()),
+        ));
+    }
+    let n = t.len();
+    let block = |offset: usize| DMatrix::from_fn(n, d, |k, j| data[k * (cols - 1) + offset + j]);
+    let y = block(0);
+    let to_input = |e: PolicyError| InputError::new(file, None, None, e.to_string());
+    match (has_yd, has_ydd) {
+        (false, _) => Demo::from_positions(t, y).map_err(to_input),
+        (true, false) => {
+            let yd = block(d);
+            let ydd = direx_policies::derivative(&t, &yd);
+            Demo::new(t, y, yd, ydd).map_err(to_input)
+        }
+        (true, true) => Demo::new(t, y, block(d), block(2 * d)).map_err(to_input),
+    }
+}
+
+/// Writes a plan as CSV `t,y1..yD,yd1..ydD,ydd1..yddD`, one row per sample, numbers in
+/// Rust's shortest round-trip form.
+pub fn write_plan_csv(plan: &Plan, mut out: impl Write) -> std::io::Result<()> {
+    let d = plan.dof();
+    let mut header = vec!["t".to_owned()];
+    for prefix in ["y", "yd", "ydd"] {
+        header.extend((1..=d).map(|i| format!("{prefix}{i}")));
+    }
+    writeln!(out, "{}", header.join(","))?;
+    for k in 0..plan.len() {
+        let mut row = vec![plan.time[k].to_string()];
+        for m in [&plan.position, &plan.velocity, &plan.acceleration] {
+            row.extend((0..d).map(|j| m[(k, j)].to_string()));
+        }
+        writeln!(out, "{}", row.join(","))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_positions_and_full_files() {
+        let text = "t,y1,y2\n0,0,1\n0.5,0.5,1.5\n1,1,2\n";
+        let demo = parse_demo_csv(text, "a.csv").unwrap();
+        assert_eq!(demo.dof(), 2);
+        assert_eq!(demo.time(), &[0.0, 0.5, 1.0]);
+        let full = "t,y1,yd1,ydd1\n0,0,0,0\n1,1,0,0\n";
+        assert_eq!(parse_demo_csv(full, "b.csv").unwrap().dof(), 1);
+    }
+
+    #[test]
+    fn malformed_files_name_row_and_column() {
+        let err = |text: &str| parse_demo_csv(text, "d.csv").unwrap_err().to_string();
+        assert_eq!(
+            err("t,y1\n0,0\n1,abc\n"),
+            "d.csv: row 3, column y1: not a number: `abc`"
+        );
+        assert_eq!(
+            err("t,y1\n0,0\n1,NaN\n"),
+            "d.csv: row 3, column y1: not finite: NaN"
+        );
+        assert_eq!(
+            err("t,y1\n0,0\n0,1\n"),
+            "d.csv: row 3, column t: time 0 does not increase (previous 0)"
+        );
+        assert_eq!(err("t,y1\n0,0\n1\n"), "d.csv: row 3: 1 fields, expected 2");
+        assert!(err("x,y1\n0,0\n").starts_with("d.csv: row 1, column x:"));
+        assert!(err("t,y1,y2,yd1\n0,0,0,0\n").contains("complete groups"));
+        assert!(err("t,y1\n0,0\n").contains("at least 2"));
+    }
+}

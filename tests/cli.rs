@@ -1,0 +1,138 @@
+//! The `direx` binary end to end: fit → rollout round trip, and one-line errors with exit 2.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn direx(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_direx"))
+        .args(args)
+        .output()
+        .expect("run direx");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("direx-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn fit_then_rollout_reproduces_the_demo() {
+    let demo = scratch("demo.csv");
+    let mut text = String::from("t,y1,y2\n");
+    for k in 0..=200 {
+        let t = k as f64 * 0.005;
+        let s = 10.0 * t.powi(3) - 15.0 * t.powi(4) + 6.0 * t.powi(5);
+        text.push_str(&format!("{t},{},{}\n", s, 0.5 - s));
+    }
+    std::fs::write(&demo, text).unwrap();
+    let json = scratch("dmp.json");
+    let (code, _, err) = direx(&[
+        "dmp",
+        "fit",
+        "--demo",
+        demo.to_str().unwrap(),
+        "--basis",
+        "20",
+        "--out",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, csv, err) = direx(&[
+        "dmp",
+        "rollout",
+        "--dmp",
+        json.to_str().unwrap(),
+        "--dt",
+        "0.005",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("t,y1,y2,yd1,yd2,ydd1,ydd2"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 201);
+    let last = &rows[200];
+    assert!((last[0] - 1.0).abs() < 1e-9);
+    // Explicit Euler at 5 ms: the end stays within a few mm of the demo's end.
+    assert!(
+        (last[1] - 1.0).abs() < 0.02 && (last[2] + 0.5).abs() < 0.02,
+        "{last:?}"
+    );
+    let mid = &rows[100];
+    assert!((mid[1] - 0.5).abs() < 0.02, "{mid:?}");
+}
+
+#[test]
+fn malformed_inputs_exit_2_with_one_line() {
+    let bad = scratch("bad.csv");
+    std::fs::write(&bad, "t,y1\n0,0\n0.1,zz\n0.2,1\n").unwrap();
+    let (code, _, err) = direx(&[
+        "dmp",
+        "fit",
+        "--demo",
+        bad.to_str().unwrap(),
+        "--basis",
+        "3",
+    ]);
+    assert_eq!(code, 2);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("bad.csv: row 3, column y1: not a number"),
+        "{err}"
+    );
+
+    let few = scratch("few.csv");
+    std::fs::write(&few, "t,y1\n0,0\n0.1,0.5\n0.2,1\n").unwrap();
+    let (code, _, err) = direx(&[
+        "dmp",
+        "fit",
+        "--demo",
+        few.to_str().unwrap(),
+        "--basis",
+        "5",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("3 samples cannot determine 5"), "{err}");
+
+    let json = scratch("broken.json");
+    std::fs::write(&json, "{\"tau\": 1.0, \"oops\": true}").unwrap();
+    let (code, _, err) = direx(&["dmp", "rollout", "--dmp", json.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("broken.json: malformed DMP JSON"), "{err}");
+
+    let (code, _, err) = direx(&["dmp", "rollout", "--dmp", "/nonexistent/x.json"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("cannot read"), "{err}");
+}
+
+#[test]
+fn demo_learns() {
+    let curve = scratch("curve.csv");
+    let (code, out, err) = direx(&[
+        "demo",
+        "--series",
+        "2",
+        "--iterations",
+        "60",
+        "--out",
+        curve.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("mean cost"));
+    let text = std::fs::read_to_string(&curve).unwrap();
+    let means: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(means.len(), 60);
+    assert!(means[59] < 0.9 * means[0], "{} -> {}", means[0], means[59]);
+}
