@@ -6,6 +6,7 @@ use crate::seed::{Purpose, StreamId};
 use crate::traits::{ExploreContext, Explorer, Policy, Task, UpdateContext, Updater};
 use crate::trial::{Exploration, Outcome, Plan, ProposalId, Trial};
 use crate::{Params, Result};
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -73,6 +74,8 @@ pub struct Snapshot {
     pub explorer: serde_json::Value,
     /// The updater's own state.
     pub updater: serde_json::Value,
+    /// The adapted exploration covariance, if the updater adapts one.
+    pub covariance: Option<DMatrix<f64>>,
 }
 
 /// Policy search as in the paper's Algorithm 1, assembled from parts.
@@ -100,6 +103,7 @@ pub struct Learner {
     next_index: u64,
     history: History,
     slots: Vec<Slot>,
+    covariance: Option<DMatrix<f64>>,
 }
 
 impl std::fmt::Debug for Learner {
@@ -149,6 +153,7 @@ impl Learner {
             policy: self.policy.as_ref(),
             iteration: self.iteration,
             slot,
+            covariance: self.covariance.as_ref(),
         };
         let explored = self.explorer.propose(&ctx, &mut rng)?;
         check_len(
@@ -250,6 +255,7 @@ impl Learner {
         match result {
             Ok(theta) => {
                 self.theta = theta;
+                self.covariance = self.updater.covariance();
                 self.slots.clear();
                 self.iteration += 1;
                 Ok(())
@@ -401,6 +407,7 @@ impl Learner {
             pending: self.slots.clone(),
             explorer: self.explorer.save_state(),
             updater: self.updater.save_state(),
+            covariance: self.covariance.clone(),
         }
     }
 }
@@ -574,6 +581,7 @@ impl LearnerBuilder {
                 next_index: snap.next_index,
                 history: snap.history,
                 slots: snap.pending,
+                covariance: snap.covariance,
             });
         }
         let theta_1 = self.theta_1.ok_or(Error::Missing("theta_1"))?;
@@ -595,6 +603,7 @@ impl LearnerBuilder {
             next_index: 0,
             history: History::new(),
             slots: Vec::new(),
+            covariance: None,
         })
     }
 }

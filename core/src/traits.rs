@@ -9,6 +9,7 @@ use crate::history::History;
 use crate::seed::StreamRng;
 use crate::trial::{Exploration, Outcome, Plan, Signal, Trial, signal};
 use crate::{Error, Params, Result};
+use nalgebra::DMatrix;
 
 /// Parameters θ ↔ what is executed.
 pub trait Policy: Send + Sync {
@@ -97,6 +98,9 @@ pub struct ExploreContext<'a> {
     pub iteration: usize,
     /// The trial slot within the iteration (0-based).
     pub slot: usize,
+    /// The exploration covariance Σ adapted by the updater, when it adapts one
+    /// (see [`Updater::covariance`]); random explorers should then sample with it.
+    pub covariance: Option<&'a DMatrix<f64>>,
 }
 
 /// An explorer's proposal: θ and how it was produced.
@@ -154,6 +158,13 @@ pub trait Updater: Send {
 
     /// θ_{i+1}.
     fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<Params>;
+
+    /// The exploration covariance this updater adapts (e.g. PI-BB's covariance adaptation),
+    /// read by the learner after every update and handed to the explorer; `None` (the
+    /// default) leaves the explorer's own Σ in force.
+    fn covariance(&self) -> Option<DMatrix<f64>> {
+        None
+    }
 
     /// State that must survive a save/restore, as JSON (`Null` for stateless updaters).
     fn save_state(&self) -> serde_json::Value {

@@ -172,8 +172,30 @@ impl Explorer for Gaussian {
             }
             .into());
         }
+        let eps = match ctx.covariance {
+            None => self.sample(ctx.iteration, rng),
+            Some(sigma) => {
+                // The updater adapts Σ (e.g. PI-BB): sample with it, no decay on top.
+                if sigma.nrows() != self.config.n_params || sigma.ncols() != self.config.n_params {
+                    return Err(ExplorerError::DimensionMismatch {
+                        theta: ctx.theta.len(),
+                        sigma: sigma.nrows(),
+                    }
+                    .into());
+                }
+                let l = nalgebra::Cholesky::new(sigma.clone())
+                    .ok_or_else(|| {
+                        ExplorerError::NotPositiveDefinite(
+                            "adapted covariance from the updater".into(),
+                        )
+                    })?
+                    .l();
+                let z = DVector::from_fn(self.config.n_params, |_, _| StandardNormal.sample(rng));
+                l * z
+            }
+        };
         Ok(Explored {
-            theta: ctx.theta + self.sample(ctx.iteration, rng),
+            theta: ctx.theta + eps,
             kind: Exploration::Random,
         })
     }

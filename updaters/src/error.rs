@@ -17,6 +17,18 @@ pub enum UpdaterError {
     /// The update was asked for with no trials to draw on.
     #[error("no trials to update from")]
     NoTrials,
+    /// The updater needs the basis activations of a linear-in-parameters policy.
+    #[error("{0} needs a policy that exposes its basis activations")]
+    NeedsBasis(&'static str),
+    /// A matrix the update must invert is singular.
+    #[error("{0} is singular")]
+    Singular(&'static str),
+    /// A trial has no phase stamp per cost step, which per-step updates need.
+    #[error("trial of iteration {iteration} has no phase stamp per cost step")]
+    MissingPhase {
+        /// The trial's iteration.
+        iteration: usize,
+    },
 }
 
 impl From<UpdaterError> for direx_core::Error {

@@ -59,9 +59,11 @@ impl Updater for RewardWeighted {
         }
         let costs: Vec<f64> = elite.iter().map(|t| t.total).collect();
         let w = eliteness(&costs, self.config.h);
-        let mut theta = Params::zeros(ctx.theta.len());
+        // θ_i + Σ w_k (θ_k − θ_i) equals Σ w_k θ_k (Σ w = 1) and is exactly θ_i when every
+        // θ_k = θ_i.
+        let mut theta = ctx.theta.clone();
         for (t, wk) in elite.iter().zip(&w) {
-            theta.axpy(*wk, &t.theta, 1.0);
+            theta.axpy(*wk, &(&t.theta - ctx.theta), 1.0);
         }
         Ok(theta)
     }
