@@ -145,6 +145,9 @@ pub mod signal {
     pub const ILC_ERROR: &str = "ilc.error";
     /// The signal u(k) that ILC corrects (eq. 15), e.g. an end-effector path.
     pub const ILC_CONTROL: &str = "ilc.control";
+    /// The task-constraint deviation b(x_n) of eq. (16), phase-stamped, for speed-profile
+    /// ILC (e.g. the spill sensor's U(n) − U₀ of eq. 23).
+    pub const ILC_DEVIATION: &str = "ilc.deviation";
 }
 
 /// One named part of a trial's total cost, for reports (e.g. `via_point`).

@@ -17,6 +17,9 @@ pub enum ExplorerError {
     /// The covariance Σ is not square, not symmetric or not positive definite.
     #[error("covariance Σ is not symmetric positive definite: {0}")]
     NotPositiveDefinite(String),
+    /// The ILC error and control signals do not fit together.
+    #[error("ILC signals do not match: {0}")]
+    SignalMismatch(String),
     /// θ_i has a different length than Σ.
     #[error("θ has length {theta} but Σ is {sigma}×{sigma}")]
     DimensionMismatch {

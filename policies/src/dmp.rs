@@ -28,7 +28,7 @@
 
 use crate::basis::Kernels;
 use crate::error::{PolicyError, Result, finite, positive, same};
-use crate::speed::{SpeedProfile, dot};
+use crate::speed::SpeedProfile;
 use direx_core::Plan;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -288,7 +288,9 @@ impl Dmp {
 
     /// Advances `state` by one explicit Euler step of length `dt`, without allocating.
     ///
-    /// The state must come from [`initial_state`](Self::initial_state) of this DMP.
+    /// The state must come from [`initial_state`](Self::initial_state) of this DMP. The
+    /// arithmetic is the same as in [`rollout`](Self::rollout), so stepping reproduces a
+    /// rollout bit for bit.
     pub fn step(&self, state: &mut DmpState, dt: f64) {
         let DmpState {
             t,
@@ -299,43 +301,28 @@ impl Dmp {
             dpsi,
             speed_psi,
         } = state;
+        let inv_tau = 1.0 / self.tau;
         let (nu, _) = match &self.speed {
             Some(s) => s.nu_and_slope(*x, speed_psi, dpsi),
             None => (1.0, 0.0),
         };
         self.kernels.forcing_into(*x, psi);
-        self.advance(&self.weights, psi, nu, y, z, dt, |_, _, _, _| {});
-        *x += -(nu * self.gains.alpha_x * *x) / self.tau * dt;
-        *t += dt;
-    }
-
-    /// One Euler step of the transformation systems at phase x, forcing regressors `g`
-    /// (x Ψ̄(x)), speed ν; `record(y, ẏ, ż, z)` sees the pre-step values of each DOF in turn.
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    fn advance(
-        &self,
-        weights: &[f64],
-        g: &[f64],
-        nu: f64,
-        y: &mut [f64],
-        z: &mut [f64],
-        dt: f64,
-        mut record: impl FnMut(f64, f64, f64, f64),
-    ) {
-        let k = g.len();
         let Gains {
-            alpha_z, beta_z, ..
+            alpha_z,
+            beta_z,
+            alpha_x,
         } = self.gains;
-        let tau = self.tau;
-        for (d, w) in weights.chunks_exact(k).enumerate() {
-            let f = dot(w, g);
-            let zd = nu * (alpha_z * (beta_z * (self.goal[d] - y[d]) - z[d]) + f) / tau;
-            let yd = nu * z[d] / tau;
-            record(y[d], yd, zd, z[d]);
+        for (d, w) in self.weights.chunks_exact(psi.len()).enumerate() {
+            let mut f = [0.0];
+            forcing(w, psi, &mut f);
+            let f = f[0];
+            let zd = nu * (alpha_z * (beta_z * (self.goal[d] - y[d]) - z[d]) + f) * inv_tau;
+            let yd = nu * z[d] * inv_tau;
             z[d] += zd * dt;
             y[d] += yd * dt;
         }
+        *x += phase_rate(nu, alpha_x, *x, inv_tau) * dt;
+        *t += dt;
     }
 
     /// Integrates the DMP (see the module docs) and returns the sampled trajectory.
@@ -357,14 +344,18 @@ impl Dmp {
         }
         let dof = self.dof();
         let k = self.n_kernels();
-        let alpha_x = self.gains.alpha_x;
-        let tau = self.tau;
+        let Gains {
+            alpha_z,
+            beta_z,
+            alpha_x,
+        } = self.gains;
+        let inv_tau = 1.0 / self.tau;
         let dt = sampling.dt;
         // The plain DMP's phase at the end of its run: a speed-profile run stops there.
         let x_end = if self.speed.is_some() {
             let mut x = 1.0f64;
             for _ in 0..n_steps {
-                x += -(1.0 * alpha_x * x) / tau * dt;
+                x += phase_rate(1.0, alpha_x, x, inv_tau) * dt;
             }
             x
         } else {
@@ -374,84 +365,197 @@ impl Dmp {
             Some(s) => ((n_steps as f64) / s.nu_min()).ceil() as usize + 16,
             None => n_steps,
         };
-        let capacity = max_steps / sampling.every + 2;
-        let mut time = Vec::with_capacity(capacity);
-        let mut phase = Vec::with_capacity(capacity);
-        let mut pos: Vec<f64> = Vec::with_capacity(capacity * dof);
-        let mut vel: Vec<f64> = Vec::with_capacity(capacity * dof);
-        let mut acc: Vec<f64> = Vec::with_capacity(capacity * dof);
-
-        let mut y = self.start.clone();
-        let mut z = vec![0.0; dof];
-        let mut x = 1.0f64;
-        let mut g_buf = vec![0.0; k];
-        let m = self.speed.as_ref().map_or(0, |s| s.kernels().len());
-        let (mut spsi, mut sdpsi) = (vec![0.0; m], vec![0.0; m]);
-        let mut n = 0usize;
-        loop {
-            let last = match &self.speed {
-                None => n == n_steps,
-                Some(_) => x <= x_end || n == max_steps,
-            };
-            if x <= 0.0 {
-                return Err(PolicyError::InvalidSetting {
-                    name: "dt",
-                    requirement: "small enough that nu * alpha_x * dt / tau < 1",
-                    value: dt,
-                });
-            }
-            let (nu, nu_dot) = match &self.speed {
-                Some(s) => {
-                    let (nu, slope) = s.nu_and_slope(x, &mut spsi, &mut sdpsi);
-                    (nu, slope * (-(nu * alpha_x * x) / tau))
+        // Pass 1: phase x_n, speed ν_n, ν̇_n and forcing regressors g_n of every step. None
+        // depends on y or z, so they are computed ahead of the transformation systems.
+        let (mut own_x, mut own_g, mut nus, mut nu_dots) = (vec![], vec![], vec![], vec![]);
+        let (xs, gs): (&[f64], &[f64]) = match cache {
+            Some(c) => (&c.x, &c.g),
+            None => {
+                let m = self.speed.as_ref().map_or(0, |s| s.kernels().len());
+                let (mut spsi, mut sdpsi) = (vec![0.0; m], vec![0.0; m]);
+                let mut g = vec![0.0; k];
+                let mut x = 1.0f64;
+                let mut n = 0usize;
+                loop {
+                    if x <= 0.0 {
+                        return Err(PolicyError::InvalidSetting {
+                            name: "dt",
+                            requirement: "small enough that nu * alpha_x * dt / tau < 1",
+                            value: dt,
+                        });
+                    }
+                    let (nu, nu_dot) = match &self.speed {
+                        Some(s) => {
+                            let (nu, slope) = s.nu_and_slope(x, &mut spsi, &mut sdpsi);
+                            (nu, slope * phase_rate(nu, alpha_x, x, inv_tau))
+                        }
+                        None => (1.0, 0.0),
+                    };
+                    own_x.push(x);
+                    nus.push(nu);
+                    nu_dots.push(nu_dot);
+                    self.kernels.forcing_into(x, &mut g);
+                    own_g.extend_from_slice(&g);
+                    let last = match &self.speed {
+                        None => n == n_steps,
+                        Some(_) => x <= x_end || n == max_steps,
+                    };
+                    if last {
+                        break;
+                    }
+                    x += phase_rate(nu, alpha_x, x, inv_tau) * dt;
+                    n += 1;
                 }
-                None => (1.0, 0.0),
-            };
-            let g: &[f64] = match cache {
-                Some(c) => {
-                    x = c.x[n];
-                    &c.g[n * k..(n + 1) * k]
-                }
-                None => {
-                    self.kernels.forcing_into(x, &mut g_buf);
-                    &g_buf
-                }
-            };
-            let due = n.is_multiple_of(sampling.every) && (n > 0 || sampling.include_start);
-            if due {
-                time.push(n as f64 * dt);
-                phase.push(x);
+                (&own_x, &own_g)
             }
-            self.advance(weights, g, nu, &mut y, &mut z, dt, |yv, ydv, zd, zv| {
-                if due {
-                    pos.push(yv);
-                    vel.push(ydv);
-                    acc.push((nu * zd + nu_dot * zv) / tau);
-                }
-            });
-            if last {
-                break;
+        };
+        let steps = xs.len();
+        // Pass 2: the forcing term f_d(x_n) of every step (eq. 4).
+        // Weights transposed to K × D: the sum over kernels then runs for all DOFs at once
+        // (independent accumulators), in the same order as `forcing`, so the values agree
+        // bit for bit with `step`.
+        let mut wt = vec![0.0; k * dof];
+        for d in 0..dof {
+            for i in 0..k {
+                wt[i * dof + d] = weights[d * k + i];
             }
-            if cache.is_none() {
-                x += -(nu * alpha_x * x) / tau * dt;
-            }
-            n += 1;
         }
-        if time.is_empty() {
+        let mut f_all = vec![0.0; steps * dof];
+        for (f, g) in f_all.chunks_exact_mut(dof).zip(gs.chunks_exact(k)) {
+            // Four DOFs at a time with the accumulators in registers.
+            let mut d0 = 0;
+            while d0 + 4 <= dof {
+                let mut acc = [0.0f64; 4];
+                for (gi, w) in g.iter().zip(wt.chunks_exact(dof)) {
+                    let w = &w[d0..d0 + 4];
+                    for j in 0..4 {
+                        acc[j] += w[j] * gi;
+                    }
+                }
+                f[d0..d0 + 4].copy_from_slice(&acc);
+                d0 += 4;
+            }
+            for d in d0..dof {
+                let mut acc = 0.0;
+                for (gi, w) in g.iter().zip(wt.chunks_exact(dof)) {
+                    acc += w[d] * gi;
+                }
+                f[d] = acc;
+            }
+        }
+        // Pass 3: the transformation systems, recorded at the due steps.
+        let every = sampling.every;
+        let rows = (steps - 1) / every + usize::from(sampling.include_start);
+        if rows == 0 {
             return Err(PolicyError::InvalidSetting {
                 name: "every",
                 requirement: "at most the number of steps",
-                value: sampling.every as f64,
+                value: every as f64,
             });
         }
-        let rows = time.len();
-        Ok(Plan {
-            time,
-            phase,
-            position: DMatrix::from_row_slice(rows, dof, &pos),
-            velocity: DMatrix::from_row_slice(rows, dof, &vel),
-            acceleration: DMatrix::from_row_slice(rows, dof, &acc),
-        })
+        let mut out = Recorder::new(dof, rows);
+        let goal = &self.goal[..];
+        let mut y = self.start.clone();
+        let mut z = vec![0.0; dof];
+        let mut zd = vec![0.0; dof];
+        let mut yd = vec![0.0; dof];
+        for (n, f) in f_all.chunks_exact(dof).enumerate() {
+            let (nu, nu_dot) = if nus.is_empty() {
+                (1.0, 0.0)
+            } else {
+                (nus[n], nu_dots[n])
+            };
+            for ((zd, yd), ((y, z), (f, g))) in zd
+                .iter_mut()
+                .zip(yd.iter_mut())
+                .zip(y.iter().zip(&z).zip(f.iter().zip(goal)))
+            {
+                *zd = nu * (alpha_z * (beta_z * (g - y) - z) + f) * inv_tau;
+                *yd = nu * z * inv_tau;
+            }
+            if n.is_multiple_of(every) && (n > 0 || sampling.include_start) {
+                out.record(n as f64 * dt, xs[n], &y, &yd, |d| {
+                    (nu * zd[d] + nu_dot * z[d]) * inv_tau
+                });
+            }
+            if n + 1 == steps {
+                break;
+            }
+            for ((z, y), (zd, yd)) in z.iter_mut().zip(y.iter_mut()).zip(zd.iter().zip(&yd)) {
+                *z += zd * dt;
+                *y += yd * dt;
+            }
+        }
+        Ok(out.finish())
+    }
+}
+
+/// f_d = Σ_i w_{d,i} g_i (eq. 4) for every DOF, with `weights` D × K row-major; summed from
+/// +0.0 in kernel order, the one summation every integration path uses.
+#[inline(always)]
+fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
+    for (o, w) in out.iter_mut().zip(weights.chunks_exact(g.len())) {
+        let mut f = 0.0;
+        for (wi, gi) in w.iter().zip(g) {
+            f += wi * gi;
+        }
+        *o = f;
+    }
+}
+
+/// ẋ = −ν α_x x/τ (eq. 11), written once so that every integration path agrees bit for bit.
+#[inline(always)]
+fn phase_rate(nu: f64, alpha_x: f64, x: f64, inv_tau: f64) -> f64 {
+    -(nu * alpha_x * x) * inv_tau
+}
+
+/// Collects exactly `rows` samples straight into column-major storage (rows × DOF, as
+/// nalgebra keeps it), so no transposition is needed at the end.
+struct Recorder {
+    dof: usize,
+    rows: usize,
+    time: Vec<f64>,
+    phase: Vec<f64>,
+    pos: Vec<f64>,
+    vel: Vec<f64>,
+    acc: Vec<f64>,
+}
+
+impl Recorder {
+    fn new(dof: usize, rows: usize) -> Self {
+        Self {
+            dof,
+            rows,
+            time: Vec::with_capacity(rows),
+            phase: Vec::with_capacity(rows),
+            pos: vec![0.0; rows * dof],
+            vel: vec![0.0; rows * dof],
+            acc: vec![0.0; rows * dof],
+        }
+    }
+
+    #[inline(always)]
+    fn record(&mut self, t: f64, x: f64, y: &[f64], yd: &[f64], acc: impl Fn(usize) -> f64) {
+        let r = self.time.len();
+        self.time.push(t);
+        self.phase.push(x);
+        for d in 0..self.dof {
+            let i = d * self.rows + r;
+            self.pos[i] = y[d];
+            self.vel[i] = yd[d];
+            self.acc[i] = acc(d);
+        }
+    }
+
+    fn finish(self) -> Plan {
+        debug_assert_eq!(self.time.len(), self.rows);
+        Plan {
+            position: DMatrix::from_vec(self.rows, self.dof, self.pos),
+            velocity: DMatrix::from_vec(self.rows, self.dof, self.vel),
+            acceleration: DMatrix::from_vec(self.rows, self.dof, self.acc),
+            time: self.time,
+            phase: self.phase,
+        }
     }
 }
 
@@ -475,7 +579,7 @@ impl PhaseCache {
         for n in 0..=n_steps {
             x.push(xn);
             dmp.kernels.forcing_into(xn, &mut g[n * k..(n + 1) * k]);
-            xn += -(1.0 * dmp.gains.alpha_x * xn) / dmp.tau * sampling.dt;
+            xn += phase_rate(1.0, dmp.gains.alpha_x, xn, 1.0 / dmp.tau) * sampling.dt;
         }
         Ok(Self { x, g })
     }

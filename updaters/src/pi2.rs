@@ -23,8 +23,9 @@
 //! phase stamps (shape learning) this is exactly the per-step formula above.
 
 use crate::error::{Result, UpdaterError};
-use crate::weights::eliteness;
+use crate::weights::{eliteness_into, normalise};
 use direx_core::{LinearBasis, Params, Trial, UpdateContext, Updater};
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 /// How the temperature λ of P_k(n) is chosen.
@@ -62,14 +63,22 @@ impl Temperature {
 
     /// P_k over rollouts for one step's costs S_k.
     pub fn weights(self, s: &[f64]) -> Vec<f64> {
+        let mut p = vec![0.0; s.len()];
+        self.weights_into(s, &mut p);
+        p
+    }
+
+    /// [`weights`](Self::weights) written into `out`, without allocating.
+    pub fn weights_into(self, s: &[f64], out: &mut [f64]) {
         match self {
-            Temperature::Spread(h) => eliteness(s, h),
+            Temperature::Spread(h) => eliteness_into(s, h, out),
             Temperature::Fixed(lambda) => {
                 // exp(−(S − min S)/λ): the same P, without underflow for large S.
                 let min = s.iter().copied().fold(f64::INFINITY, f64::min);
-                let raw: Vec<f64> = s.iter().map(|v| (-(v - min) / lambda).exp()).collect();
-                let sum: f64 = raw.iter().sum();
-                raw.iter().map(|r| r / sum).collect()
+                for (o, v) in out.iter_mut().zip(s) {
+                    *o = (-(v - min) / lambda).exp();
+                }
+                normalise(out);
             }
         }
     }
@@ -232,6 +241,10 @@ pub(crate) fn pi2_update(
 }
 
 /// Steps 2–4 of the module docs: per-step weights, projection, time averaging.
+///
+/// The P-weighted mean explorations of all steps are one matrix product
+/// Ē = P E (steps × trials times trials × parameters); the projection and the time average
+/// then need one pass over the steps.
 fn projected_average(
     basis: &dyn LinearBasis,
     grid: &[f64],
@@ -241,20 +254,25 @@ fn projected_average(
 ) -> Params {
     let (blocks, k) = (basis.blocks(), basis.per_block());
     let n_steps = grid.len();
-    let mut g = vec![0.0; k];
-    let mut mean_eps = Params::zeros(blocks * k);
-    let mut num = Params::zeros(blocks * k);
-    let mut den = vec![0.0; k];
+    let n_params = blocks * k;
+    let mut p = DMatrix::zeros(n_steps, s.len());
     let mut column = vec![0.0; s.len()];
-    for (n, &x) in grid.iter().enumerate() {
+    let mut weights = vec![0.0; s.len()];
+    for n in 0..n_steps {
         for (c, sk) in column.iter_mut().zip(s) {
             *c = sk[n];
         }
-        let p = temperature.weights(&column);
-        mean_eps.fill(0.0);
-        for (pk, e) in p.iter().zip(eps) {
-            mean_eps.axpy(*pk, e, 1.0);
+        temperature.weights_into(&column, &mut weights);
+        for (t, w) in weights.iter().enumerate() {
+            p[(n, t)] = *w;
         }
+    }
+    let e = DMatrix::from_fn(eps.len(), n_params, |t, j| eps[t][j]);
+    let mean = p * e;
+    let mut g = vec![0.0; k];
+    let mut num = Params::zeros(n_params);
+    let mut den = vec![0.0; k];
+    for (n, &x) in grid.iter().enumerate() {
         basis.activations_into(x, &mut g);
         let gg: f64 = g.iter().map(|v| v * v).sum();
         let time_weight = (n_steps - n) as f64;
@@ -265,8 +283,11 @@ fn projected_average(
             continue;
         }
         for b in 0..blocks {
-            let block = &mean_eps.as_slice()[b * k..(b + 1) * k];
-            let proj: f64 = g.iter().zip(block).map(|(a, e)| a * e).sum::<f64>() / gg;
+            let mut proj = 0.0;
+            for j in 0..k {
+                proj += g[j] * mean[(n, b * k + j)];
+            }
+            proj /= gg;
             for j in 0..k {
                 // (N+1−n) g_j · [M(n) ε̄(n)]_j with [M ε̄]_j = g_j (gᵀ ε̄)/(gᵀ g).
                 num[b * k + j] += time_weight * g[j] * g[j] * proj;

@@ -7,24 +7,30 @@
 /// them by a positive factor. Equal costs (zero spread) give uniform weights. The
 /// subtraction of the minimum before exponentiating keeps it finite for costs near 1e300.
 pub fn eliteness(costs: &[f64], h: f64) -> Vec<f64> {
+    let mut w = vec![0.0; costs.len()];
+    eliteness_into(costs, h, &mut w);
+    w
+}
+
+/// [`eliteness`] written into `out` (same length as `costs`), without allocating.
+pub fn eliteness_into(costs: &[f64], h: f64, out: &mut [f64]) {
     let min = costs.iter().copied().fold(f64::INFINITY, f64::min);
     let max = costs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     // max − min can overflow to inf for costs of opposite sign near f64::MAX; halving both
     // first keeps the ratio exact.
     let spread = max / 2.0 - min / 2.0;
-    let raw: Vec<f64> = if spread > 0.0 && spread.is_finite() {
-        costs
-            .iter()
-            .map(|c| (-h * ((c / 2.0 - min / 2.0) / spread)).exp())
-            .collect()
+    if spread > 0.0 && spread.is_finite() {
+        for (o, c) in out.iter_mut().zip(costs) {
+            *o = (-h * ((c / 2.0 - min / 2.0) / spread)).exp();
+        }
     } else {
-        vec![1.0; costs.len()]
-    };
-    normalise(raw)
+        out.fill(1.0);
+    }
+    normalise(out);
 }
 
-/// Divides by the sum (the largest raw weight is 1 for [`eliteness`], so the sum ≥ 1).
-fn normalise(mut w: Vec<f64>) -> Vec<f64> {
+/// Divides by the sum (the largest raw weight is 1 here, so the sum is ≥ 1).
+pub(crate) fn normalise(w: &mut [f64]) {
     let sum: f64 = w.iter().sum();
     if sum > 0.0 && sum.is_finite() {
         w.iter_mut().for_each(|x| *x /= sum);
@@ -32,7 +38,6 @@ fn normalise(mut w: Vec<f64>) -> Vec<f64> {
         let n = w.len() as f64;
         w.iter_mut().for_each(|x| *x = 1.0 / n);
     }
-    w
 }
 
 #[cfg(test)]

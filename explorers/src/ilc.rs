@@ -1,0 +1,339 @@
+//! Directed exploration by iterative learning control: the trajectory form of eq. (15) and
+//! the phase-domain speed-profile form of eqs. (16)–(18).
+
+use crate::error::{ExplorerError, Result};
+use direx_core::{
+    Exploration, ExploreContext, Explored, Explorer, IlcModel, Signal, StreamRng, Trial, signal,
+};
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// What the prediction e(k + shift) uses when k + shift is past the last sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndRule {
+    /// No error beyond the end: u(k) ← κ u(k) there.
+    Zero,
+    /// The last measured error stands in for the missing ones.
+    Hold,
+}
+
+/// Configuration of [`Ilc`]; validated by [`IlcConfig::check`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct IlcConfig {
+    /// κ in (0, 1]: the forgetting factor (Q-filter) of eq. (15); 1 = none.
+    pub kappa: f64,
+    /// η, finite and non-zero: the learning gain L of eq. (15). For a plant with first
+    /// Markov parameter CB, P-type ILC converges when |κ (1 − η CB)| < 1.
+    pub eta: f64,
+    /// The prediction shift in samples (e(k + shift, j) corrects u(k)); 1 in eq. (15).
+    pub shift: usize,
+    /// What to do past the end of the signal.
+    pub end: EndRule,
+}
+
+impl IlcConfig {
+    /// κ, η with shift 1 and [`EndRule::Zero`].
+    pub fn new(kappa: f64, eta: f64) -> Self {
+        Self {
+            kappa,
+            eta,
+            shift: 1,
+            end: EndRule::Zero,
+        }
+    }
+
+    /// Validates the gains and attaches the task's ILC model.
+    pub fn check(self, model: Arc<dyn IlcModel>) -> Result<Ilc> {
+        check_gains(self.kappa, self.eta)?;
+        Ok(Ilc {
+            config: self,
+            model,
+        })
+    }
+}
+
+fn check_gains(kappa: f64, eta: f64) -> Result<()> {
+    if !(kappa > 0.0 && kappa <= 1.0) {
+        return Err(ExplorerError::InvalidSetting {
+            name: "kappa",
+            requirement: "in (0, 1]",
+            value: kappa,
+        });
+    }
+    if !eta.is_finite() || eta == 0.0 {
+        return Err(ExplorerError::InvalidSetting {
+            name: "eta",
+            requirement: "finite and non-zero",
+            value: eta,
+        });
+    }
+    Ok(())
+}
+
+/// ILC in the trajectory form of eq. (15): from the previous trial j,
+/// u(k, j+1) = κ (u(k, j) + η e(k + shift, j)) on the signal the task's [`IlcModel`] names
+/// (any dimension per sample), mapped back to θ by the model (e.g. IK, then the DMP fit).
+///
+/// The first proposal, with no trial to learn from, is θ_i itself.
+pub struct Ilc {
+    config: IlcConfig,
+    model: Arc<dyn IlcModel>,
+}
+
+impl std::fmt::Debug for Ilc {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ilc")
+            .field("config", &self.config)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Ilc {
+    /// The corrected signal u(·, j+1) for trial j (eq. 15).
+    pub fn corrected(&self, last: &Trial) -> direx_core::Result<Signal> {
+        let e = self.model.error(last)?;
+        let u = self.model.control(last)?;
+        if e.len() != u.len() || e.dim() != u.dim() {
+            return Err(ExplorerError::SignalMismatch(format!(
+                "error is {}×{} but control is {}×{}",
+                e.len(),
+                e.dim(),
+                u.len(),
+                u.dim()
+            ))
+            .into());
+        }
+        let IlcConfig {
+            kappa,
+            eta,
+            shift,
+            end,
+        } = self.config;
+        let n = u.len();
+        let values = DMatrix::from_fn(n, u.dim(), |k, c| {
+            let predicted = match (k + shift < n, end) {
+                (true, _) => e.values[(k + shift, c)],
+                (false, EndRule::Hold) => e.values[(n - 1, c)],
+                (false, EndRule::Zero) => 0.0,
+            };
+            kappa * (u.values[(k, c)] + eta * predicted)
+        });
+        Ok(Signal::new(u.stamps.clone(), values))
+    }
+}
+
+impl Explorer for Ilc {
+    fn propose(
+        &mut self,
+        ctx: &ExploreContext<'_>,
+        _rng: &mut StreamRng,
+    ) -> direx_core::Result<Explored> {
+        let theta = match ctx.history.last() {
+            None => ctx.theta.clone(),
+            Some(last) => {
+                let u = self.corrected(last)?;
+                self.model.to_params(&u, last)?
+            }
+        };
+        Ok(Explored {
+            theta,
+            kind: Exploration::Directed,
+        })
+    }
+}
+
+/// Configuration of [`SpeedIlc`]; validated by [`SpeedIlcConfig::check`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SpeedIlcConfig {
+    /// κ in (0, 1] of eq. (17).
+    pub kappa: f64,
+    /// η of eq. (17), finite and non-zero.
+    pub eta: f64,
+    /// ξ_ν ≥ 0 of eq. (16): pull towards ν_max.
+    pub xi_nu: f64,
+    /// ξ_d ≥ 0 of eq. (16): push away from constraint violations.
+    pub xi_d: f64,
+    /// ν_max > 0 of eq. (16).
+    pub nu_max: f64,
+    /// δt > 0: the prediction step in time of eq. (18), s.
+    pub delta_t: f64,
+    /// α_x of the DMP (eq. 11).
+    pub alpha_x: f64,
+    /// τ of the DMP (eq. 11).
+    pub tau: f64,
+}
+
+impl SpeedIlcConfig {
+    /// Validates the settings and attaches the speed policy's ILC model, whose
+    /// [`control`](IlcModel::control) gives ν_j(x_n) of a trial and whose
+    /// [`to_params`](IlcModel::to_params) fits v to sampled ν (eq. 12).
+    pub fn check(self, model: Arc<dyn IlcModel>) -> Result<SpeedIlc> {
+        check_gains(self.kappa, self.eta)?;
+        let nonneg = |name, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(ExplorerError::InvalidSetting {
+                    name,
+                    requirement: "finite and >= 0",
+                    value: v,
+                })
+            }
+        };
+        nonneg("xi_nu", self.xi_nu)?;
+        nonneg("xi_d", self.xi_d)?;
+        for (name, v) in [
+            ("nu_max", self.nu_max),
+            ("delta_t", self.delta_t),
+            ("alpha_x", self.alpha_x),
+            ("tau", self.tau),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ExplorerError::InvalidSetting {
+                    name,
+                    requirement: "finite and > 0",
+                    value: v,
+                });
+            }
+        }
+        Ok(SpeedIlc {
+            config: self,
+            model,
+        })
+    }
+}
+
+/// The phase step of eq. (18): δx_n = −(α_x ν_j(x)/τ) x δt, the phase change over a time
+/// step δt at speed ν.
+pub fn phase_shift(alpha_x: f64, nu: f64, tau: f64, x: f64, delta_t: f64) -> f64 {
+    -(alpha_x * nu / tau) * x * delta_t
+}
+
+/// Linear interpolation of samples `ys` at decreasing phases `xs`, holding the end values
+/// outside [x_last, x_first].
+pub fn interpolate_phase(xs: &[f64], ys: &[f64], x: f64) -> f64 {
+    let n = xs.len();
+    if n == 0 {
+        return 0.0;
+    }
+    if x >= xs[0] {
+        return ys[0];
+    }
+    if x <= xs[n - 1] {
+        return ys[n - 1];
+    }
+    // First index whose phase is ≤ x (phases decrease along the trial).
+    let i = xs.partition_point(|&v| v > x);
+    let (x0, x1) = (xs[i - 1], xs[i]);
+    let w = if x0 == x1 { 0.0 } else { (x0 - x) / (x0 - x1) };
+    ys[i - 1] + w * (ys[i] - ys[i - 1])
+}
+
+/// Speed-profile ILC in the phase domain (Section 3.2): from trial j, at its phases x_n,
+///
+/// ```text
+/// e(x_n)         = ξ_ν (ν_max − ν_j(x_n)) − ξ_d b(x_n)            (16)
+/// δx_n           = −(α_x ν_j(x_n)/τ) x_n δt                        (18)
+/// ν_{j+1}(x_n)   = κ ν_j(x_n) + η e(x_n + δx_n)                     (17)
+/// ```
+///
+/// with e read at the shifted phase by linear interpolation (trials at different speeds have
+/// different sample counts, so samples cannot be paired by index), b from the trial's
+/// [`signal::ILC_DEVIATION`], ν_j from the model, and v fitted to ν_{j+1} by the model.
+pub struct SpeedIlc {
+    config: SpeedIlcConfig,
+    model: Arc<dyn IlcModel>,
+}
+
+impl std::fmt::Debug for SpeedIlc {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SpeedIlc")
+            .field("config", &self.config)
+            .finish_non_exhaustive()
+    }
+}
+
+impl SpeedIlc {
+    /// ν_{j+1} at the phases of trial j (eqs. 16–18), as a phase-stamped signal.
+    pub fn corrected(&self, last: &Trial) -> direx_core::Result<Signal> {
+        let nu = self.model.control(last)?;
+        let b = last
+            .signal(signal::ILC_DEVIATION)
+            .ok_or(direx_core::Error::MissingSignal {
+                name: signal::ILC_DEVIATION,
+                id: last.id,
+            })?;
+        if nu.dim() != 1 || b.dim() != 1 {
+            return Err(ExplorerError::SignalMismatch(format!(
+                "ν and b must be scalar per sample, got {} and {} columns",
+                nu.dim(),
+                b.dim()
+            ))
+            .into());
+        }
+        let c = self.config;
+        let xs = &nu.stamps;
+        let nu_j: Vec<f64> = nu.values.column(0).iter().copied().collect();
+        let b_at: Vec<f64> = xs
+            .iter()
+            .map(|&x| interpolate_phase(&b.stamps, b.values.as_slice(), x))
+            .collect();
+        let e: Vec<f64> = nu_j
+            .iter()
+            .zip(&b_at)
+            .map(|(nu, b)| c.xi_nu * (c.nu_max - nu) - c.xi_d * b)
+            .collect();
+        let next = DMatrix::from_fn(xs.len(), 1, |n, _| {
+            let dx = phase_shift(c.alpha_x, nu_j[n], c.tau, xs[n], c.delta_t);
+            c.kappa * nu_j[n] + c.eta * interpolate_phase(xs, &e, xs[n] + dx)
+        });
+        Ok(Signal::new(xs.clone(), next))
+    }
+}
+
+impl Explorer for SpeedIlc {
+    fn propose(
+        &mut self,
+        ctx: &ExploreContext<'_>,
+        _rng: &mut StreamRng,
+    ) -> direx_core::Result<Explored> {
+        let theta = match ctx.history.last() {
+            None => ctx.theta.clone(),
+            Some(last) => {
+                let nu = self.corrected(last)?;
+                self.model.to_params(&nu, last)?
+            }
+        };
+        Ok(Explored {
+            theta,
+            kind: Exploration::Directed,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn phase_shift_is_eq_18() {
+        let (ax, nu, tau, x, dt) = (4.6, 1.3, 2.0, 0.4, 0.05);
+        assert_eq!(phase_shift(ax, nu, tau, x, dt), -(ax * nu / tau) * x * dt);
+        // It is one explicit Euler step of τẋ = −ν α_x x (eq. 11).
+        let euler = x + (-(nu * ax * x) / tau) * dt;
+        assert!((x + phase_shift(ax, nu, tau, x, dt) - euler).abs() < 1e-15);
+    }
+
+    #[test]
+    fn interpolation_over_decreasing_phase() {
+        let xs = [1.0, 0.5, 0.25];
+        let ys = [0.0, 10.0, 20.0];
+        assert_eq!(interpolate_phase(&xs, &ys, 0.75), 5.0);
+        assert_eq!(interpolate_phase(&xs, &ys, 0.5), 10.0);
+        assert_eq!(interpolate_phase(&xs, &ys, 0.3), 18.0);
+        assert_eq!(interpolate_phase(&xs, &ys, 2.0), 0.0);
+        assert_eq!(interpolate_phase(&xs, &ys, 0.1), 20.0);
+    }
+}
