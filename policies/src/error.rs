@@ -74,6 +74,9 @@ pub enum PolicyError {
     /// A constraint set contradicts itself before solving (e.g. lower > upper bound).
     #[error("invalid constraints: {0}")]
     InvalidConstraints(String),
+    /// A trial carries no phase stamps, which the phase-domain maps need.
+    #[error("the trial has no phase stamps")]
+    MissingPhase,
     /// A DMP file could not be parsed.
     #[error("malformed DMP JSON: {0}")]
     Malformed(String),

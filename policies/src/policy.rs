@@ -4,7 +4,8 @@ use crate::basis::Kernels;
 use crate::dmp::{Dmp, PhaseCache, Sampling};
 use crate::error::PolicyError;
 use crate::speed::SpeedProfile;
-use direx_core::{LinearBasis, Params, Plan, Policy};
+use direx_core::{IlcModel, LinearBasis, Params, Plan, Policy, Signal, Trial};
+use nalgebra::DMatrix;
 
 /// A DMP whose parameters θ are its shape weights w, stacked DOF-major (D·K entries);
 /// τ, g, y₀ and the sampling are fixed.
@@ -139,5 +140,34 @@ impl LinearBasis for SpeedPolicy {
     /// Ψ̄(x) = Ψ(x)/ΣΨ(x), eq. (14).
     fn activations_into(&self, phase: f64, out: &mut [f64]) {
         self.kernels.normalised_into(phase, out);
+    }
+}
+
+/// Speed-profile ILC's view of the policy (Section 3.2): the controlled signal of a trial is
+/// ν_j(x_n) at its phase stamps, and a corrected ν maps back to v by the least-squares fit
+/// of eq. (12).
+impl IlcModel for SpeedPolicy {
+    fn control(&self, trial: &Trial) -> direx_core::Result<Signal> {
+        let phase = &trial.outcome.phase;
+        if phase.is_empty() {
+            return Err(PolicyError::MissingPhase.into());
+        }
+        let profile = self.dmp_with(&trial.theta)?;
+        let nu = profile.speed().expect("dmp_with sets a speed profile");
+        let values = DMatrix::from_iterator(phase.len(), 1, phase.iter().map(|&x| nu.nu(x)));
+        Ok(Signal::new(phase.clone(), values))
+    }
+
+    fn to_params(&self, u: &Signal, _trial: &Trial) -> direx_core::Result<Params> {
+        if u.dim() != 1 {
+            return Err(PolicyError::DimensionMismatch {
+                what: "speed signal columns",
+                expected: 1,
+                found: u.dim(),
+            }
+            .into());
+        }
+        let fitted = SpeedProfile::fit(self.kernels.clone(), &u.stamps, u.values.as_slice())?;
+        Ok(Params::from_column_slice(fitted.weights()))
     }
 }
