@@ -119,9 +119,9 @@ fn error_is_read_at_the_phase_shifted_by_eq_18() {
     let nu_j = model.control(&last).unwrap();
     let c = config(0.0);
     let xs = &last.outcome.phase;
-    for n in 0..xs.len() - 3 {
-        let dx = (nu_j.values[(n, 0)] - next.values[(n, 0)]) / c.eta - xs[n];
-        let expect = phase_shift(c.alpha_x, nu_j.values[(n, 0)], c.tau, xs[n], c.delta_t);
+    for (n, &x) in xs.iter().enumerate().take(xs.len() - 3) {
+        let dx = (nu_j.values[(n, 0)] - next.values[(n, 0)]) / c.eta - x;
+        let expect = phase_shift(c.alpha_x, nu_j.values[(n, 0)], c.tau, x, c.delta_t);
         assert!((dx - expect).abs() < 1e-9, "n {n}: {dx} vs {expect}");
         assert!(
             expect < 0.0,
