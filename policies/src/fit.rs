@@ -156,6 +156,39 @@ pub enum Solver {
     Qp,
 }
 
+/// Which phase x(t_k) the regression of eq. (8) uses.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum PhaseModel {
+    /// x(t) = exp(−α_x t/τ), the exact solution of eq. (6), as the paper writes eq. (8).
+    #[default]
+    Analytic,
+    /// The phase explicit Euler produces at step `dt`, x(t) = (1 − α_x dt/τ)^(t/dt), i.e.
+    /// the phase the rollout will actually have, so fit and rollout agree sample by sample.
+    Euler {
+        /// The integration step the DMP will be rolled out with, s.
+        dt: f64,
+    },
+}
+
+impl PhaseModel {
+    fn at(self, t: f64, tau: f64, alpha_x: f64) -> Result<f64> {
+        match self {
+            PhaseModel::Analytic => Ok((-alpha_x * t / tau).exp()),
+            PhaseModel::Euler { dt } => {
+                let factor = 1.0 - alpha_x * dt / tau;
+                if !(dt.is_finite() && dt > 0.0 && factor > 0.0) {
+                    return Err(PolicyError::InvalidSetting {
+                        name: "dt",
+                        requirement: "finite, > 0 and < tau/alpha_x",
+                        value: dt,
+                    });
+                }
+                Ok(factor.powf(t / dt))
+            }
+        }
+    }
+}
+
 /// Settings of a fit: gains, kernels, optional constraints and the solver path.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitOptions {
@@ -167,6 +200,8 @@ pub struct FitOptions {
     pub constraints: Constraints,
     /// Solver path.
     pub solver: Solver,
+    /// The phase model of the regression.
+    pub phase: PhaseModel,
 }
 
 impl FitOptions {
@@ -178,12 +213,14 @@ impl FitOptions {
             gains,
             constraints: Constraints::none(),
             solver: Solver::Auto,
+            phase: PhaseModel::Analytic,
         })
     }
 }
 
 /// Fits a DMP to `demo` by eq. (8): τ = t_T − t_1, g = y(T), y₀ = y(1), phase
-/// x(t_k) = exp(−α_x (t_k − t_1)/τ), and per DOF the weights minimising
+/// x(t_k) = exp(−α_x (t_k − t_1)/τ) (or the Euler phase, see [`PhaseModel`]), and per DOF the
+/// weights minimising
 /// Σ_k (τ²ÿ_k + α_z τ ẏ_k − α_z β_z (g − y_k) − f(x_k))².
 pub fn fit(demo: &Demo, options: &FitOptions) -> Result<Dmp> {
     let t0 = demo.t[0];
@@ -228,7 +265,7 @@ pub(crate) fn weights_for(
     let mut g = vec![0.0; n * k];
     let mut f = vec![0.0; n * d];
     for i in 0..n {
-        let x = (-alpha_x * t[i] / tau).exp();
+        let x = options.phase.at(t[i], tau, alpha_x)?;
         dmp.kernels.forcing_into(x, &mut g[i * k..(i + 1) * k]);
         for j in 0..d {
             f[i * d + j] = tau * tau * ydd[(i, j)] + alpha_z * tau * yd[(i, j)]
@@ -258,8 +295,9 @@ pub(crate) fn weights_for(
 impl Dmp {
     /// θ reproducing the positions `u` (samples × DOF) at times `t` from this DMP's start,
     /// with τ, g, y₀ and the kernels kept: the map from an ILC-corrected trajectory back to
-    /// θ (Section 3). Derivatives of `u` come from [`derivative`].
-    pub fn refit(&self, t: &[f64], u: &DMatrix<f64>) -> Result<DVector<f64>> {
+    /// θ (Section 3). Derivatives of `u` come from [`derivative`]; `phase` is the phase model
+    /// of the regression.
+    pub fn refit(&self, t: &[f64], u: &DMatrix<f64>, phase: PhaseModel) -> Result<DVector<f64>> {
         check_time(t)?;
         same("trajectory rows", t.len(), u.nrows())?;
         finite_matrix("trajectory", u)?;
@@ -270,6 +308,7 @@ impl Dmp {
             kernels: self.kernels.clone(),
             constraints: Constraints::none(),
             solver: Solver::Direct,
+            phase,
         };
         let theta = weights_for(self, t, u, &ud, &udd, &options)?;
         Ok(DVector::from_vec(theta))

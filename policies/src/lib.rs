@@ -34,7 +34,7 @@ pub use basis::Kernels;
 pub use dmp::{Dmp, DmpState, Gains, Sampling};
 pub use error::PolicyError;
 pub use file::{DmpFile, SpeedFile};
-pub use fit::{Demo, FitOptions, Solver, check_time, derivative, fit};
+pub use fit::{Demo, FitOptions, PhaseModel, Solver, check_time, derivative, fit};
 pub use lsq::Constraints;
 pub use policy::{DmpPolicy, SpeedPolicy};
 pub use speed::{DEFAULT_NU_MIN, SpeedProfile};

@@ -1,5 +1,13 @@
 //! # direx-tasks
 //!
-//! Home of the paper's task plugins (the 10-DOF planar via-point task, the pendulum on a
-//! compliant robot, the cup of liquid). None has landed yet: this crate is an empty member
-//! of the workspace so that the layout and dependency arrows are fixed from the start.
+//! Task plugins reproducing the paper's experiments. [`viapoint`]: the 10-DOF planar
+//! via-point task of §4.1 (Theodorou et al. 2010), with its ILC model. The pendulum on a
+//! compliant robot (§4.2) and the cup of liquid (§4.3) come next.
+
+#![warn(missing_docs)]
+
+pub mod arm;
+pub mod viapoint;
+
+pub use arm::PlanarArm;
+pub use viapoint::{JOINT_PATH, TaskError, ViaPoint, ViaPointConfig, ViaPointCost};

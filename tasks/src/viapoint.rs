@@ -1,0 +1,453 @@
+//! The multi-DOF via-point task of Theodorou et al. (2010) as used in the paper's §4.1.
+//!
+//! # Definition (all defaults are [`ViaPointConfig`] fields)
+//! - Planar arm, d = 10 revolute joints, links 0.1 m, relative joint angles.
+//! - Start q = 0 (straight along +x); goal q_1 = π/(2d), q_i = π/d for i ≥ 2 (a semicircle,
+//!   tip ≈ (0, 0.639)).
+//! - One DMP per joint, eqs. (2)–(6): α_z = 25, β_z = α_z/4, α_x = −ln 0.01, 5 kernels placed
+//!   by [`Kernels::spaced`], τ = 0.5 s, y₀ = start, g = goal; explicit Euler at 1 ms, sampled
+//!   every 10 ms at t = 0.01 … 0.50 (50 samples); q̈ is the DMP's own acceleration.
+//!   θ = the 50 weights, joint-major.
+//! - θ₁: the weights fitted by eq. (8) to the minimum-jerk joint trajectory from start to
+//!   goal over τ, sampled every dt = 1 ms with analytic derivatives, regressing on the phase
+//!   the Euler rollout has ([`PhaseModel::Euler`]) so that fit and rollout agree.
+//! - Cost, eqs. (19)–(20): Σ over the 50 samples of
+//!   r(t) = Σ_i (d+1−i)(K_a q̈_i(t)² + K_u θ_iᵀθ_i) / Σ_i (d+1−i), K_a = 0.1, K_u = 0.5, plus
+//!   K_vp ‖(0.5, 0.5) − x(0.3 s)‖², K_vp = 1e8, at the sample at 0.3 s. Parts reported:
+//!   `acceleration`, `parameter`, `via_point`.
+//! - ILC, eq. (21): e(t) = (x_vp − x(t)) exp(−(t − 0.3)²/σ), σ = 0.05, on the end-effector
+//!   path; the corrected path goes to joint space by damped Jacobian pseudo-inverse IK from
+//!   the last joint path, then the weights are refitted with τ and g kept.
+
+use crate::arm::PlanarArm;
+use direx_core::{IlcModel, Outcome, Params, Plan, Signal, StreamRng, Task, Trial, signal};
+use direx_policies::{
+    Demo, Dmp, DmpPolicy, FitOptions, Gains, Kernels, PhaseModel, Sampling, Solver, fit,
+};
+use nalgebra::{DMatrix, DVector, Vector2};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// The joint path of a trial, samples × d: the signal ILC's inverse kinematics starts from.
+pub const JOINT_PATH: &str = "viapoint.q";
+
+/// The via-point task's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ViaPointConfig {
+    /// d, the number of joints.
+    pub dof: usize,
+    /// Link length, m.
+    pub link: f64,
+    /// τ, s.
+    pub tau: f64,
+    /// Kernels per joint.
+    pub kernels: usize,
+    /// Euler step, s.
+    pub dt: f64,
+    /// Record every this many steps (10 → every 10 ms).
+    pub every: usize,
+    /// K_a.
+    pub k_a: f64,
+    /// K_u.
+    pub k_u: f64,
+    /// K_vp.
+    pub k_vp: f64,
+    /// The via-point x_vp.
+    pub via: [f64; 2],
+    /// When the tip should pass it, s.
+    pub t_via: f64,
+    /// σ of the ILC error weighting, eq. (21).
+    pub sigma: f64,
+    /// Damping λ of the pseudo-inverse IK.
+    pub ik_damping: f64,
+    /// Damped pseudo-inverse iterations per sample.
+    pub ik_iterations: usize,
+}
+
+impl Default for ViaPointConfig {
+    fn default() -> Self {
+        Self {
+            dof: 10,
+            link: 0.1,
+            tau: 0.5,
+            kernels: 5,
+            dt: 0.001,
+            every: 10,
+            k_a: 0.1,
+            k_u: 0.5,
+            k_vp: 1e8,
+            via: [0.5, 0.5],
+            t_via: 0.3,
+            sigma: 0.05,
+            ik_damping: 1e-3,
+            ik_iterations: 3,
+        }
+    }
+}
+
+/// The parts of a via-point cost.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ViaPointCost {
+    /// Total cost.
+    pub total: f64,
+    /// Σ_t Σ_i w_i K_a q̈_i² / Σ w.
+    pub acceleration: f64,
+    /// Σ_t Σ_i w_i K_u θ_iᵀθ_i / Σ w.
+    pub parameter: f64,
+    /// K_vp ‖x_vp − x(t_vp)‖².
+    pub via_point: f64,
+}
+
+/// The via-point task: a [`Task`] for simulation and the [`IlcModel`] that maps a corrected
+/// end-effector path back to θ.
+#[derive(Debug, Clone)]
+pub struct ViaPoint {
+    config: ViaPointConfig,
+    arm: PlanarArm,
+    policy: DmpPolicy,
+    theta_1: Params,
+    joint_weights: Vec<f64>,
+    via_index: usize,
+}
+
+/// Errors of the via-point task's set-up.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum TaskError {
+    /// A setting is out of range.
+    #[error("via-point task: {0}")]
+    InvalidSetting(String),
+    /// θ or a signal has the wrong size.
+    #[error("via-point task: {what} has length {found}, expected {expected}")]
+    DimensionMismatch {
+        /// What.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Found length.
+        found: usize,
+    },
+}
+
+impl From<TaskError> for direx_core::Error {
+    fn from(e: TaskError) -> Self {
+        direx_core::Error::component(direx_core::Component::Task, e)
+    }
+}
+
+impl ViaPoint {
+    /// Builds the task: the arm, the DMP policy and θ₁ fitted to the minimum-jerk motion.
+    pub fn new(config: ViaPointConfig) -> direx_core::Result<Self> {
+        if config.dof == 0 || config.kernels == 0 || config.every == 0 || config.ik_iterations == 0
+        {
+            return Err(TaskError::InvalidSetting(
+                "dof, kernels, every and ik_iterations must be >= 1".into(),
+            )
+            .into());
+        }
+        for (name, v) in [
+            ("link", config.link),
+            ("tau", config.tau),
+            ("dt", config.dt),
+            ("sigma", config.sigma),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(TaskError::InvalidSetting(format!(
+                    "{name} must be finite and > 0, got {v}"
+                ))
+                .into());
+            }
+        }
+        for (name, v) in [
+            ("k_a", config.k_a),
+            ("k_u", config.k_u),
+            ("k_vp", config.k_vp),
+            ("ik_damping", config.ik_damping),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(TaskError::InvalidSetting(format!(
+                    "{name} must be finite and >= 0, got {v}"
+                ))
+                .into());
+            }
+        }
+        let d = config.dof;
+        let arm = PlanarArm::uniform(d, config.link);
+        let goal = Self::goal_of(d);
+        let gains = Gains::default();
+        let kernels = Kernels::spaced(config.kernels, gains.alpha_x)?;
+        // Minimum-jerk from 0 to the goal with analytic derivatives, every 1 ms.
+        let n = (config.tau / config.dt).round() as usize;
+        let t: Vec<f64> = (0..=n).map(|k| k as f64 * config.tau / n as f64).collect();
+        let tau = config.tau;
+        let s = |k: usize| t[k] / tau;
+        let y = DMatrix::from_fn(n + 1, d, |k, j| {
+            goal[j] * (10.0 * s(k).powi(3) - 15.0 * s(k).powi(4) + 6.0 * s(k).powi(5))
+        });
+        let yd = DMatrix::from_fn(n + 1, d, |k, j| {
+            goal[j] * (30.0 * s(k).powi(2) - 60.0 * s(k).powi(3) + 30.0 * s(k).powi(4)) / tau
+        });
+        let ydd = DMatrix::from_fn(n + 1, d, |k, j| {
+            goal[j] * (60.0 * s(k) - 180.0 * s(k).powi(2) + 120.0 * s(k).powi(3)) / (tau * tau)
+        });
+        let demo = Demo::new(t, y, yd, ydd)?;
+        let options = FitOptions {
+            gains,
+            kernels,
+            constraints: Default::default(),
+            solver: Solver::Direct,
+            phase: PhaseModel::Euler { dt: config.dt },
+        };
+        let dmp = fit(&demo, &options)?;
+        let theta_1 = dmp.theta();
+        let sampling = Sampling {
+            dt: config.dt,
+            every: config.every,
+            include_start: false,
+            duration: None,
+        };
+        let policy = DmpPolicy::new(dmp, sampling)?;
+        let plan = policy.plan_of(&theta_1)?;
+        let via_index = plan
+            .time
+            .iter()
+            .enumerate()
+            .min_by(|a, b| {
+                (a.1 - config.t_via)
+                    .abs()
+                    .total_cmp(&(b.1 - config.t_via).abs())
+            })
+            .map_or(0, |(k, _)| k);
+        let joint_weights = (1..=d).map(|i| (d + 1 - i) as f64).collect();
+        Ok(Self {
+            config,
+            arm,
+            policy,
+            theta_1,
+            joint_weights,
+            via_index,
+        })
+    }
+
+    /// The goal posture: q_1 = π/(2d), q_i = π/d.
+    pub fn goal_of(d: usize) -> Vec<f64> {
+        (0..d)
+            .map(|i| {
+                if i == 0 {
+                    PI / (2.0 * d as f64)
+                } else {
+                    PI / d as f64
+                }
+            })
+            .collect()
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &ViaPointConfig {
+        &self.config
+    }
+
+    /// The arm.
+    pub fn arm(&self) -> &PlanarArm {
+        &self.arm
+    }
+
+    /// The DMP policy (θ = the d × K weights, joint-major).
+    pub fn policy(&self) -> &DmpPolicy {
+        &self.policy
+    }
+
+    /// θ₁.
+    pub fn theta_1(&self) -> &Params {
+        &self.theta_1
+    }
+
+    /// The template DMP.
+    pub fn dmp(&self) -> &Dmp {
+        self.policy.dmp()
+    }
+
+    /// The cost of θ and its parts (eqs. 19–20), after checking θ's length and values.
+    pub fn cost(&self, theta: &Params) -> direx_core::Result<ViaPointCost> {
+        let plan = self.policy.plan_of(theta)?;
+        let (costs, parts) = self.costs(&plan, theta);
+        let total: f64 = costs.iter().sum();
+        Ok(ViaPointCost { total, ..parts })
+    }
+
+    /// Per-sample costs r(t) with the via-point term at its sample, and the parts.
+    fn costs(&self, plan: &Plan, theta: &Params) -> (Vec<f64>, ViaPointCost) {
+        let c = &self.config;
+        let k = c.kernels;
+        let wsum: f64 = self.joint_weights.iter().sum();
+        let param: f64 = self
+            .joint_weights
+            .iter()
+            .enumerate()
+            .map(|(i, w)| w * c.k_u * theta.rows(i * k, k).norm_squared())
+            .sum::<f64>()
+            / wsum;
+        let mut acc_total = 0.0;
+        let mut costs: Vec<f64> = (0..plan.len())
+            .map(|s| {
+                let a: f64 = self
+                    .joint_weights
+                    .iter()
+                    .enumerate()
+                    .map(|(i, w)| w * c.k_a * plan.acceleration[(s, i)].powi(2))
+                    .sum::<f64>()
+                    / wsum;
+                acc_total += a;
+                a + param
+            })
+            .collect();
+        let q: Vec<f64> = plan.position.row(self.via_index).iter().copied().collect();
+        let miss = Vector2::new(c.via[0], c.via[1]) - self.arm.tip(&q);
+        let via = c.k_vp * miss.norm_squared();
+        costs[self.via_index] += via;
+        let parts = ViaPointCost {
+            total: 0.0,
+            acceleration: acc_total,
+            parameter: param * plan.len() as f64,
+            via_point: via,
+        };
+        (costs, parts)
+    }
+}
+
+/// A small extension so the task can render θ without going through `dyn Policy`.
+trait PlanOf {
+    fn plan_of(&self, theta: &Params) -> direx_core::Result<Plan>;
+}
+
+impl PlanOf for DmpPolicy {
+    fn plan_of(&self, theta: &Params) -> direx_core::Result<Plan> {
+        direx_core::Policy::plan(self, theta)
+    }
+}
+
+impl Task for ViaPoint {
+    fn run(
+        &self,
+        plan: &Plan,
+        theta: &Params,
+        _rng: &mut StreamRng,
+    ) -> direx_core::Result<Outcome> {
+        let c = &self.config;
+        let expected = c.dof * c.kernels;
+        if theta.len() != expected {
+            return Err(TaskError::DimensionMismatch {
+                what: "theta",
+                expected,
+                found: theta.len(),
+            }
+            .into());
+        }
+        if plan.dof() != c.dof {
+            return Err(TaskError::DimensionMismatch {
+                what: "plan DOF",
+                expected: c.dof,
+                found: plan.dof(),
+            }
+            .into());
+        }
+        let (costs, parts) = self.costs(plan, theta);
+        let n = plan.len();
+        let mut tip = DMatrix::zeros(n, 2);
+        let mut error = DMatrix::zeros(n, 2);
+        for s in 0..n {
+            let q: Vec<f64> = plan.position.row(s).iter().copied().collect();
+            let x = self.arm.tip(&q);
+            let w = (-(plan.time[s] - c.t_via).powi(2) / c.sigma).exp();
+            tip[(s, 0)] = x[0];
+            tip[(s, 1)] = x[1];
+            error[(s, 0)] = (c.via[0] - x[0]) * w;
+            error[(s, 1)] = (c.via[1] - x[1]) * w;
+        }
+        Ok(Outcome::new(costs, 0.0)
+            .with_phase(plan.phase.clone())
+            .with_part("acceleration", parts.acceleration)
+            .with_part("parameter", parts.parameter)
+            .with_part("via_point", parts.via_point)
+            .with_signal(signal::ILC_ERROR, Signal::new(plan.time.clone(), error))
+            .with_signal(signal::ILC_CONTROL, Signal::new(plan.time.clone(), tip))
+            .with_signal(
+                JOINT_PATH,
+                Signal::new(plan.time.clone(), plan.position.clone()),
+            ))
+    }
+}
+
+impl IlcModel for ViaPoint {
+    /// Damped pseudo-inverse IK of the corrected tip path `u` from the trial's joint path,
+    /// then the least-squares refit (eq. 8) with τ, g and y₀ kept; the start posture at
+    /// t = 0 is prepended so the fit sees where the motion begins.
+    fn to_params(&self, u: &Signal, trial: &Trial) -> direx_core::Result<Params> {
+        let q_path = trial
+            .signal(JOINT_PATH)
+            .ok_or(direx_core::Error::MissingSignal {
+                name: JOINT_PATH,
+                id: trial.id,
+            })?;
+        let c = &self.config;
+        if u.len() != q_path.len() || u.dim() != 2 || q_path.dim() != c.dof {
+            return Err(TaskError::DimensionMismatch {
+                what: "ILC signal rows",
+                expected: q_path.len(),
+                found: u.len(),
+            }
+            .into());
+        }
+        let n = u.len();
+        let mut t = Vec::with_capacity(n + 1);
+        t.push(0.0);
+        t.extend_from_slice(&q_path.stamps);
+        let mut y = DMatrix::zeros(n + 1, c.dof);
+        y.row_mut(0).copy_from_slice(self.dmp().start());
+        for s in 0..n {
+            let mut q = DVector::from_iterator(c.dof, q_path.values.row(s).iter().copied());
+            let target = Vector2::new(u.values[(s, 0)], u.values[(s, 1)]);
+            self.arm
+                .solve_ik(&mut q, target, c.ik_iterations, c.ik_damping);
+            y.row_mut(s + 1).copy_from_slice(q.as_slice());
+        }
+        Ok(self.dmp().refit(&t, &y, PhaseModel::Euler { dt: c.dt })?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn goal_is_a_semicircle() {
+        let task = ViaPoint::new(ViaPointConfig::default()).unwrap();
+        let tip = task.arm().tip(&ViaPoint::goal_of(10));
+        assert!(
+            tip[0].abs() < 1e-12 && (tip[1] - 0.6392).abs() < 1e-3,
+            "{tip}"
+        );
+    }
+
+    #[test]
+    fn cost_of_theta_1_matches_the_independent_cross_check() {
+        // Issue figures from an independent implementation: 7.3544e6 in all (acceleration
+        // 234.8, parameter 1.3810e6, via-point 5.9732e6); with K_u = 0, 5.9734e6.
+        let task = ViaPoint::new(ViaPointConfig::default()).unwrap();
+        let c = task.cost(task.theta_1()).unwrap();
+        let near = |a: f64, b: f64| (a - b).abs() <= 0.01 * b;
+        assert!(near(c.total, 7.3544e6), "{c:?}");
+        assert!(
+            near(c.acceleration, 234.8)
+                && near(c.parameter, 1.3810e6)
+                && near(c.via_point, 5.9732e6),
+            "{c:?}"
+        );
+        let free = ViaPoint::new(ViaPointConfig {
+            k_u: 0.0,
+            ..Default::default()
+        })
+        .unwrap();
+        assert!(near(free.cost(free.theta_1()).unwrap().total, 5.9734e6));
+    }
+}
