@@ -2,7 +2,9 @@
 #![warn(missing_docs)]
 
 pub mod demo;
+pub mod experiment;
 pub mod io;
+pub mod plot;
 
 pub use direx_core as core;
 pub use direx_explorers as explorers;

@@ -26,6 +26,69 @@ enum Command {
     /// Learn a 2-DOF via-point DMP (Gaussian exploration + reward-weighted regression) and
     /// print the mean ± std learning curve over independent series.
     Demo(DemoArgs),
+    /// Run a paper experiment as a Monte Carlo study and plot its learning curves.
+    #[command(subcommand)]
+    Run(RunCommand),
+    /// Evaluate θ vectors (JSON arrays, one per line on stdin) on a task; one JSON line out
+    /// per θ.
+    #[command(subcommand)]
+    Eval(EvalCommand),
+}
+
+#[derive(Subcommand)]
+enum RunCommand {
+    /// The 10-DOF via-point task (paper §4.1, Fig. 1).
+    Viapoint(RunViaPointArgs),
+}
+
+#[derive(Subcommand)]
+enum EvalCommand {
+    /// The 10-DOF via-point task: prints total, acceleration, parameter and via_point.
+    Viapoint(EvalArgs),
+}
+
+#[derive(Args)]
+struct RunViaPointArgs {
+    /// Independent series.
+    #[arg(long, default_value_t = 15)]
+    series: usize,
+    /// Trials per series.
+    #[arg(long, default_value_t = 100)]
+    iterations: usize,
+    /// Master seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// One learner (ilc-pi2, pi2, pi2-batch, pi-bb, power, rwr).
+    #[arg(long)]
+    learner: Option<String>,
+    /// Several learners, comma-separated (default: ilc-pi2,pi2).
+    #[arg(long, value_delimiter = ',')]
+    compare: Vec<String>,
+    /// K_u, the weight of the parameter cost (0.5 in the paper).
+    #[arg(long, default_value_t = 0.5)]
+    ku: f64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Override the Gaussian exploration σ of every learner.
+    #[arg(long)]
+    sigma: Option<f64>,
+    /// Override the eliteness h of every learner.
+    #[arg(long)]
+    h: Option<f64>,
+    /// Override N_b (the best trials an update uses) of every learner.
+    #[arg(long)]
+    n_best: Option<usize>,
+    /// Output directory for results.json and the figures.
+    #[arg(long, default_value = "out/viapoint")]
+    out: PathBuf,
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// K_u, the weight of the parameter cost.
+    #[arg(long, default_value_t = 0.5)]
+    ku: f64,
 }
 
 #[derive(Subcommand)]
@@ -148,12 +211,151 @@ fn demo(a: &DemoArgs) -> Result<(), String> {
     Ok(())
 }
 
+fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
+    use direx::experiment::{LearnerKind, ViaPointRun, run_viapoint};
+    let names: Vec<String> = match (&a.learner, a.compare.is_empty()) {
+        (Some(l), true) => vec![l.clone()],
+        (None, false) => a.compare.clone(),
+        (None, true) => vec!["ilc-pi2".into(), "pi2".into()],
+        (Some(_), false) => return Err("give --learner or --compare, not both".into()),
+    };
+    let learners = names
+        .iter()
+        .map(|n| n.trim().parse::<LearnerKind>())
+        .collect::<Result<Vec<_>, _>>()?;
+    if !(a.ku.is_finite() && a.ku >= 0.0) {
+        return Err(format!("--ku must be finite and >= 0, got {}", a.ku));
+    }
+    let threads = a
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if threads == 0 {
+        return Err("--threads must be at least 1".into());
+    }
+    let run = ViaPointRun {
+        series: a.series,
+        iterations: a.iterations,
+        seed: a.seed,
+        k_u: a.ku,
+        threads,
+        learners,
+        sigma: a.sigma,
+        h: a.h,
+        n_best: a.n_best,
+    };
+    let total = (run.series * run.learners.len()) as u64;
+    let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        indicatif::ProgressBar::new(total)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let started = std::time::Instant::now();
+    let records = run_viapoint(&run, &|| bar.inc(1)).map_err(|e| e.to_string())?;
+    bar.finish_and_clear();
+    let elapsed = started.elapsed();
+    std::fs::create_dir_all(&a.out)
+        .map_err(|e| format!("{}: cannot create: {e}", a.out.display()))?;
+    let json = serde_json::json!({
+        "task": "viapoint",
+        "seed": a.seed,
+        "iterations": a.iterations,
+        "series": a.series,
+        "k_u": a.ku,
+        "learner": records.first().map(|r| r.learner.clone()),
+        "runs": records,
+    });
+    let path = a.out.join("results.json");
+    emit(Some(&path), |w| {
+        writeln!(w, "{}", serde_json::to_string(&json).expect("serialisable"))
+    })?;
+    let task = direx_tasks::ViaPoint::new(direx_tasks::ViaPointConfig {
+        k_u: a.ku,
+        ..Default::default()
+    })
+    .map_err(|e| e.to_string())?;
+    let title = format!("via-point, K_u = {}: {} series", a.ku, a.series);
+    direx::plot::write_viapoint_figures(&a.out, &records, &task, &title)?;
+    println!(
+        "via-point task (K_u = {}), {} series x {} trials, seed {}, {} thread(s), {:.2} s",
+        a.ku,
+        a.series,
+        a.iterations,
+        a.seed,
+        threads,
+        elapsed.as_secs_f64()
+    );
+    print!("{:>10}", "learner");
+    let marks: Vec<usize> = [1, 6, 10, 50, 100]
+        .into_iter()
+        .filter(|&i| i <= a.iterations)
+        .collect();
+    for i in &marks {
+        print!("  {:>12}", format!("trial {i}"));
+    }
+    println!("  {:>8}", "switch");
+    for r in &records {
+        print!("{:>10}", r.learner);
+        for &i in &marks {
+            print!("  {:>12.5e}", r.mean[i - 1]);
+        }
+        let mut s: Vec<usize> = r.switch_iteration.iter().flatten().copied().collect();
+        s.sort_unstable();
+        let median = s.get(s.len() / 2).map_or("-".to_owned(), |v| v.to_string());
+        println!("  {median:>8}");
+    }
+    println!(
+        "wrote {}, convergence.png, convergence.svg, arm.png",
+        path.display()
+    );
+    Ok(())
+}
+
+fn eval_viapoint(a: &EvalArgs) -> Result<(), String> {
+    use std::io::BufRead;
+    if !(a.ku.is_finite() && a.ku >= 0.0) {
+        return Err(format!("--ku must be finite and >= 0, got {}", a.ku));
+    }
+    let task = direx_tasks::ViaPoint::new(direx_tasks::ViaPointConfig {
+        k_u: a.ku,
+        ..Default::default()
+    })
+    .map_err(|e| e.to_string())?;
+    let n = task.theta_1().len();
+    let stdin = std::io::stdin();
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    for (k, line) in stdin.lock().lines().enumerate() {
+        let line = line.map_err(|e| format!("stdin: {e}"))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let reply = match serde_json::from_str::<Vec<f64>>(&line) {
+            Err(e) => {
+                serde_json::json!({ "line": k + 1, "error": format!("not a JSON array of numbers: {e}") })
+            }
+            Ok(v) if v.len() != n => {
+                serde_json::json!({ "line": k + 1, "error": format!("theta has {} entries, expected {n}", v.len()) })
+            }
+            Ok(v) => match task.cost(&direx::experiment::params(&v)) {
+                Ok(c) => {
+                    serde_json::json!({ "total": c.total, "acceleration": c.acceleration, "parameter": c.parameter, "via_point": c.via_point })
+                }
+                Err(e) => serde_json::json!({ "line": k + 1, "error": e.to_string() }),
+            },
+        };
+        writeln!(out, "{reply}").map_err(|e| format!("stdout: {e}"))?;
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Dmp(DmpCommand::Fit(a)) => dmp_fit(a),
         Command::Dmp(DmpCommand::Rollout(a)) => dmp_rollout(a),
         Command::Demo(a) => demo(a),
+        Command::Run(RunCommand::Viapoint(a)) => run_viapoint(a),
+        Command::Eval(EvalCommand::Viapoint(a)) => eval_viapoint(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

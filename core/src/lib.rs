@@ -23,6 +23,7 @@
 pub mod error;
 pub mod history;
 pub mod learner;
+pub mod montecarlo;
 pub mod seed;
 pub mod traits;
 pub mod trial;
@@ -30,6 +31,7 @@ pub mod trial;
 pub use error::{Component, Error, OutcomeProblem, check_finite, check_len};
 pub use history::History;
 pub use learner::{DEFAULT_N_BEST, Learner, LearnerBuilder, Proposal, Snapshot, Told};
+pub use montecarlo::{MonteCarlo, SeriesResult, mean_std, monte_carlo, run_series};
 pub use seed::{Purpose, StreamId, StreamRng};
 pub use traits::{
     ExploreContext, Explored, Explorer, IlcModel, LinearBasis, Policy, Task, UpdateContext, Updater,

@@ -58,9 +58,11 @@ pub struct ViaPointConfig {
     pub t_via: f64,
     /// σ of the ILC error weighting, eq. (21).
     pub sigma: f64,
-    /// Damping λ of the pseudo-inverse IK.
+    /// Damping λ of the pseudo-inverse IK (0.05: the arm starts straight, where the plain
+    /// pseudo-inverse asks for joint steps of several radians; see `solve_ik`).
     pub ik_damping: f64,
-    /// Damped pseudo-inverse iterations per sample.
+    /// Damped pseudo-inverse steps per sample (1: one differential-IK step from the last
+    /// joint path, as the paper describes).
     pub ik_iterations: usize,
 }
 
@@ -79,8 +81,8 @@ impl Default for ViaPointConfig {
             via: [0.5, 0.5],
             t_via: 0.3,
             sigma: 0.05,
-            ik_damping: 1e-3,
-            ik_iterations: 3,
+            ik_damping: 0.05,
+            ik_iterations: 1,
         }
     }
 }
