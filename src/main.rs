@@ -255,15 +255,12 @@ fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
     let elapsed = started.elapsed();
     std::fs::create_dir_all(&a.out)
         .map_err(|e| format!("{}: cannot create: {e}", a.out.display()))?;
-    let json = serde_json::json!({
-        "task": "viapoint",
-        "seed": a.seed,
-        "iterations": a.iterations,
-        "series": a.series,
-        "k_u": a.ku,
-        "learner": records.first().map(|r| r.learner.clone()),
-        "runs": records,
-    });
+    // The first learner's record at the top level, every learner's under `runs`.
+    let mut json = serde_json::to_value(&records[0]).expect("serialisable");
+    json["series"] = serde_json::json!(a.series);
+    json["k_u"] = serde_json::json!(a.ku);
+    json["threads"] = serde_json::json!(threads);
+    json["runs"] = serde_json::to_value(&records).expect("serialisable");
     let path = a.out.join("results.json");
     emit(Some(&path), |w| {
         writeln!(w, "{}", serde_json::to_string(&json).expect("serialisable"))

@@ -1,0 +1,175 @@
+//! The via-point experiment end to end: reproducibility across thread counts, the paper's
+//! qualitative result, and the `run` / `eval` commands.
+
+use direx::experiment::{LearnerKind, ViaPointRun, run_viapoint};
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+fn run(
+    threads: usize,
+    k_u: f64,
+    series: usize,
+    iterations: usize,
+) -> Vec<direx::experiment::RunRecord> {
+    let run = ViaPointRun {
+        series,
+        iterations,
+        seed: 7,
+        k_u,
+        threads,
+        learners: vec![LearnerKind::IlcPi2, LearnerKind::Pi2],
+        sigma: None,
+        h: None,
+        n_best: None,
+    };
+    run_viapoint(&run, &|| {}).unwrap()
+}
+
+#[test]
+fn parallel_runs_are_bit_identical_to_serial() {
+    let serial = run(1, 0.5, 3, 15);
+    let parallel = run(2, 0.5, 3, 15);
+    assert_eq!(serial, parallel);
+    // Series differ from each other (their streams differ).
+    assert_ne!(serial[1].costs[0], serial[1].costs[1]);
+}
+
+#[test]
+fn ilc_directed_exploration_beats_pi2_alone_without_parameter_cost() {
+    let records = run(2, 0.0, 4, 20);
+    let (ilc, pi2) = (&records[0], &records[1]);
+    assert_eq!(ilc.learner, "ilc-pi2");
+    // ILC lowers the cost steeply in its first trials; at trials 10 and 20 the mean policy
+    // cost is far below PI² alone on the same seeds.
+    assert!(
+        ilc.costs.iter().all(|c| c[2] < 0.6 * c[0]),
+        "ILC's second step did not cut the cost"
+    );
+    for i in [9, 19] {
+        assert!(
+            ilc.mean[i] < 0.2 * pi2.mean[i],
+            "trial {}: {} vs {}",
+            i + 1,
+            ilc.mean[i],
+            pi2.mean[i]
+        );
+    }
+    assert!(ilc.switch_iteration.iter().all(|s| s.is_some()));
+    assert!(pi2.switch_iteration.iter().all(|s| s.is_none()));
+}
+
+fn direx(args: &[&str], stdin: &str) -> (i32, String, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_direx"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn eval_scores_each_line_and_reports_bad_ones() {
+    let task = direx_tasks::ViaPoint::new(Default::default()).unwrap();
+    let theta: Vec<f64> = task.theta_1().iter().copied().collect();
+    let good = serde_json::to_string(&theta).unwrap();
+    let input = format!("{good}\n[1.0, 2.0]\n[1, \"x\"]\n{good}\n");
+    let (code, out, err) = direx(&["eval", "viapoint"], &input);
+    assert_eq!(code, 0, "{err}");
+    let lines: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 4);
+    let total = lines[0]["total"].as_f64().unwrap();
+    assert!((total - 7.3544e6).abs() < 0.01 * 7.3544e6, "{total}");
+    for key in ["acceleration", "parameter", "via_point"] {
+        assert!(lines[0][key].as_f64().is_some(), "{key}");
+    }
+    assert_eq!(lines[1]["line"], 2);
+    assert!(lines[1]["error"].as_str().unwrap().contains("expected 50"));
+    assert_eq!(lines[2]["line"], 3);
+    assert!(
+        lines[2]["error"]
+            .as_str()
+            .unwrap()
+            .contains("not a JSON array")
+    );
+    assert_eq!(lines[3]["total"], lines[0]["total"]);
+    let (_, out, _) = direx(&["eval", "viapoint", "--ku", "0"], &format!("{good}\n"));
+    let free: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert!((free["total"].as_f64().unwrap() - 5.9734e6).abs() < 0.01 * 5.9734e6);
+}
+
+#[test]
+fn run_writes_results_and_figures() {
+    let dir = std::env::temp_dir().join(format!("direx-run-{}", std::process::id()));
+    let (code, out, err) = direx(
+        &[
+            "run",
+            "viapoint",
+            "--series",
+            "2",
+            "--iterations",
+            "12",
+            "--compare",
+            "ilc-pi2,pi2,pi-bb",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("trial 10") && out.contains("pi-bb"), "{out}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
+    for key in [
+        "task",
+        "learner",
+        "seed",
+        "iterations",
+        "costs",
+        "policy_costs",
+        "mean",
+        "std",
+        "switch_iteration",
+        "task_config",
+        "settings",
+        "runs",
+    ] {
+        assert!(!json[key].is_null(), "results.json lacks {key}");
+    }
+    assert_eq!(json["runs"].as_array().unwrap().len(), 3);
+    assert_eq!(json["runs"][2]["learner"], "pi-bb");
+    assert_eq!(json["policy_costs"].as_array().unwrap().len(), 2);
+    assert_eq!(json["mean"].as_array().unwrap().len(), 12);
+    for f in ["convergence.png", "convergence.svg", "arm.png"] {
+        assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 1000, "{f}");
+    }
+    let (code, _, err) = direx(
+        &[
+            "run",
+            "viapoint",
+            "--learner",
+            "sgd",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert_eq!(code, 2);
+    assert_eq!(err.lines().count(), 1);
+    assert!(err.contains("unknown learner `sgd`"), "{err}");
+}
