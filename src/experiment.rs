@@ -242,6 +242,8 @@ pub struct ViaPointRun {
     pub h: Option<f64>,
     /// Overrides N_b of every learner.
     pub n_best: Option<usize>,
+    /// Overrides the ILC learning gain η (eq. 15).
+    pub eta: Option<f64>,
 }
 
 /// Runs every learner of `run` on the via-point task; `progress` is called after each series.
@@ -265,6 +267,7 @@ pub fn run_viapoint(run: &ViaPointRun, progress: &(dyn Fn() + Sync)) -> Result<V
             settings.sigma = run.sigma.unwrap_or(settings.sigma);
             settings.h = run.h.unwrap_or(settings.h);
             settings.n_best = run.n_best.unwrap_or(settings.n_best);
+            settings.eta = run.eta.unwrap_or(settings.eta);
             let build = |s: u64| viapoint_learner(kind, &settings, &task, run.seed, s);
             let mc: MonteCarlo =
                 monte_carlo(run.series, run.iterations, run.threads, &build, progress)?;

@@ -79,6 +79,9 @@ struct RunViaPointArgs {
     /// Override N_b (the best trials an update uses) of every learner.
     #[arg(long)]
     n_best: Option<usize>,
+    /// Override the ILC learning gain η (eq. 15; the paper's 0.4).
+    #[arg(long)]
+    eta: Option<f64>,
     /// Output directory for results.json and the figures.
     #[arg(long, default_value = "out/viapoint")]
     out: PathBuf,
@@ -242,6 +245,7 @@ fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
         sigma: a.sigma,
         h: a.h,
         n_best: a.n_best,
+        eta: a.eta,
     };
     let total = (run.series * run.learners.len()) as u64;
     let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {

@@ -21,6 +21,7 @@ fn run(
         sigma: None,
         h: None,
         n_best: None,
+        eta: None,
     };
     run_viapoint(&run, &|| {}).unwrap()
 }

@@ -37,7 +37,19 @@ impl PlanarArm {
 
     /// Forward kinematics: the tip position.
     pub fn tip(&self, q: &[f64]) -> Vector2<f64> {
-        *self.joints(q).last().expect("at least the base")
+        self.tip_of(q.iter().copied())
+    }
+
+    /// Forward kinematics from any sequence of joint angles (e.g. a matrix row), without
+    /// allocating.
+    pub fn tip_of(&self, q: impl IntoIterator<Item = f64>) -> Vector2<f64> {
+        let mut p = Vector2::zeros();
+        let mut phi = 0.0;
+        for (l, qi) in self.links.iter().zip(q) {
+            phi += qi;
+            p += Vector2::new(l * phi.cos(), l * phi.sin());
+        }
+        p
     }
 
     /// The 2 × dof Jacobian of the tip: ∂x/∂q_j = −Σ_{i≥j} l_i sin φ_i,

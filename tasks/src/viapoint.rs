@@ -303,8 +303,10 @@ impl ViaPoint {
                 a + param
             })
             .collect();
-        let q: Vec<f64> = plan.position.row(self.via_index).iter().copied().collect();
-        let miss = Vector2::new(c.via[0], c.via[1]) - self.arm.tip(&q);
+        let miss = Vector2::new(c.via[0], c.via[1])
+            - self
+                .arm
+                .tip_of(plan.position.row(self.via_index).iter().copied());
         let via = c.k_vp * miss.norm_squared();
         costs[self.via_index] += via;
         let parts = ViaPointCost {
@@ -358,8 +360,7 @@ impl Task for ViaPoint {
         let mut tip = DMatrix::zeros(n, 2);
         let mut error = DMatrix::zeros(n, 2);
         for s in 0..n {
-            let q: Vec<f64> = plan.position.row(s).iter().copied().collect();
-            let x = self.arm.tip(&q);
+            let x = self.arm.tip_of(plan.position.row(s).iter().copied());
             let w = (-(plan.time[s] - c.t_via).powi(2) / c.sigma).exp();
             tip[(s, 0)] = x[0];
             tip[(s, 1)] = x[1];
