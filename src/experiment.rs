@@ -244,6 +244,8 @@ pub struct ViaPointRun {
     pub n_best: Option<usize>,
     /// Overrides the ILC learning gain η (eq. 15).
     pub eta: Option<f64>,
+    /// Overrides the per-iteration decay γ of the Gaussian σ.
+    pub decay: Option<f64>,
 }
 
 /// Runs every learner of `run` on the via-point task; `progress` is called after each series.
@@ -268,6 +270,7 @@ pub fn run_viapoint(run: &ViaPointRun, progress: &(dyn Fn() + Sync)) -> Result<V
             settings.h = run.h.unwrap_or(settings.h);
             settings.n_best = run.n_best.unwrap_or(settings.n_best);
             settings.eta = run.eta.unwrap_or(settings.eta);
+            settings.decay = run.decay.unwrap_or(settings.decay);
             let build = |s: u64| viapoint_learner(kind, &settings, &task, run.seed, s);
             let mc: MonteCarlo =
                 monte_carlo(run.series, run.iterations, run.threads, &build, progress)?;

@@ -82,6 +82,9 @@ struct RunViaPointArgs {
     /// Override the ILC learning gain η (eq. 15; the paper's 0.4).
     #[arg(long)]
     eta: Option<f64>,
+    /// Override the per-trial decay γ of the Gaussian σ (σ_i = γ^(i−1) σ).
+    #[arg(long)]
+    decay: Option<f64>,
     /// Output directory for results.json and the figures.
     #[arg(long, default_value = "out/viapoint")]
     out: PathBuf,
@@ -246,6 +249,7 @@ fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
         h: a.h,
         n_best: a.n_best,
         eta: a.eta,
+        decay: a.decay,
     };
     let total = (run.series * run.learners.len()) as u64;
     let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {

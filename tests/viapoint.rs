@@ -22,6 +22,7 @@ fn run(
         h: None,
         n_best: None,
         eta: None,
+        decay: None,
     };
     run_viapoint(&run, &|| {}).unwrap()
 }

@@ -267,7 +267,10 @@ fn projected_average(
             p[(n, t)] = *w;
         }
     }
-    let e = DMatrix::from_fn(eps.len(), n_params, |t, j| eps[t][j]);
+    let mut e = DMatrix::zeros(eps.len(), n_params);
+    for (t, et) in eps.iter().enumerate() {
+        e.row_mut(t).copy_from_slice(et.as_slice());
+    }
     let mean = p * e;
     let mut g = vec![0.0; k];
     let mut num = Params::zeros(n_params);

@@ -20,8 +20,9 @@ pub fn eliteness_into(costs: &[f64], h: f64, out: &mut [f64]) {
     // first keeps the ratio exact.
     let spread = max / 2.0 - min / 2.0;
     if spread > 0.0 && spread.is_finite() {
+        let scale = -h / spread;
         for (o, c) in out.iter_mut().zip(costs) {
-            *o = (-h * ((c / 2.0 - min / 2.0) / spread)).exp();
+            *o = (scale * (c / 2.0 - min / 2.0)).exp();
         }
     } else {
         out.fill(1.0);
