@@ -43,16 +43,7 @@ impl Task for ViaPoint2 {
         let mut costs: Vec<f64> = (0..plan.len())
             .map(|k| self.k_acc * plan.acceleration.row(k).norm_squared())
             .collect();
-        let k = plan
-            .time
-            .iter()
-            .enumerate()
-            .min_by(|a, b| {
-                (a.1 - self.t_via)
-                    .abs()
-                    .total_cmp(&(b.1 - self.t_via).abs())
-            })
-            .map_or(0, |(k, _)| k);
+        let k = plan.nearest_sample(self.t_via);
         let miss = (plan.position[(k, 0)] - self.via[0]).powi(2)
             + (plan.position[(k, 1)] - self.via[1]).powi(2);
         costs[k] += self.k_via * miss;

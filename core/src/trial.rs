@@ -78,6 +78,16 @@ impl Plan {
     pub fn duration(&self) -> f64 {
         self.time.last().copied().unwrap_or(0.0)
     }
+
+    /// Index of the sample nearest to time `t` (the first of two equally near; 0 for an
+    /// empty plan).
+    pub fn nearest_sample(&self, t: f64) -> usize {
+        self.time
+            .iter()
+            .enumerate()
+            .min_by(|a, b| (a.1 - t).abs().total_cmp(&(b.1 - t).abs()))
+            .map_or(0, |(k, _)| k)
+    }
 }
 
 /// A measured or derived signal: one row of `values` per stamp (time or phase).

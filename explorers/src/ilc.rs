@@ -130,18 +130,25 @@ impl Explorer for Ilc {
         ctx: &ExploreContext<'_>,
         _rng: &mut StreamRng,
     ) -> direx_core::Result<Explored> {
-        let theta = match ctx.history.last() {
-            None => ctx.theta.clone(),
-            Some(last) => {
-                let u = self.corrected(last)?;
-                self.model.to_params(&u, last)?
-            }
-        };
-        Ok(Explored {
-            theta,
-            kind: Exploration::Directed,
-        })
+        directed(ctx, self.model.as_ref(), |last| self.corrected(last))
     }
+}
+
+/// An ILC proposal: θ_i when there is no trial yet, else the model's θ for the signal
+/// `corrected` computes from the last trial.
+fn directed(
+    ctx: &ExploreContext<'_>,
+    model: &dyn IlcModel,
+    corrected: impl Fn(&Trial) -> direx_core::Result<Signal>,
+) -> direx_core::Result<Explored> {
+    let theta = match ctx.history.last() {
+        None => ctx.theta.clone(),
+        Some(last) => model.to_params(&corrected(last)?, last)?,
+    };
+    Ok(Explored {
+        theta,
+        kind: Exploration::Directed,
+    })
 }
 
 /// Configuration of [`SpeedIlc`]; validated by [`SpeedIlcConfig::check`].
@@ -299,17 +306,7 @@ impl Explorer for SpeedIlc {
         ctx: &ExploreContext<'_>,
         _rng: &mut StreamRng,
     ) -> direx_core::Result<Explored> {
-        let theta = match ctx.history.last() {
-            None => ctx.theta.clone(),
-            Some(last) => {
-                let nu = self.corrected(last)?;
-                self.model.to_params(&nu, last)?
-            }
-        };
-        Ok(Explored {
-            theta,
-            kind: Exploration::Directed,
-        })
+        directed(ctx, self.model.as_ref(), |last| self.corrected(last))
     }
 }
 

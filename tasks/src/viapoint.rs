@@ -210,16 +210,7 @@ impl ViaPoint {
         };
         let policy = DmpPolicy::new(dmp, sampling)?;
         let plan = policy.plan_of(&theta_1)?;
-        let via_index = plan
-            .time
-            .iter()
-            .enumerate()
-            .min_by(|a, b| {
-                (a.1 - config.t_via)
-                    .abs()
-                    .total_cmp(&(b.1 - config.t_via).abs())
-            })
-            .map_or(0, |(k, _)| k);
+        let via_index = plan.nearest_sample(config.t_via);
         let joint_weights = (1..=d).map(|i| (d + 1 - i) as f64).collect();
         Ok(Self {
             config,

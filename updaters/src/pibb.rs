@@ -66,6 +66,15 @@ fn setting(name: &'static str, ok: bool, requirement: &'static str, value: f64) 
     }
 }
 
+fn positive_sigma0(sigma0: f64) -> Result<()> {
+    setting(
+        "sigma0",
+        sigma0.is_finite() && sigma0 > 0.0,
+        "finite and > 0",
+        sigma0,
+    )
+}
+
 impl PiBbConfig {
     /// Validates the settings.
     pub fn check(self) -> Result<PiBb> {
@@ -79,12 +88,7 @@ impl PiBbConfig {
         match self.covariance {
             CovarianceUpdate::Keep => {}
             CovarianceUpdate::Decay { sigma0, gamma } => {
-                setting(
-                    "sigma0",
-                    sigma0.is_finite() && sigma0 > 0.0,
-                    "finite and > 0",
-                    sigma0,
-                )?;
+                positive_sigma0(sigma0)?;
                 setting("gamma", gamma > 0.0 && gamma <= 1.0, "in (0, 1]", gamma)?;
             }
             CovarianceUpdate::Adapt {
@@ -92,12 +96,7 @@ impl PiBbConfig {
                 blend,
                 floor,
             } => {
-                setting(
-                    "sigma0",
-                    sigma0.is_finite() && sigma0 > 0.0,
-                    "finite and > 0",
-                    sigma0,
-                )?;
+                positive_sigma0(sigma0)?;
                 setting("blend", blend > 0.0 && blend <= 1.0, "in (0, 1]", blend)?;
                 setting(
                     "floor",
