@@ -20,7 +20,7 @@
 //!   the last joint path, then the weights are refitted with τ and g kept.
 
 use crate::arm::PlanarArm;
-use direx_core::{IlcModel, Outcome, Params, Plan, Signal, StreamRng, Task, Trial, signal};
+use direx_core::{IlcModel, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial, signal};
 use direx_policies::{
     Demo, Dmp, DmpPolicy, FitOptions, Gains, Kernels, PhaseModel, Sampling, Solver, fit,
 };
@@ -209,7 +209,7 @@ impl ViaPoint {
             duration: None,
         };
         let policy = DmpPolicy::new(dmp, sampling)?;
-        let plan = policy.plan_of(&theta_1)?;
+        let plan = Policy::plan(&policy, &theta_1)?;
         let via_index = plan.nearest_sample(config.t_via);
         let joint_weights = (1..=d).map(|i| (d + 1 - i) as f64).collect();
         Ok(Self {
@@ -262,7 +262,7 @@ impl ViaPoint {
 
     /// The cost of θ and its parts (eqs. 19–20), after checking θ's length and values.
     pub fn cost(&self, theta: &Params) -> direx_core::Result<ViaPointCost> {
-        let plan = self.policy.plan_of(theta)?;
+        let plan = Policy::plan(&self.policy, theta)?;
         let (costs, parts) = self.costs(&plan, theta);
         let total: f64 = costs.iter().sum();
         Ok(ViaPointCost { total, ..parts })
@@ -307,17 +307,6 @@ impl ViaPoint {
             via_point: via,
         };
         (costs, parts)
-    }
-}
-
-/// A small extension so the task can render θ without going through `dyn Policy`.
-trait PlanOf {
-    fn plan_of(&self, theta: &Params) -> direx_core::Result<Plan>;
-}
-
-impl PlanOf for DmpPolicy {
-    fn plan_of(&self, theta: &Params) -> direx_core::Result<Plan> {
-        direx_core::Policy::plan(self, theta)
     }
 }
 
