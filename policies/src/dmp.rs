@@ -459,6 +459,9 @@ impl Dmp {
         let mut z = vec![0.0; dof];
         let mut zd = vec![0.0; dof];
         let mut yd = vec![0.0; dof];
+        // The next step to record (a counter: an integer division per step costs more than
+        // the arithmetic of a small DMP).
+        let mut due = if sampling.include_start { 0 } else { every };
         for (n, f) in f_all.chunks_exact(dof).enumerate() {
             let (nu, nu_dot) = if nus.is_empty() {
                 (1.0, 0.0)
@@ -473,7 +476,8 @@ impl Dmp {
                 *zd = nu * (alpha_z * (beta_z * (g - y) - z) + f) * inv_tau;
                 *yd = nu * z * inv_tau;
             }
-            if n.is_multiple_of(every) && (n > 0 || sampling.include_start) {
+            if n == due {
+                due += every;
                 out.record(n as f64 * dt, xs[n], &y, &yd, |d| {
                     (nu * zd[d] + nu_dot * z[d]) * inv_tau
                 });
