@@ -21,7 +21,7 @@ pub enum LearnerKind {
     Pi2,
     /// Classic batch PI² (K = 10, reuse 5, decaying noise).
     Pi2Batch,
-    /// PI-BB (K = 10) with decaying covariance.
+    /// PI-BB (K = 10) with decaying exploration noise.
     PiBb,
     /// PoWER (episodic, N_b best).
     Power,
