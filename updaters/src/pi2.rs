@@ -285,12 +285,13 @@ fn projected_average(
         if gg <= 0.0 {
             continue;
         }
+        let inv_gg = 1.0 / gg;
         for b in 0..blocks {
             let mut proj = 0.0;
             for j in 0..k {
                 proj += g[j] * mean[(n, b * k + j)];
             }
-            proj /= gg;
+            proj *= inv_gg;
             for j in 0..k {
                 // (N+1−n) g_j · [M(n) ε̄(n)]_j with [M ε̄]_j = g_j (gᵀ ε̄)/(gᵀ g).
                 num[b * k + j] += time_weight * g[j] * g[j] * proj;

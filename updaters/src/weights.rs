@@ -34,7 +34,8 @@ pub fn eliteness_into(costs: &[f64], h: f64, out: &mut [f64]) {
 pub(crate) fn normalise(w: &mut [f64]) {
     let sum: f64 = w.iter().sum();
     if sum > 0.0 && sum.is_finite() {
-        w.iter_mut().for_each(|x| *x /= sum);
+        let inv = 1.0 / sum;
+        w.iter_mut().for_each(|x| *x *= inv);
     } else if !w.is_empty() {
         let n = w.len() as f64;
         w.iter_mut().for_each(|x| *x = 1.0 / n);
