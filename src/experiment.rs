@@ -1,7 +1,7 @@
 //! The paper's experiments as runnable Monte Carlo jobs: learner presets and the via-point
 //! run behind `direx run viapoint`.
 
-use direx_core::{Error, Learner, MonteCarlo, Params, Result, monte_carlo};
+use direx_core::{Error, Learner, Params, Result, mean_std, monte_carlo};
 use direx_explorers::{GaussianConfig, IlcConfig, Scheduled, SwitchRule};
 use direx_tasks::{ViaPoint, ViaPointConfig};
 use direx_updaters::{
@@ -262,38 +262,60 @@ pub fn run_viapoint(run: &ViaPointRun, progress: &(dyn Fn() + Sync)) -> Result<V
         ..Default::default()
     };
     let task = Arc::new(ViaPoint::new(config.clone())?);
-    run.learners
+    let settings: Vec<LearnerSettings> = run
+        .learners
         .iter()
         .map(|&kind| {
-            let mut settings = LearnerSettings::viapoint(kind, run.k_u);
-            settings.sigma = run.sigma.unwrap_or(settings.sigma);
-            settings.h = run.h.unwrap_or(settings.h);
-            settings.n_best = run.n_best.unwrap_or(settings.n_best);
-            settings.eta = run.eta.unwrap_or(settings.eta);
-            settings.decay = run.decay.unwrap_or(settings.decay);
-            let build = |s: u64| viapoint_learner(kind, &settings, &task, run.seed, s);
-            let mc: MonteCarlo =
-                monte_carlo(run.series, run.iterations, run.threads, &build, progress)?;
-            Ok(RunRecord {
+            let mut s = LearnerSettings::viapoint(kind, run.k_u);
+            s.sigma = run.sigma.unwrap_or(s.sigma);
+            s.h = run.h.unwrap_or(s.h);
+            s.n_best = run.n_best.unwrap_or(s.n_best);
+            s.eta = run.eta.unwrap_or(s.eta);
+            s.decay = run.decay.unwrap_or(s.decay);
+            s
+        })
+        .collect();
+    // One parallel job per (learner, series), so two threads stay busy to the end; each
+    // learner's series keep their own index and hence their own random streams.
+    let per = run.series;
+    let build = |job: u64| {
+        let (l, s) = (job as usize / per, job % per as u64);
+        viapoint_learner(run.learners[l], &settings[l], &task, run.seed, s)
+    };
+    let all = monte_carlo(
+        per * run.learners.len(),
+        run.iterations,
+        run.threads,
+        &build,
+        progress,
+    )?;
+    Ok(run
+        .learners
+        .iter()
+        .zip(&settings)
+        .zip(all.series.chunks(per))
+        .map(|((&kind, settings), series)| {
+            let curves: Vec<&[f64]> = series.iter().map(|s| s.policy_costs.as_slice()).collect();
+            let (mean, std) = mean_std(&curves);
+            RunRecord {
                 task: "viapoint".into(),
                 learner: kind.name().into(),
                 seed: run.seed,
                 iterations: run.iterations,
-                costs: mc.series.iter().map(|s| s.costs.clone()).collect(),
-                policy_costs: mc.series.iter().map(|s| s.policy_costs.clone()).collect(),
-                mean: mc.mean,
-                std: mc.std,
-                switch_iteration: mc.series.iter().map(|s| s.switch_iteration).collect(),
-                final_theta: mc
-                    .series
+                costs: series.iter().map(|s| s.costs.clone()).collect(),
+                policy_costs: series.iter().map(|s| s.policy_costs.clone()).collect(),
+                mean,
+                std,
+                switch_iteration: series.iter().map(|s| s.switch_iteration).collect(),
+                final_theta: series
                     .iter()
                     .map(|s| s.final_theta.as_slice().to_vec())
                     .collect(),
                 task_config: config.clone(),
-                settings,
-            })
+                settings: *settings,
+            }
         })
-        .collect()
+        .collect())
 }
 
 /// θ as a vector, for callers holding a slice.

@@ -165,8 +165,40 @@ fn emit(
         None => {
             let stdout = std::io::stdout();
             let mut lock = stdout.lock();
-            write(&mut lock).map_err(|e| format!("stdout: {e}"))
+            match write(&mut lock).and_then(|()| lock.flush()) {
+                // A closed pipe (e.g. `| head`) ends the output, not the program with an error.
+                Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(format!("stdout: {e}")),
+                _ => Ok(()),
+            }
         }
+    }
+}
+
+/// Appends a formatted line to a report string.
+macro_rules! outln {
+    ($out:ident, $($arg:tt)*) => {{
+        use std::fmt::Write as _;
+        let _ = writeln!($out, $($arg)*);
+    }};
+}
+
+/// Appends formatted text to a report string.
+macro_rules! outp {
+    ($out:ident, $($arg:tt)*) => {{
+        use std::fmt::Write as _;
+        let _ = write!($out, $($arg)*);
+    }};
+}
+
+/// Writes a finished report to stdout; a closed pipe (e.g. `| head`) is not an error.
+fn report(text: &str) -> Result<(), String> {
+    let mut stdout = std::io::stdout().lock();
+    match stdout
+        .write_all(text.as_bytes())
+        .and_then(|()| stdout.flush())
+    {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(format!("stdout: {e}")),
+        _ => Ok(()),
     }
 }
 
@@ -194,15 +226,30 @@ fn demo(a: &DemoArgs) -> Result<(), String> {
     }
     let run = direx::demo::run(a.series, a.iterations, a.seed).map_err(|e| e.to_string())?;
     let curve = run.mean_std();
-    println!(
+    let mut out = String::new();
+    outln!(
+        out,
         "2-DOF via-point DMP, Gaussian + RWR, {} series x {} trials, seed {}",
-        a.series, a.iterations, a.seed
+        a.series,
+        a.iterations,
+        a.seed
     );
-    println!("initial policy cost {:.4}", run.initial_cost);
-    println!("{:>9}  {:>12}  {:>12}", "iteration", "mean cost", "std");
+    outln!(out, "initial policy cost {:.4}", run.initial_cost);
+    outln!(
+        out,
+        "{:>9}  {:>12}  {:>12}",
+        "iteration",
+        "mean cost",
+        "std"
+    );
     for i in [1, 10, 25, 50, 100, 200, 500, 1000] {
         if i <= curve.len() {
-            println!("{i:>9}  {:>12.4}  {:>12.4}", curve[i - 1].0, curve[i - 1].1);
+            outln!(
+                out,
+                "{i:>9}  {:>12.4}  {:>12.4}",
+                curve[i - 1].0,
+                curve[i - 1].1
+            );
         }
     }
     if let Some(p) = &a.out {
@@ -214,6 +261,7 @@ fn demo(a: &DemoArgs) -> Result<(), String> {
             Ok(())
         })?;
     }
+    report(&out)?;
     Ok(())
 }
 
@@ -280,7 +328,9 @@ fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     let title = format!("via-point, K_u = {}: {} series", a.ku, a.series);
     direx::plot::write_viapoint_figures(&a.out, &records, &task, &title)?;
-    println!(
+    let mut out = String::new();
+    outln!(
+        out,
         "via-point task (K_u = {}), {} series x {} trials, seed {}, {} thread(s), {:.2} s",
         a.ku,
         a.series,
@@ -289,29 +339,31 @@ fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
         threads,
         elapsed.as_secs_f64()
     );
-    print!("{:>10}", "learner");
+    outp!(out, "{:>10}", "learner");
     let marks: Vec<usize> = [1, 6, 10, 50, 100]
         .into_iter()
         .filter(|&i| i <= a.iterations)
         .collect();
     for i in &marks {
-        print!("  {:>12}", format!("trial {i}"));
+        outp!(out, "  {:>12}", format!("trial {i}"));
     }
-    println!("  {:>8}", "switch");
+    outln!(out, "  {:>8}", "switch");
     for r in &records {
-        print!("{:>10}", r.learner);
+        outp!(out, "{:>10}", r.learner);
         for &i in &marks {
-            print!("  {:>12.5e}", r.mean[i - 1]);
+            outp!(out, "  {:>12.5e}", r.mean[i - 1]);
         }
         let mut s: Vec<usize> = r.switch_iteration.iter().flatten().copied().collect();
         s.sort_unstable();
         let median = s.get(s.len() / 2).map_or("-".to_owned(), |v| v.to_string());
-        println!("  {median:>8}");
+        outln!(out, "  {median:>8}");
     }
-    println!(
+    outln!(
+        out,
         "wrote {}, convergence.png, convergence.svg, arm.png",
         path.display()
     );
+    report(&out)?;
     Ok(())
 }
 

@@ -312,14 +312,11 @@ impl Dmp {
             beta_z,
             alpha_x,
         } = self.gains;
+        let euler = EulerStep::new(nu * inv_tau, dt, alpha_z, beta_z);
         for (d, w) in self.weights.chunks_exact(psi.len()).enumerate() {
             let mut f = [0.0];
             forcing(w, psi, &mut f);
-            let f = f[0];
-            let zd = nu * (alpha_z * (beta_z * (self.goal[d] - y[d]) - z[d]) + f) * inv_tau;
-            let yd = nu * z[d] * inv_tau;
-            z[d] += zd * dt;
-            y[d] += yd * dt;
+            euler.apply(&mut y[d], &mut z[d], f[0], self.goal[d]);
         }
         *x += phase_rate(nu, alpha_x, *x, inv_tau) * dt;
         *t += dt;
@@ -410,39 +407,13 @@ impl Dmp {
             }
         };
         let steps = xs.len();
-        // Pass 2: the forcing term f_d(x_n) of every step (eq. 4).
-        // Weights transposed to K × D: the sum over kernels then runs for all DOFs at once
-        // (independent accumulators), in the same order as `forcing`, so the values agree
-        // bit for bit with `step`.
-        let mut wt = vec![0.0; k * dof];
-        for d in 0..dof {
-            for i in 0..k {
-                wt[i * dof + d] = weights[d * k + i];
-            }
-        }
-        let mut f_all = vec![0.0; steps * dof];
-        for (f, g) in f_all.chunks_exact_mut(dof).zip(gs.chunks_exact(k)) {
-            // Four DOFs at a time with the accumulators in registers.
-            let mut d0 = 0;
-            while d0 + 4 <= dof {
-                let mut acc = [0.0f64; 4];
-                for (gi, w) in g.iter().zip(wt.chunks_exact(dof)) {
-                    let w = &w[d0..d0 + 4];
-                    for j in 0..4 {
-                        acc[j] += w[j] * gi;
-                    }
-                }
-                f[d0..d0 + 4].copy_from_slice(&acc);
-                d0 += 4;
-            }
-            for d in d0..dof {
-                let mut acc = 0.0;
-                for (gi, w) in g.iter().zip(wt.chunks_exact(dof)) {
-                    acc += w[d] * gi;
-                }
-                f[d] = acc;
-            }
-        }
+        // Pass 2: the forcing term f_d(x_n) of every step (eq. 4) as one matrix product,
+        // F = G Wᵀ, read straight from the row-major buffers: G (steps × K) is Gᵀ column-major
+        // and W (D × K) is Wᵀ column-major, so Wᵀᵀ Gᵀ is F row-major (steps × D).
+        let g_cols = nalgebra::DMatrixView::from_slice(gs, k, steps);
+        let w_cols = nalgebra::DMatrixView::from_slice(weights, k, dof);
+        let f_mat = w_cols.transpose() * g_cols;
+        let f_all = f_mat.as_slice();
         // Pass 3: the transformation systems, recorded at the due steps.
         let every = sampling.every;
         let rows = (steps - 1) / every + usize::from(sampling.include_start);
@@ -462,22 +433,26 @@ impl Dmp {
         // The next step to record (a counter: an integer division per step costs more than
         // the arithmetic of a small DMP).
         let mut due = if sampling.include_start { 0 } else { every };
+        // At ν ≡ 1 the step coefficients are the same every step (c = 1 · 1/τ exactly).
+        let plain = EulerStep::new(inv_tau, dt, alpha_z, beta_z);
         for (n, f) in f_all.chunks_exact(dof).enumerate() {
             let (nu, nu_dot) = if nus.is_empty() {
                 (1.0, 0.0)
             } else {
                 (nus[n], nu_dots[n])
             };
-            for ((zd, yd), ((y, z), (f, g))) in zd
-                .iter_mut()
-                .zip(yd.iter_mut())
-                .zip(y.iter().zip(&z).zip(f.iter().zip(goal)))
-            {
-                *zd = nu * (alpha_z * (beta_z * (g - y) - z) + f) * inv_tau;
-                *yd = nu * z * inv_tau;
-            }
+            let c = nu * inv_tau;
             if n == due {
                 due += every;
+                // ẏ = ν z/τ and ż = ν(α_z(β_z(g − y) − z) + f)/τ, only where recorded.
+                for ((zd, yd), ((y, z), (f, g))) in zd
+                    .iter_mut()
+                    .zip(yd.iter_mut())
+                    .zip(y.iter().zip(&z).zip(f.iter().zip(goal)))
+                {
+                    *zd = c * (alpha_z * (beta_z * (g - y) - z) + f);
+                    *yd = c * z;
+                }
                 out.record(n as f64 * dt, xs[n], &y, &yd, |d| {
                     (nu * zd[d] + nu_dot * z[d]) * inv_tau
                 });
@@ -485,17 +460,22 @@ impl Dmp {
             if n + 1 == steps {
                 break;
             }
-            for ((z, y), (zd, yd)) in z.iter_mut().zip(y.iter_mut()).zip(zd.iter().zip(&yd)) {
-                *z += zd * dt;
-                *y += yd * dt;
+            let euler = if nus.is_empty() {
+                plain
+            } else {
+                EulerStep::new(c, dt, alpha_z, beta_z)
+            };
+            for ((y, z), (f, g)) in y.iter_mut().zip(z.iter_mut()).zip(f.iter().zip(goal)) {
+                euler.apply(y, z, *f, *g);
             }
         }
         Ok(out.finish())
     }
 }
 
-/// f_d = Σ_i w_{d,i} g_i (eq. 4) for every DOF, with `weights` D × K row-major; summed from
-/// +0.0 in kernel order, the one summation every integration path uses.
+/// f_d = Σ_i w_{d,i} g_i (eq. 4) for every DOF, with `weights` D × K row-major, summed from
+/// +0.0 in kernel order — the order of the rollout's matrix product, so [`Dmp::step`] and
+/// [`Dmp::rollout`] agree bit for bit (tested).
 #[inline(always)]
 fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
     for (o, w) in out.iter_mut().zip(weights.chunks_exact(g.len())) {
@@ -504,6 +484,38 @@ fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
             f += wi * gi;
         }
         *o = f;
+    }
+}
+
+/// One explicit Euler step of eqs. (9)–(10) at speed c = ν/τ, written so that the chain
+/// from one step to the next is short:
+/// z_{n+1} = (1 − b α_z) z_n − b α_z β_z y_n + (b α_z β_z g + b f_n), y_{n+1} = y_n + b z_n,
+/// with b = c dt — algebraically z_n + dt ż_n and y_n + dt ẏ_n. Every path (rollout, cached
+/// policy, speed profile, [`Dmp::step`]) uses it, so they agree bit for bit.
+#[derive(Debug, Clone, Copy)]
+struct EulerStep {
+    a: f64,
+    b: f64,
+    k_y: f64,
+}
+
+impl EulerStep {
+    #[inline(always)]
+    fn new(c: f64, dt: f64, alpha_z: f64, beta_z: f64) -> Self {
+        let b = c * dt;
+        Self {
+            a: 1.0 - b * alpha_z,
+            b,
+            k_y: b * alpha_z * beta_z,
+        }
+    }
+
+    #[inline(always)]
+    fn apply(&self, y: &mut f64, z: &mut f64, f: f64, g: f64) {
+        let drive = self.k_y * g + self.b * f;
+        let z_old = *z;
+        *z = self.a * z_old - self.k_y * *y + drive;
+        *y += self.b * z_old;
     }
 }
 
