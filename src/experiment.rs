@@ -139,7 +139,7 @@ pub fn viapoint_learner(
         .with_decay(settings.decay)
         .check()?;
     let builder = Learner::builder()
-        .shared_policy(Arc::new(task.policy().clone()))
+        .shared_policy(task.policy().clone())
         .shared_task(task.clone())
         .theta_1(task.theta_1().clone())
         .seed(seed)

@@ -27,6 +27,7 @@ use direx_policies::{
 use nalgebra::{DMatrix, DVector, Vector2};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
+use std::sync::Arc;
 
 /// The joint path of a trial, samples × d: the signal ILC's inverse kinematics starts from.
 pub const JOINT_PATH: &str = "viapoint.q";
@@ -106,7 +107,7 @@ pub struct ViaPointCost {
 pub struct ViaPoint {
     config: ViaPointConfig,
     arm: PlanarArm,
-    policy: DmpPolicy,
+    policy: Arc<DmpPolicy>,
     theta_1: Params,
     joint_weights: Vec<f64>,
     via_index: usize,
@@ -215,7 +216,7 @@ impl ViaPoint {
         Ok(Self {
             config,
             arm,
-            policy,
+            policy: Arc::new(policy),
             theta_1,
             joint_weights,
             via_index,
@@ -245,8 +246,8 @@ impl ViaPoint {
         &self.arm
     }
 
-    /// The DMP policy (θ = the d × K weights, joint-major).
-    pub fn policy(&self) -> &DmpPolicy {
+    /// The DMP policy (θ = the d × K weights, joint-major), shared by every learner of a run.
+    pub fn policy(&self) -> &Arc<DmpPolicy> {
         &self.policy
     }
 
@@ -262,7 +263,7 @@ impl ViaPoint {
 
     /// The cost of θ and its parts (eqs. 19–20), after checking θ's length and values.
     pub fn cost(&self, theta: &Params) -> direx_core::Result<ViaPointCost> {
-        let plan = Policy::plan(&self.policy, theta)?;
+        let plan = self.policy.plan(theta)?;
         let (costs, parts) = self.costs(&plan, theta);
         let total: f64 = costs.iter().sum();
         Ok(ViaPointCost { total, ..parts })
