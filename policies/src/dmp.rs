@@ -407,14 +407,7 @@ impl Dmp {
             }
         };
         let steps = xs.len();
-        // Pass 2: the forcing term f_d(x_n) of every step (eq. 4) as one matrix product,
-        // F = G Wᵀ, read straight from the row-major buffers: G (steps × K) is Gᵀ column-major
-        // and W (D × K) is Wᵀ column-major, so Wᵀᵀ Gᵀ is F row-major (steps × D).
-        let g_cols = nalgebra::DMatrixView::from_slice(gs, k, steps);
-        let w_cols = nalgebra::DMatrixView::from_slice(weights, k, dof);
-        let f_mat = w_cols.transpose() * g_cols;
-        let f_all = f_mat.as_slice();
-        // Pass 3: the transformation systems, recorded at the due steps.
+        // Pass 2: the transformation systems (see [`Transform`]), recorded at the due steps.
         let every = sampling.every;
         let rows = (steps - 1) / every + usize::from(sampling.include_start);
         if rows == 0 {
@@ -425,51 +418,151 @@ impl Dmp {
             });
         }
         let mut out = Recorder::new(dof, rows);
-        let goal = &self.goal[..];
-        let mut y = self.start.clone();
-        let mut z = vec![0.0; dof];
-        let mut zd = vec![0.0; dof];
-        let mut yd = vec![0.0; dof];
-        // The next step to record (a counter: an integer division per step costs more than
-        // the arithmetic of a small DMP).
-        let mut due = if sampling.include_start { 0 } else { every };
-        // At ν ≡ 1 the step coefficients are the same every step (c = 1 · 1/τ exactly).
-        let plain = EulerStep::new(inv_tau, dt, alpha_z, beta_z);
-        for (n, f) in f_all.chunks_exact(dof).enumerate() {
-            let (nu, nu_dot) = if nus.is_empty() {
-                (1.0, 0.0)
-            } else {
-                (nus[n], nu_dots[n])
-            };
-            let c = nu * inv_tau;
-            if n == due {
-                due += every;
-                // ẏ = ν z/τ and ż = ν(α_z(β_z(g − y) − z) + f)/τ, only where recorded.
-                for ((zd, yd), ((y, z), (f, g))) in zd
-                    .iter_mut()
-                    .zip(yd.iter_mut())
-                    .zip(y.iter().zip(&z).zip(f.iter().zip(goal)))
-                {
-                    *zd = c * (alpha_z * (beta_z * (g - y) - z) + f);
-                    *yd = c * z;
+        let first_due = if sampling.include_start { 0 } else { every };
+        let job = Transform {
+            weights,
+            start: &self.start,
+            goal: &self.goal,
+            gs: &gs[..steps * k],
+            nus: &nus,
+            nu_dots: &nu_dots,
+            k,
+            every,
+            first_due,
+            inv_tau,
+            dt,
+            alpha_z,
+            beta_z,
+        };
+        // The narrowest lane width that holds every DOF in one chunk (an even count, for
+        // two-wide vector units), or chunks of 8 for more than 12 DOFs; the plain DMP
+        // (ν ≡ 1) gets its own instance with the speed terms folded away.
+        macro_rules! dispatch {
+            ($plain:literal) => {
+                match dof {
+                    1..=2 => job.run::<2, $plain>(&mut out),
+                    3..=4 => job.run::<4, $plain>(&mut out),
+                    5..=6 => job.run::<6, $plain>(&mut out),
+                    7..=8 => job.run::<8, $plain>(&mut out),
+                    9..=10 => job.run::<10, $plain>(&mut out),
+                    11..=12 => job.run::<12, $plain>(&mut out),
+                    _ => job.run::<8, $plain>(&mut out),
                 }
-                out.record(n as f64 * dt, xs[n], &y, &yd, |d| {
-                    (nu * zd[d] + nu_dot * z[d]) * inv_tau
-                });
-            }
-            if n + 1 == steps {
-                break;
-            }
-            let euler = if nus.is_empty() {
-                plain
-            } else {
-                EulerStep::new(c, dt, alpha_z, beta_z)
             };
-            for ((y, z), (f, g)) in y.iter_mut().zip(z.iter_mut()).zip(f.iter().zip(goal)) {
-                euler.apply(y, z, *f, *g);
-            }
+        }
+        if nus.is_empty() {
+            dispatch!(true)
+        } else {
+            dispatch!(false)
+        }
+        for r in 0..rows {
+            let n = first_due + r * every;
+            out.record_time(n as f64 * dt, xs[n]);
         }
         Ok(out.finish())
+    }
+}
+
+/// The transformation systems of one rollout, eqs. (9)–(10), given the phase-dependent
+/// parts: the forcing regressors g_n = x_n Ψ̄(x_n) (row-major steps × K) and, with a speed
+/// profile, ν_n and ν̇_n (empty for the plain DMP, ν ≡ 1).
+///
+/// The DOFs run in lanes of `L` (padded with zero weights, start and goal), one chunk of
+/// lanes at a time through all steps, so each operation is a short fixed-width loop the
+/// compiler turns into vector instructions and the chunk's state stays in registers. The
+/// forcing f_d = Σ_i w_{d,i} g_i (eq. 4) is summed from +0.0 in kernel order, as in
+/// [`forcing`], and every step is an [`EulerStep`], so [`Dmp::step`] agrees bit for bit.
+struct Transform<'a> {
+    weights: &'a [f64],
+    start: &'a [f64],
+    goal: &'a [f64],
+    gs: &'a [f64],
+    nus: &'a [f64],
+    nu_dots: &'a [f64],
+    k: usize,
+    every: usize,
+    first_due: usize,
+    inv_tau: f64,
+    dt: f64,
+    alpha_z: f64,
+    beta_z: f64,
+}
+
+impl Transform<'_> {
+    fn run<const L: usize, const PLAIN: bool>(&self, out: &mut Recorder) {
+        let Self {
+            weights,
+            start,
+            goal,
+            gs,
+            nus,
+            nu_dots,
+            k,
+            every,
+            first_due,
+            inv_tau,
+            dt,
+            alpha_z,
+            beta_z,
+        } = *self;
+        let dof = start.len();
+        let steps = gs.len() / k;
+        // At ν ≡ 1 the step coefficients are the same every step (c = 1 · 1/τ exactly).
+        let plain = EulerStep::new(inv_tau, dt, alpha_z, beta_z);
+        for first in (0..dof).step_by(L) {
+            let lanes = L.min(dof - first);
+            let (mut y, mut z, mut g) = ([0.0; L], [0.0; L], [0.0; L]);
+            // Chunk-local weights, kernel-major: w_t[i][l] = w_{first + l, i}.
+            let mut w_t = vec![[0.0; L]; k];
+            for l in 0..lanes {
+                y[l] = start[first + l];
+                g[l] = goal[first + l];
+                for (i, w) in w_t.iter_mut().enumerate() {
+                    w[l] = weights[(first + l) * k + i];
+                }
+            }
+            // The next step to record and its row (a counter: an integer division per step
+            // costs more than the arithmetic of a small DMP).
+            let (mut due, mut row) = (first_due, 0usize);
+            for (n, g_n) in gs.chunks_exact(k).enumerate() {
+                let (nu, nu_dot) = if PLAIN {
+                    (1.0, 0.0)
+                } else {
+                    (nus[n], nu_dots[n])
+                };
+                let c = nu * inv_tau;
+                let mut f = [0.0; L];
+                for (w, g_i) in w_t.iter().zip(g_n) {
+                    for (f, w) in f.iter_mut().zip(w) {
+                        *f += w * g_i;
+                    }
+                }
+                if n == due {
+                    due += every;
+                    // ẏ = ν z/τ, ż = ν(α_z(β_z(g − y) − z) + f)/τ and ÿ = (ν ż + ν̇ z)/τ,
+                    // only where recorded.
+                    let (mut yd, mut ydd) = ([0.0; L], [0.0; L]);
+                    for l in 0..L {
+                        let zd = c * (alpha_z * (beta_z * (g[l] - y[l]) - z[l]) + f[l]);
+                        yd[l] = c * z[l];
+                        ydd[l] = (nu * zd + nu_dot * z[l]) * inv_tau;
+                    }
+                    out.record_lanes(first, lanes, row, &y, &yd, &ydd);
+                    row += 1;
+                }
+                if n + 1 == steps {
+                    break;
+                }
+                let euler = if PLAIN {
+                    plain
+                } else {
+                    EulerStep::new(c, dt, alpha_z, beta_z)
+                };
+                for l in 0..L {
+                    euler.apply(&mut y[l], &mut z[l], f[l], g[l]);
+                }
+            }
+        }
     }
 }
 
@@ -550,17 +643,45 @@ impl Recorder {
         }
     }
 
+    /// Records DOFs `first .. first + lanes` of sample `r` from the lanes of a chunk.
     #[inline(always)]
-    fn record(&mut self, t: f64, x: f64, y: &[f64], yd: &[f64], acc: impl Fn(usize) -> f64) {
-        let r = self.time.len();
+    fn record_lanes<const L: usize>(
+        &mut self,
+        first: usize,
+        lanes: usize,
+        r: usize,
+        y: &[f64; L],
+        yd: &[f64; L],
+        ydd: &[f64; L],
+    ) {
+        let rows = self.rows;
+        let block = first * rows..(first + lanes) * rows;
+        let (pos, vel, acc) = (
+            &mut self.pos[block.clone()],
+            &mut self.vel[block.clone()],
+            &mut self.acc[block],
+        );
+        if lanes == L {
+            // A full chunk: a constant trip count, unrolled with the lanes in registers.
+            for l in 0..L {
+                pos[l * rows + r] = y[l];
+                vel[l * rows + r] = yd[l];
+                acc[l * rows + r] = ydd[l];
+            }
+        } else {
+            for l in 0..lanes {
+                pos[l * rows + r] = y[l];
+                vel[l * rows + r] = yd[l];
+                acc[l * rows + r] = ydd[l];
+            }
+        }
+    }
+
+    /// Appends the next sample's time and phase.
+    #[inline(always)]
+    fn record_time(&mut self, t: f64, x: f64) {
         self.time.push(t);
         self.phase.push(x);
-        for d in 0..self.dof {
-            let i = d * self.rows + r;
-            self.pos[i] = y[d];
-            self.vel[i] = yd[d];
-            self.acc[i] = acc(d);
-        }
     }
 
     fn finish(self) -> Plan {

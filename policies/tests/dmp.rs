@@ -388,3 +388,40 @@ fn json_round_trips_exactly_with_the_papers_field_names() {
         Dmp::from_json(&ragged)
     );
 }
+
+/// The rollout runs the DOFs in vector lanes of a width chosen from the DOF count (padded,
+/// and in chunks past 12 DOFs): every width and the chunked path must still match
+/// [`Dmp::step`] bit for bit, and the speed-profile instance at v = 0 the plain one.
+#[test]
+fn every_lane_width_matches_stepping_bit_for_bit() {
+    for dof in [1usize, 3, 5, 8, 10, 12, 13, 21] {
+        let start: Vec<f64> = (0..dof).map(|d| 0.1 * d as f64).collect();
+        let goal: Vec<f64> = (0..dof).map(|d| 1.0 - 0.07 * d as f64).collect();
+        let bump: Vec<f64> = (0..dof).map(|d| 0.3 * (d as f64).cos()).collect();
+        let dmp = fit_n(&smooth_demo(&start, &goal, &bump, 0.3), 6);
+        let s = Sampling::every_step(0.001);
+        let plan = dmp.rollout(&s).unwrap();
+        let mut state = dmp.initial_state();
+        for k in 1..plan.len() {
+            dmp.step(&mut state, 0.001);
+            for d in 0..dof {
+                assert_eq!(
+                    state.y[d].to_bits(),
+                    plan.position[(k, d)].to_bits(),
+                    "dof {d} of {dof}, step {k}"
+                );
+            }
+        }
+        let m = Kernels::spaced(3, dmp.gains().alpha_x).unwrap();
+        let with = dmp.clone().with_speed(SpeedProfile::neutral(m));
+        let other = with.rollout(&s).unwrap();
+        let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&plan.position), bits(&other.position), "{dof} DOF");
+        assert_eq!(bits(&plan.velocity), bits(&other.velocity), "{dof} DOF");
+        assert_eq!(
+            bits(&plan.acceleration),
+            bits(&other.acceleration),
+            "{dof} DOF"
+        );
+    }
+}
