@@ -41,6 +41,17 @@ pub trait LinearBasis: Send + Sync {
     /// Writes g(x) into `out` (length `per_block()`), without allocating.
     fn activations_into(&self, phase: f64, out: &mut [f64]);
 
+    /// g(x_n) for every phase of `grid` into `out`, row-major `grid.len()` × `per_block()`:
+    /// what a per-step update (PI²) needs for a whole trial. The default calls
+    /// [`activations_into`](Self::activations_into) per phase; a policy that caches its
+    /// activations along its own plans may copy them instead, with the same values.
+    fn activations_grid_into(&self, grid: &[f64], out: &mut [f64]) {
+        let k = self.per_block();
+        for (x, o) in grid.iter().zip(out.chunks_exact_mut(k.max(1))) {
+            self.activations_into(*x, o);
+        }
+    }
+
     /// g(x) as a new vector.
     fn activations(&self, phase: f64) -> Params {
         let mut g = Params::zeros(self.per_block());

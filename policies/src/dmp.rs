@@ -567,7 +567,7 @@ impl Transform<'_> {
 }
 
 /// f_d = Σ_i w_{d,i} g_i (eq. 4) for every DOF, with `weights` D × K row-major, summed from
-/// +0.0 in kernel order — the order of the rollout's matrix product, so [`Dmp::step`] and
+/// +0.0 in kernel order — the order of the rollout's lane loop ([`Transform`]), so [`Dmp::step`] and
 /// [`Dmp::rollout`] agree bit for bit (tested).
 #[inline(always)]
 fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {

@@ -74,6 +74,29 @@ impl LinearBasis for DmpPolicy {
     fn activations_into(&self, phase: f64, out: &mut [f64]) {
         self.dmp.kernels().forcing_into(phase, out);
     }
+
+    /// Where a phase of `grid` is one this policy's plans pass through (every recorded
+    /// sample is), the cached value is copied — the same numbers, without evaluating the
+    /// kernels again; other phases are evaluated.
+    fn activations_grid_into(&self, grid: &[f64], out: &mut [f64]) {
+        let (xs, k) = (&self.cache.x, self.dmp.n_kernels());
+        // The phase decreases strictly along the cached steps, and along a plan's samples:
+        // one forward walk serves a whole grid in plan order.
+        let mut n = 0;
+        for (&x, o) in grid.iter().zip(out.chunks_exact_mut(k)) {
+            if n < xs.len() && xs[n] < x {
+                n = 0;
+            }
+            while n < xs.len() && xs[n] > x {
+                n += 1;
+            }
+            if n < xs.len() && xs[n] == x {
+                o.copy_from_slice(&self.cache.g[n * k..(n + 1) * k]);
+            } else {
+                self.dmp.kernels().forcing_into(x, o);
+            }
+        }
+    }
 }
 
 /// A DMP whose parameters θ are the speed-profile weights v of eq. (12) (M entries); the

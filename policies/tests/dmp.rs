@@ -425,3 +425,34 @@ fn every_lane_width_matches_stepping_bit_for_bit() {
         );
     }
 }
+
+/// PI² asks for the activations at the phase stamps of the plans; the policy copies them
+/// from its phase cache there, and must give exactly what evaluating the kernels gives,
+/// on the grid and off it.
+#[test]
+fn cached_activations_equal_evaluated_ones() {
+    use direx_core::LinearBasis;
+    let dmp = fit_n(
+        &smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8),
+        7,
+    );
+    let sampling = Sampling {
+        every: 10,
+        include_start: false,
+        ..Sampling::every_step(0.001)
+    };
+    let policy = DmpPolicy::new(dmp.clone(), sampling).unwrap();
+    let plan = policy.plan(&dmp.theta()).unwrap();
+    // The plan's own grid, then the same shifted off it, then out of order.
+    let off_grid: Vec<f64> = plan.phase.iter().map(|x| x * (1.0 + 1e-9)).collect();
+    let mixed = [plan.phase[3], 1.0, plan.phase[0], 0.5, plan.phase[40], 1e-9];
+    for grid in [&plan.phase[..], &off_grid[..], &mixed[..]] {
+        let mut cached = vec![0.0; grid.len() * 7];
+        policy.activations_grid_into(grid, &mut cached);
+        for (x, c) in grid.iter().zip(cached.chunks_exact(7)) {
+            let mut direct = vec![0.0; 7];
+            dmp.kernels().forcing_into(*x, &mut direct);
+            assert_eq!(c, &direct[..], "phase {x}");
+        }
+    }
+}

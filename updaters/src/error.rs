@@ -29,6 +29,16 @@ pub enum UpdaterError {
         /// The trial's iteration.
         iteration: usize,
     },
+    /// Parameter vectors (θ_i, a trial's θ_k, the policy's basis) disagree in length.
+    #[error("{what} has {found} parameters, expected {expected}")]
+    DimensionMismatch {
+        /// What has the wrong length.
+        what: &'static str,
+        /// The length of θ_i.
+        expected: usize,
+        /// The length found.
+        found: usize,
+    },
 }
 
 impl From<UpdaterError> for direx_core::Error {

@@ -187,33 +187,52 @@ impl Updater for Pi2Batch {
 }
 
 /// The cost-to-go S_k(n) of `trial` at each phase of `grid` (see "Trials of different
-/// lengths" in the module docs).
-pub(crate) fn cost_to_go(trial: &Trial, grid: &[f64]) -> Result<Vec<f64>> {
+/// lengths" in the module docs), written to `out[n * stride]`; `suffix` is scratch.
+pub(crate) fn cost_to_go_into(
+    trial: &Trial,
+    grid: &[f64],
+    suffix: &mut Vec<f64>,
+    out: &mut [f64],
+    stride: usize,
+) -> Result<()> {
     let o = &trial.outcome;
     if o.phase.len() != o.costs.len() {
         return Err(UpdaterError::MissingPhase {
             iteration: trial.iteration,
         });
     }
-    let mut suffix = vec![o.terminal; o.costs.len() + 1];
-    for j in (0..o.costs.len()).rev() {
-        suffix[j] = suffix[j + 1] + o.costs[j];
+    suffix.clear();
+    suffix.resize(o.costs.len() + 1, o.terminal);
+    // The running sum stays in a register (reading back suffix[j + 1] would put a
+    // store-to-load round trip on the dependency chain).
+    let mut acc = o.terminal;
+    for (s, c) in suffix.iter_mut().zip(&o.costs).rev() {
+        acc += c;
+        *s = acc;
     }
+    let dest = out.iter_mut().step_by(stride);
     if o.phase == grid {
-        suffix.pop();
-        return Ok(suffix);
+        for (d, s) in dest.zip(suffix.iter()) {
+            *d = *s;
+        }
+        return Ok(());
     }
     // First index j with x_j ≤ x_n; the phase decreases along the trial.
     let mut j = 0;
-    Ok(grid
-        .iter()
-        .map(|&x| {
-            while j < o.phase.len() && o.phase[j] > x {
-                j += 1;
-            }
-            suffix[j]
-        })
-        .collect())
+    for (d, &x) in dest.zip(grid) {
+        while j < o.phase.len() && o.phase[j] > x {
+            j += 1;
+        }
+        *d = suffix[j];
+    }
+    Ok(())
+}
+
+/// [`cost_to_go_into`] as a new vector, one entry per phase of `grid`.
+pub(crate) fn cost_to_go(trial: &Trial, grid: &[f64]) -> Result<Vec<f64>> {
+    let mut out = vec![0.0; grid.len()];
+    cost_to_go_into(trial, grid, &mut Vec::new(), &mut out, 1)?;
+    Ok(out)
 }
 
 /// The PI² update of the module docs over `trials` (best first).
@@ -232,80 +251,226 @@ pub(crate) fn pi2_update(
             iteration: best.iteration,
         });
     }
-    let s: Vec<Vec<f64>> = trials
-        .iter()
-        .map(|t| cost_to_go(t, grid))
-        .collect::<Result<_>>()?;
-    let eps: Vec<Params> = trials.iter().map(|t| &t.theta - ctx.theta).collect();
-    Ok(ctx.theta + projected_average(basis, grid, &s, &eps, temperature))
+    let (n_trials, n_steps) = (trials.len(), grid.len());
+    // S step-major (N × T), so each step's costs are contiguous for the weights.
+    let mut s = vec![0.0; n_steps * n_trials];
+    let mut suffix = Vec::with_capacity(n_steps + 1);
+    for (t, trial) in trials.iter().enumerate() {
+        cost_to_go_into(trial, grid, &mut suffix, &mut s[t..], n_trials)?;
+    }
+    let n_params = ctx.theta.len();
+    let basis_len = basis.blocks() * basis.per_block();
+    if basis_len != n_params {
+        return Err(UpdaterError::DimensionMismatch {
+            what: "the policy basis",
+            expected: n_params,
+            found: basis_len,
+        });
+    }
+    let mut eps = vec![0.0; n_trials * n_params];
+    for (e, trial) in eps.chunks_exact_mut(n_params).zip(trials) {
+        if trial.theta.len() != n_params {
+            return Err(UpdaterError::DimensionMismatch {
+                what: "a trial's theta",
+                expected: n_params,
+                found: trial.theta.len(),
+            });
+        }
+        for ((e, a), b) in e
+            .iter_mut()
+            .zip(trial.theta.as_slice())
+            .zip(ctx.theta.as_slice())
+        {
+            *e = a - b;
+        }
+    }
+    let delta = projected_average(basis, grid, &s, &eps, temperature, Order::Cheaper);
+    Ok(ctx.theta + delta)
 }
 
-/// Steps 2–4 of the module docs: per-step weights, projection, time averaging.
+/// Which of two algebraically equal evaluation orders [`projected_average`] uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Order {
+    /// Ē = P E first (steps × trials times trials × parameters), then the projection.
+    MeanFirst,
+    /// The per-step rank-one projections folded into P first (see [`projected_average`]).
+    ProjectionFirst,
+    /// Whichever needs fewer multiplications for these sizes.
+    Cheaper,
+}
+
+/// Steps 2–4 of the module docs: per-step weights, projection, time averaging, for `s`
+/// step-major (N × T) and `eps` trial-major (T × parameters).
 ///
-/// The P-weighted mean explorations of all steps are one matrix product
-/// Ē = P E (steps × trials times trials × parameters); the projection and the time average
-/// then need one pass over the steps.
+/// With ĝ_n = g_n/(g_nᵀ g_n), w_n = N + 1 − n and blocks b, the update is
+/// δθ_{b,j} = Σ_n w_n g_{n,j}² ĝ_nᵀ ε̄_b(n) / Σ_n w_n g_{n,j}, ε̄(n) = Σ_k P_k(n) ε_k.
+/// [`Order::MeanFirst`] forms ε̄(n) for every step (N·T·B·K products);
+/// [`Order::ProjectionFirst`] uses the same sum reordered,
+/// δθ_{b,j} ∝ Σ_k Σ_j' ε_{k,b,j'} Q_k(j, j'), Q_k(j, j') = Σ_n P_k(n) w_n g_{n,j}² ĝ_{n,j'}
+/// (N·T·K² + T·B·K² products), cheaper when the blocks have few kernels.
 fn projected_average(
     basis: &dyn LinearBasis,
     grid: &[f64],
-    s: &[Vec<f64>],
-    eps: &[Params],
+    s: &[f64],
+    eps: &[f64],
     temperature: Temperature,
+    order: Order,
 ) -> Params {
     let (blocks, k) = (basis.blocks(), basis.per_block());
     let n_steps = grid.len();
+    let n_trials = s.len() / n_steps.max(1);
     let n_params = blocks * k;
-    let mut p = DMatrix::zeros(n_steps, s.len());
-    let mut column = vec![0.0; s.len()];
-    let mut weights = vec![0.0; s.len()];
-    for n in 0..n_steps {
-        for (c, sk) in column.iter_mut().zip(s) {
-            *c = sk[n];
-        }
-        temperature.weights_into(&column, &mut weights);
-        for (t, w) in weights.iter().enumerate() {
-            p[(n, t)] = *w;
-        }
+    let mut p = vec![0.0; n_steps * n_trials];
+    for (pn, sn) in p.chunks_exact_mut(n_trials).zip(s.chunks_exact(n_trials)) {
+        temperature.weights_into(sn, pn);
     }
-    let mut e = DMatrix::zeros(eps.len(), n_params);
-    for (t, et) in eps.iter().enumerate() {
-        e.row_mut(t).copy_from_slice(et.as_slice());
-    }
-    let mean = p * e;
-    let mut g = vec![0.0; k];
-    let mut num = Params::zeros(n_params);
-    let mut den = vec![0.0; k];
-    for (n, &x) in grid.iter().enumerate() {
-        basis.activations_into(x, &mut g);
-        let gg: f64 = g.iter().map(|v| v * v).sum();
-        let time_weight = (n_steps - n) as f64;
-        for j in 0..k {
-            den[j] += time_weight * g[j];
-        }
-        if gg <= 0.0 {
-            continue;
-        }
-        let inv_gg = 1.0 / gg;
-        for b in 0..blocks {
-            let mut proj = 0.0;
-            for j in 0..k {
-                proj += g[j] * mean[(n, b * k + j)];
-            }
-            proj *= inv_gg;
-            for j in 0..k {
-                // (N+1−n) g_j · [M(n) ε̄(n)]_j with [M ε̄]_j = g_j (gᵀ ε̄)/(gᵀ g).
-                num[b * k + j] += time_weight * g[j] * g[j] * proj;
-            }
-        }
-    }
-    for b in 0..blocks {
-        for j in 0..k {
-            num[b * k + j] = if den[j] > 0.0 {
-                num[b * k + j] / den[j]
+    let order = match order {
+        Order::Cheaper => {
+            let mean_first = n_steps * n_trials * blocks * k + 2 * n_steps * blocks * k;
+            let projection_first = (n_steps + blocks) * n_trials * k * k + n_steps * k * k;
+            if projection_first < mean_first {
+                Order::ProjectionFirst
             } else {
-                0.0
-            };
+                Order::MeanFirst
+            }
+        }
+        o => o,
+    };
+    let mut num = Params::zeros(n_params);
+    if k == 0 || n_steps == 0 {
+        return num;
+    }
+    let mut acts = vec![0.0; n_steps * k];
+    basis.activations_grid_into(grid, &mut acts);
+    // The time weights w_n = N + 1 − n (n from 1) and the denominators Σ_n w_n g_{n,j}.
+    let time_weight = |n: usize| (n_steps - n) as f64;
+    let mut den = vec![0.0; k];
+    for (n, g) in acts.chunks_exact(k).enumerate() {
+        for (d, gj) in den.iter_mut().zip(g) {
+            *d += time_weight(n) * gj;
+        }
+    }
+    if order == Order::ProjectionFirst {
+        let kk = k * k;
+        // C (K² × N): column n holds C_n(j, j') = w_n g_j² g_j' / (gᵀg) at j K + j'.
+        let mut c = DMatrix::zeros(kk, n_steps);
+        for (n, (g, cn)) in acts.chunks_exact(k).zip(c.column_iter_mut()).enumerate() {
+            let gg: f64 = g.iter().map(|v| v * v).sum();
+            if gg <= 0.0 {
+                continue;
+            }
+            let scale = time_weight(n) / gg;
+            let cn = cn.data.into_slice_mut();
+            for (cj, gj) in cn.chunks_exact_mut(k).zip(g) {
+                let a = scale * gj * gj;
+                for (c, gl) in cj.iter_mut().zip(g) {
+                    *c = a * gl;
+                }
+            }
+        }
+        // P (N × T) is stored step-major, which is Pᵀ column-major; Q = C P (K² × T), so
+        // column t of Q is Q_t(j, j') at j K + j'.
+        let p_t = nalgebra::DMatrixView::from_slice(&p, n_trials, n_steps);
+        let q_mat = &c * p_t.transpose();
+        for (qt, et) in q_mat
+            .as_slice()
+            .chunks_exact(kk)
+            .zip(eps.chunks_exact(n_params))
+        {
+            for (nb, eb) in num
+                .as_mut_slice()
+                .chunks_exact_mut(k)
+                .zip(et.chunks_exact(k))
+            {
+                for (nj, qj) in nb.iter_mut().zip(qt.chunks_exact(k)) {
+                    let mut acc = 0.0;
+                    for (q, e) in qj.iter().zip(eb) {
+                        acc += q * e;
+                    }
+                    *nj += acc;
+                }
+            }
+        }
+    } else {
+        let p = DMatrix::from_row_slice(n_steps, n_trials, &p);
+        let e = DMatrix::from_row_slice(n_trials, n_params, eps);
+        let mean = p * e;
+        for (n, g) in acts.chunks_exact(k).enumerate() {
+            let gg: f64 = g.iter().map(|v| v * v).sum();
+            if gg <= 0.0 {
+                continue;
+            }
+            let inv_gg = 1.0 / gg;
+            for b in 0..blocks {
+                let mut proj = 0.0;
+                for j in 0..k {
+                    proj += g[j] * mean[(n, b * k + j)];
+                }
+                proj *= inv_gg;
+                for j in 0..k {
+                    // (N+1−n) g_j · [M(n) ε̄(n)]_j with [M ε̄]_j = g_j (gᵀ ε̄)/(gᵀ g).
+                    num[b * k + j] += time_weight(n) * g[j] * g[j] * proj;
+                }
+            }
+        }
+    }
+    for nb in num.as_mut_slice().chunks_exact_mut(k) {
+        for (v, d) in nb.iter_mut().zip(&den) {
+            *v = if *d > 0.0 { *v / d } else { 0.0 };
         }
     }
     num
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Blocks of `k` Gaussian bumps times x, like a DMP's regressors.
+    struct Bumps {
+        blocks: usize,
+        k: usize,
+    }
+
+    impl LinearBasis for Bumps {
+        fn blocks(&self) -> usize {
+            self.blocks
+        }
+        fn per_block(&self) -> usize {
+            self.k
+        }
+        fn activations_into(&self, x: f64, out: &mut [f64]) {
+            for (j, o) in out.iter_mut().enumerate() {
+                let c = j as f64 / self.k as f64;
+                *o = x * (-20.0 * (x - c).powi(2)).exp();
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+        /// The two evaluation orders of the projection are the same sum.
+        #[test]
+        fn both_orders_agree(
+            blocks in 1usize..5,
+            k in 1usize..9,
+            n_steps in 1usize..40,
+            n_trials in 1usize..9,
+            seed in proptest::collection::vec(-1.0..1.0f64, 64),
+        ) {
+            let basis = Bumps { blocks, k };
+            let grid: Vec<f64> = (0..n_steps).map(|n| (-3.0 * n as f64 / n_steps as f64).exp()).collect();
+            let value = |i: usize| seed[i % seed.len()] * (1.0 + (i / seed.len()) as f64);
+            let s: Vec<f64> = (0..n_steps * n_trials).map(|i| value(i).abs() * 100.0).collect();
+            let eps: Vec<f64> = (0..n_trials * blocks * k).map(|i| value(i + 7)).collect();
+            for temperature in [Temperature::Spread(10.0), Temperature::Fixed(30.0)] {
+                let a = projected_average(&basis, &grid, &s, &eps, temperature, Order::MeanFirst);
+                let b = projected_average(&basis, &grid, &s, &eps, temperature, Order::ProjectionFirst);
+                let scale = 1.0 + a.amax();
+                prop_assert!((&a - &b).amax() <= 1e-12 * scale, "{a} vs {b}");
+            }
+        }
+    }
 }
