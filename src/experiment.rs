@@ -93,7 +93,8 @@ impl LearnerSettings {
     /// How they were chosen (15 series × 100 trials, seed 1, `direx run viapoint` with
     /// `--sigma`, `--h`, `--n-best` sweeps): PI² alone was tuned for its own best mean policy
     /// cost at trial 100 over σ ∈ {2, 5, 10, 20, 40, 80}, N_b ∈ {3, 5, 8, 10},
-    /// h ∈ {3, 10, 30}; ILC+PI² over σ and N_b with the paper's ILC gains κ = 1, η = 0.4.
+    /// h ∈ {3, 10, 30}; ILC+PI² over σ ∈ {2, 5, 10, 20, 40}, N_b ∈ {3, 5, 10}, h ∈ {10, 30}
+    /// and decay ∈ {1, 0.99} with the paper's ILC gains κ = 1, η = 0.4 (checked on seeds 1–3).
     /// The other learners use σ = 20, N_b = 10, h = 10 untuned.
     pub fn viapoint(kind: LearnerKind, k_u: f64) -> Self {
         let base = Self {
@@ -106,10 +107,20 @@ impl LearnerSettings {
         };
         let parameter_cost = k_u > 0.0;
         match kind {
-            // With K_u > 0 ILC switches at once (see the README), so it hands over to the
-            // same PI² as the tuned baseline.
-            LearnerKind::IlcPi2 if parameter_cost => Self { n_best: 5, ..base },
-            LearnerKind::IlcPi2 => Self { n_best: 3, ..base },
+            // With K_u > 0 ILC switches after one step (see the README) and PI² goes on
+            // from the best three trials.
+            LearnerKind::IlcPi2 if parameter_cost => Self {
+                n_best: 3,
+                sigma: 10.0,
+                ..base
+            },
+            // After ILC has put the tip on the via-point (to ~0.1 mm), only small random
+            // steps keep it there while PI² lowers the accelerations.
+            LearnerKind::IlcPi2 => Self {
+                n_best: 3,
+                sigma: 2.0,
+                ..base
+            },
             LearnerKind::Pi2 if parameter_cost => Self { n_best: 5, ..base },
             LearnerKind::Pi2 => Self {
                 n_best: 5,
@@ -246,6 +257,8 @@ pub struct ViaPointRun {
     pub eta: Option<f64>,
     /// Overrides the per-iteration decay γ of the Gaussian σ.
     pub decay: Option<f64>,
+    /// Overrides σ of the ILC error weighting, eq. (21).
+    pub ilc_sigma: Option<f64>,
 }
 
 /// Runs every learner of `run` on the via-point task; `progress` is called after each series.
@@ -257,9 +270,11 @@ pub fn run_viapoint(run: &ViaPointRun, progress: &(dyn Fn() + Sync)) -> Result<V
             value: 0.0,
         });
     }
+    let defaults = ViaPointConfig::default();
     let config = ViaPointConfig {
         k_u: run.k_u,
-        ..Default::default()
+        sigma: run.ilc_sigma.unwrap_or(defaults.sigma),
+        ..defaults
     };
     let task = Arc::new(ViaPoint::new(config.clone())?);
     let settings: Vec<LearnerSettings> = run

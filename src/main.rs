@@ -85,6 +85,9 @@ struct RunViaPointArgs {
     /// Override the per-trial decay γ of the Gaussian σ (σ_i = γ^(i−1) σ).
     #[arg(long)]
     decay: Option<f64>,
+    /// Override σ of the ILC error weighting exp(−(t − 0.3)²/σ), eq. (21).
+    #[arg(long)]
+    ilc_sigma: Option<f64>,
     /// Output directory for results.json and the figures.
     #[arg(long, default_value = "out/viapoint")]
     out: PathBuf,
@@ -298,6 +301,7 @@ fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
         n_best: a.n_best,
         eta: a.eta,
         decay: a.decay,
+        ilc_sigma: a.ilc_sigma,
     };
     let total = (run.series * run.learners.len()) as u64;
     let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {

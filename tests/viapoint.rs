@@ -23,6 +23,7 @@ fn run(
         n_best: None,
         eta: None,
         decay: None,
+        ilc_sigma: None,
     };
     run_viapoint(&run, &|| {}).unwrap()
 }
@@ -47,6 +48,20 @@ fn ilc_directed_exploration_beats_pi2_alone_without_parameter_cost() {
         ilc.costs.iter().all(|c| c[2] < 0.6 * c[0]),
         "ILC's second step did not cut the cost"
     );
+    // With the weighting confined to 0.2–0.4 s (σ = 2 · 0.05², see `tasks::viapoint`), the
+    // ILC trials close in on the via-point geometrically: every one of the first five
+    // steps at least halves the trial cost (which the via-point term dominates).
+    for c in &ilc.costs {
+        for k in 0..5 {
+            assert!(
+                c[k + 1] < 0.5 * c[k],
+                "ILC step {}: {} -> {}",
+                k + 1,
+                c[k],
+                c[k + 1]
+            );
+        }
+    }
     for i in [9, 19] {
         assert!(
             ilc.mean[i] < 0.2 * pi2.mean[i],

@@ -15,9 +15,20 @@
 //!   r(t) = Σ_i (d+1−i)(K_a q̈_i(t)² + K_u θ_iᵀθ_i) / Σ_i (d+1−i), K_a = 0.1, K_u = 0.5, plus
 //!   K_vp ‖(0.5, 0.5) − x(0.3 s)‖², K_vp = 1e8, at the sample at 0.3 s. Parts reported:
 //!   `acceleration`, `parameter`, `via_point`.
-//! - ILC, eq. (21): e(t) = (x_vp − x(t)) exp(−(t − 0.3)²/σ), σ = 0.05, on the end-effector
-//!   path; the corrected path goes to joint space by damped Jacobian pseudo-inverse IK from
-//!   the last joint path, then the weights are refitted with τ and g kept.
+//! - ILC, eq. (21): e(t) = (x_vp − x(t)) exp(−(t − 0.3)²/σ) on the end-effector path; the
+//!   corrected path goes to joint space by damped Jacobian pseudo-inverse IK from the last
+//!   joint path, then the weights are refitted with τ and g kept.
+//!
+//! # The width of the ILC weighting (a deliberate reading of the paper)
+//! The paper says "the width of the weighing function is defined by σ = 0.05". Read as the
+//! denominator of eq. (21), that window is still 0.17 at t = 0 and 0.45 at t = 0.5 s: ILC
+//! then pulls the start and the end of the path toward the via-point too, where y₀ and g are
+//! fixed and the phase x (which multiplies the forcing term) is small, and four ILC steps
+//! blow |θ| up from 769 to 8360 and the acceleration cost from 235 to 1.5e5 (measured,
+//! K_u = 0). We read the width as the Gaussian's standard deviation, 0.05 s, i.e. the
+//! denominator 2 · 0.05² = 0.005 (the default of [`ViaPointConfig::sigma`]): the pull is
+//! confined to 0.2–0.4 s, ILC converges geometrically onto the via-point, and ILC+PI² ends
+//! 6× lower at K_u = 0 (see the README). `--ilc-sigma 0.05` restores the literal reading.
 
 use crate::arm::PlanarArm;
 use direx_core::{IlcModel, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial, signal};
@@ -57,7 +68,8 @@ pub struct ViaPointConfig {
     pub via: [f64; 2],
     /// When the tip should pass it, s.
     pub t_via: f64,
-    /// σ of the ILC error weighting, eq. (21).
+    /// σ of the ILC error weighting exp(−(t − t_via)²/σ), eq. (21): 0.005 = 2 · (0.05 s)²,
+    /// the paper's width 0.05 read as a standard deviation (see the module docs).
     pub sigma: f64,
     /// Damping λ of the pseudo-inverse IK (0.05: the arm starts straight, where the plain
     /// pseudo-inverse asks for joint steps of several radians; see `solve_ik`).
@@ -81,7 +93,7 @@ impl Default for ViaPointConfig {
             k_vp: 1e8,
             via: [0.5, 0.5],
             t_via: 0.3,
-            sigma: 0.05,
+            sigma: 2.0 * 0.05 * 0.05,
             ik_damping: 0.05,
             ik_iterations: 1,
         }
