@@ -94,7 +94,8 @@ impl LearnerSettings {
     /// `--sigma`, `--h`, `--n-best` sweeps): PI² alone was tuned for its own best mean policy
     /// cost at trial 100 over σ ∈ {2, 5, 10, 20, 40, 80}, N_b ∈ {3, 5, 8, 10},
     /// h ∈ {3, 10, 30}; ILC+PI² over σ ∈ {2, 5, 10, 20, 40}, N_b ∈ {3, 5, 10}, h ∈ {10, 30}
-    /// and decay ∈ {1, 0.99} with the paper's ILC gains κ = 1, η = 0.4 (checked on seeds 1–3).
+    /// and decay ∈ {1, 0.99} with the paper's ILC gains κ = 1, η = 0.4 (checked on seeds 1–3);
+    /// with K_u > 0 η = 0.15, the gain whose first ILC step costs least (η ∈ {0.05 … 0.4}).
     /// The other learners use σ = 20, N_b = 10, h = 10 untuned.
     pub fn viapoint(kind: LearnerKind, k_u: f64) -> Self {
         let base = Self {
@@ -107,11 +108,13 @@ impl LearnerSettings {
         };
         let parameter_cost = k_u > 0.0;
         match kind {
-            // With K_u > 0 ILC switches after one step (see the README) and PI² goes on
-            // from the best three trials.
+            // With K_u > 0 an ILC step trades a lower via-point term for larger weights:
+            // along the ILC direction the first trial's cost is a parabola in η with its
+            // minimum near 0.15 (6.57e6 against θ₁'s 7.35e6; 9.07e6 at the paper's 0.4).
             LearnerKind::IlcPi2 if parameter_cost => Self {
                 n_best: 3,
                 sigma: 10.0,
+                eta: 0.15,
                 ..base
             },
             // After ILC has put the tip on the via-point (to ~0.1 mm), only small random

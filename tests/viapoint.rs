@@ -33,6 +33,13 @@ fn parallel_runs_are_bit_identical_to_serial() {
     let serial = run(1, 0.5, 3, 15);
     let parallel = run(2, 0.5, 3, 15);
     assert_eq!(serial, parallel);
+    // With K_u = 0.5 the preset ILC gain (η = 0.15) makes the first directed step pay off
+    // despite the parameter term (at the paper's 0.4 it costs more than θ₁).
+    assert!(
+        serial[0].costs.iter().all(|c| c[1] < 0.95 * c[0]),
+        "{:?}",
+        serial[0].costs
+    );
     // Series differ from each other (their streams differ).
     assert_ne!(serial[1].costs[0], serial[1].costs[1]);
 }
