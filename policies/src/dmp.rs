@@ -365,6 +365,17 @@ impl Dmp {
         // Pass 1: phase x_n, speed ν_n, ν̇_n and forcing regressors g_n of every step. None
         // depends on y or z, so they are computed ahead of the transformation systems.
         let (mut own_x, mut own_g, mut nus, mut nu_dots) = (vec![], vec![], vec![], vec![]);
+        if cache.is_none() {
+            // Reserved up front (growing by doubling copies them ~log₂(steps) times): the
+            // plain run's exact length; a speed-profile run's length at ν ≡ 1, as a start.
+            let cap = n_steps + 1;
+            own_x.reserve_exact(cap);
+            own_g.reserve_exact(cap * k);
+            if self.speed.is_some() {
+                nus.reserve_exact(cap);
+                nu_dots.reserve_exact(cap);
+            }
+        }
         let (xs, gs): (&[f64], &[f64]) = match cache {
             Some(c) => (&c.x, &c.g),
             None => {
