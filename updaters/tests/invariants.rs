@@ -605,3 +605,33 @@ fn pi2_aligns_trials_of_different_lengths_by_phase() {
         "{coarse} {fine} {shifted}"
     );
 }
+
+/// Parameter vectors that disagree in length (a trial's θ, θ_i, the policy's basis) are a
+/// typed error from PI², not a panic.
+#[test]
+fn pi2_rejects_mismatched_parameter_lengths() {
+    let c = Case {
+        blocks: 2,
+        k: 3,
+        theta: Params::zeros(6),
+        thetas: vec![Params::from_element(6, 1.0), Params::from_element(5, -1.0)],
+        costs: vec![vec![1.0; 5], vec![0.5; 5]],
+        terminal: vec![0.0, 0.0],
+    };
+    let history = c.history(&[0, 1]);
+    let mut pi2 = Pi2Config::default().check().unwrap();
+    for (policy, theta, what) in [
+        (Rbf { blocks: 2, k: 3 }, Params::zeros(6), "trial"),
+        (Rbf { blocks: 3, k: 3 }, Params::zeros(6), "basis"),
+    ] {
+        let ctx = UpdateContext {
+            theta: &theta,
+            history: &history,
+            policy: &policy,
+            n_best: 2,
+            iteration: 2,
+        };
+        let err = pi2.update(&ctx).unwrap_err().to_string();
+        assert!(err.contains("parameters, expected"), "{what}: {err}");
+    }
+}
