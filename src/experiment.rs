@@ -117,8 +117,8 @@ impl LearnerSettings {
                 eta: 0.15,
                 ..base
             },
-            // After ILC has put the tip on the via-point (to ~0.1 mm), only small random
-            // steps keep it there while PI² lowers the accelerations.
+            // Once ILC has brought the tip near the via-point, only small random
+            // steps keep it there (final miss ~0.2 mm) while PI² lowers the accelerations.
             LearnerKind::IlcPi2 => Self {
                 n_best: 3,
                 sigma: 2.0,
