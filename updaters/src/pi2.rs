@@ -251,14 +251,7 @@ pub(crate) fn pi2_update(
             iteration: best.iteration,
         });
     }
-    let (n_trials, n_steps) = (trials.len(), grid.len());
-    // S step-major (N × T), so each step's costs are contiguous for the weights.
-    let mut s = vec![0.0; n_steps * n_trials];
-    let mut suffix = Vec::with_capacity(n_steps + 1);
-    for (t, trial) in trials.iter().enumerate() {
-        cost_to_go_into(trial, grid, &mut suffix, &mut s[t..], n_trials)?;
-    }
-    let n_params = ctx.theta.len();
+    let (n_trials, n_steps, n_params) = (trials.len(), grid.len(), ctx.theta.len());
     let basis_len = basis.blocks() * basis.per_block();
     if basis_len != n_params {
         return Err(UpdaterError::DimensionMismatch {
@@ -284,7 +277,17 @@ pub(crate) fn pi2_update(
             *e = a - b;
         }
     }
-    let delta = projected_average(basis, grid, &s, &eps, temperature, Order::Cheaper);
+    if n_steps == 0 {
+        // No cost steps, no per-step information: θ_i stays.
+        return Ok(ctx.theta.clone());
+    }
+    // S step-major (N × T), so each step's costs are contiguous for the weights.
+    let mut s = vec![0.0; n_steps * n_trials];
+    let mut suffix = Vec::with_capacity(n_steps + 1);
+    for (t, trial) in trials.iter().enumerate() {
+        cost_to_go_into(trial, grid, &mut suffix, &mut s[t..], n_trials)?;
+    }
+    let delta = projected_average(basis, grid, &s, &eps, n_trials, temperature, Order::Cheaper);
     Ok(ctx.theta + delta)
 }
 
@@ -300,7 +303,7 @@ enum Order {
 }
 
 /// Steps 2–4 of the module docs: per-step weights, projection, time averaging, for `s`
-/// step-major (N × T) and `eps` trial-major (T × parameters).
+/// step-major (N × T, N ≥ 1) and `eps` trial-major (T × parameters).
 ///
 /// With ĝ_n = g_n/(g_nᵀ g_n), w_n = N + 1 − n and blocks b, the update is
 /// δθ_{b,j} = Σ_n w_n g_{n,j}² ĝ_nᵀ ε̄_b(n) / Σ_n w_n g_{n,j}, ε̄(n) = Σ_k P_k(n) ε_k.
@@ -313,13 +316,17 @@ fn projected_average(
     grid: &[f64],
     s: &[f64],
     eps: &[f64],
+    n_trials: usize,
     temperature: Temperature,
     order: Order,
 ) -> Params {
     let (blocks, k) = (basis.blocks(), basis.per_block());
     let n_steps = grid.len();
-    let n_trials = s.len() / n_steps.max(1);
     let n_params = blocks * k;
+    let mut num = Params::zeros(n_params);
+    if k == 0 || n_steps == 0 || n_trials == 0 {
+        return num;
+    }
     let mut p = vec![0.0; n_steps * n_trials];
     for (pn, sn) in p.chunks_exact_mut(n_trials).zip(s.chunks_exact(n_trials)) {
         temperature.weights_into(sn, pn);
@@ -336,10 +343,6 @@ fn projected_average(
         }
         o => o,
     };
-    let mut num = Params::zeros(n_params);
-    if k == 0 || n_steps == 0 {
-        return num;
-    }
     let mut acts = vec![0.0; n_steps * k];
     basis.activations_grid_into(grid, &mut acts);
     // The time weights w_n = N + 1 − n (n from 1) and the denominators Σ_n w_n g_{n,j}.
@@ -466,8 +469,8 @@ mod tests {
             let s: Vec<f64> = (0..n_steps * n_trials).map(|i| value(i).abs() * 100.0).collect();
             let eps: Vec<f64> = (0..n_trials * blocks * k).map(|i| value(i + 7)).collect();
             for temperature in [Temperature::Spread(10.0), Temperature::Fixed(30.0)] {
-                let a = projected_average(&basis, &grid, &s, &eps, temperature, Order::MeanFirst);
-                let b = projected_average(&basis, &grid, &s, &eps, temperature, Order::ProjectionFirst);
+                let a = projected_average(&basis, &grid, &s, &eps, n_trials, temperature, Order::MeanFirst);
+                let b = projected_average(&basis, &grid, &s, &eps, n_trials, temperature, Order::ProjectionFirst);
                 let scale = 1.0 + a.amax();
                 prop_assert!((&a - &b).amax() <= 1e-12 * scale, "{a} vs {b}");
             }

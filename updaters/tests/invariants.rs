@@ -635,3 +635,33 @@ fn pi2_rejects_mismatched_parameter_lengths() {
         assert!(err.contains("parameters, expected"), "{what}: {err}");
     }
 }
+
+/// Trials without cost steps carry no per-step information: PI² leaves θ_i unchanged and
+/// per-step PoWER does not fail either (neither may panic).
+#[test]
+fn pi2_with_no_cost_steps_changes_nothing() {
+    let c = Case {
+        blocks: 2,
+        k: 3,
+        theta: Params::from_element(6, 0.5),
+        thetas: vec![Params::from_element(6, 1.0), Params::from_element(6, -1.0)],
+        costs: vec![vec![], vec![]],
+        terminal: vec![1.0, 0.0],
+    };
+    let history = c.history(&[0, 1]);
+    let policy = Rbf { blocks: 2, k: 3 };
+    let ctx = UpdateContext {
+        theta: &c.theta,
+        history: &history,
+        policy: &policy,
+        n_best: 2,
+        iteration: 2,
+    };
+    let next = Pi2Config::default().check().unwrap().update(&ctx).unwrap();
+    assert_eq!(next, c.theta);
+    let power = PowerConfig {
+        form: PowerForm::PerStep,
+        ..Default::default()
+    };
+    assert!(power.check().unwrap().update(&ctx).is_ok());
+}
