@@ -33,6 +33,27 @@ enum Command {
     /// per θ.
     #[command(subcommand)]
     Eval(EvalCommand),
+    /// The model-based reference optimum of a task's cost (Levenberg–Marquardt from θ₁ on
+    /// the task's own model): the yardstick learners are measured against. One JSON line.
+    #[command(subcommand)]
+    Optimum(OptimumCommand),
+}
+
+#[derive(Subcommand)]
+enum OptimumCommand {
+    /// The 10-DOF via-point task.
+    Viapoint(OptimumArgs),
+}
+
+#[derive(Args)]
+struct OptimumArgs {
+    /// K_u, the weight of the parameter cost.
+    #[arg(long, default_value_t = 0.5)]
+    ku: f64,
+    /// Require the motion to end at rest at the goal (a penalty of this weight on the final
+    /// joint miss and τ × speed; 1e8 makes it nearly exact).
+    #[arg(long)]
+    finish: Option<f64>,
 }
 
 #[derive(Subcommand)]
@@ -409,6 +430,37 @@ fn eval_viapoint(a: &EvalArgs) -> Result<(), String> {
     Ok(())
 }
 
+fn optimum_viapoint(a: &OptimumArgs) -> Result<(), String> {
+    if !(a.ku.is_finite() && a.ku >= 0.0) {
+        return Err(format!("--ku must be finite and >= 0, got {}", a.ku));
+    }
+    let task = direx_tasks::ViaPoint::new(direx_tasks::ViaPointConfig {
+        k_u: a.ku,
+        ..Default::default()
+    })
+    .map_err(|e| e.to_string())?;
+    let options = direx_tasks::OptimumOptions {
+        finish: a.finish.map(|weight| direx_tasks::Finish { weight }),
+        ..Default::default()
+    };
+    let o = task
+        .reference_optimum(task.theta_1(), &options)
+        .map_err(|e| e.to_string())?;
+    let reply = serde_json::json!({
+        "total": o.cost.total,
+        "acceleration": o.cost.acceleration,
+        "parameter": o.cost.parameter,
+        "via_point": o.cost.via_point,
+        "end_miss": o.end_miss,
+        "end_speed": o.end_speed,
+        "distance_from_theta_1": (&o.theta - task.theta_1()).norm(),
+        "iterations": o.iterations,
+        "theta": o.theta.as_slice(),
+    });
+    println!("{reply}");
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
@@ -417,6 +469,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => demo(a),
         Command::Run(RunCommand::Viapoint(a)) => run_viapoint(a),
         Command::Eval(EvalCommand::Viapoint(a)) => eval_viapoint(a),
+        Command::Optimum(OptimumCommand::Viapoint(a)) => optimum_viapoint(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -138,6 +138,32 @@ fn eval_scores_each_line_and_reports_bad_ones() {
 }
 
 #[test]
+fn optimum_prints_the_reference_and_its_theta_scores_the_same_in_eval() {
+    let (code, out, err) = direx(&["optimum", "viapoint", "--ku", "0"], "");
+    assert_eq!(code, 0, "{err}");
+    let o: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let total = o["total"].as_f64().unwrap();
+    assert!((total - 505.9).abs() < 2e-3 * 505.9, "{total}");
+    assert!(o["end_miss"].as_f64().unwrap() > 0.1, "{o}");
+    // The printed θ is the optimum: `eval` scores it the same.
+    let theta = serde_json::to_string(&o["theta"]).unwrap();
+    let (_, out, _) = direx(&["eval", "viapoint", "--ku", "0"], &format!("{theta}\n"));
+    let scored: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(scored["total"].as_f64().unwrap(), total);
+
+    let (code, out, err) = direx(&["optimum", "viapoint", "--ku", "0", "--finish", "1e8"], "");
+    assert_eq!(code, 0, "{err}");
+    let f: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert!(f["end_miss"].as_f64().unwrap() < 1e-3, "{f}");
+    assert!(f["total"].as_f64().unwrap() > 1.5 * total, "{f}");
+
+    let (code, _, err) = direx(&["optimum", "viapoint", "--finish", "nan"], "");
+    assert_eq!(code, 2);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("finish weight"), "{err}");
+}
+
+#[test]
 fn run_writes_results_and_figures() {
     let dir = std::env::temp_dir().join(format!("direx-run-{}", std::process::id()));
     let (code, out, err) = direx(

@@ -268,6 +268,11 @@ impl ViaPoint {
         &self.theta_1
     }
 
+    /// The index of the sample nearest t_vp, where the via-point term is charged.
+    pub fn via_index(&self) -> usize {
+        self.via_index
+    }
+
     /// The template DMP.
     pub fn dmp(&self) -> &Dmp {
         self.policy.dmp()
