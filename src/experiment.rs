@@ -3,7 +3,7 @@
 
 use direx_core::{Error, Learner, Params, Result, mean_std, monte_carlo};
 use direx_explorers::{GaussianConfig, IlcConfig, Scheduled, SwitchRule};
-use direx_tasks::{ViaPoint, ViaPointConfig};
+use direx_tasks::{IlcMap, ViaPoint, ViaPointConfig};
 use direx_updaters::{
     CovarianceUpdate, Pi2BatchConfig, Pi2Config, PiBbConfig, PowerConfig, RwrConfig, Temperature,
 };
@@ -90,14 +90,18 @@ pub struct LearnerSettings {
 impl LearnerSettings {
     /// The settings used for `kind` on the via-point task with parameter weight `k_u`.
     ///
-    /// How they were chosen (15 series × 100 trials, seed 1, `direx run viapoint` with
-    /// `--sigma`, `--h`, `--n-best` sweeps): PI² alone was tuned for its own best mean policy
+    /// `map` is the task's [`IlcMap`]; only ILC+PI²'s settings depend on it.
+    ///
+    /// How they were chosen (15 series × 100 trials, `direx run viapoint` with `--sigma`,
+    /// `--h`, `--n-best`, `--eta` sweeps): PI² alone was tuned for its own best mean policy
     /// cost at trial 100 over σ ∈ {2, 5, 10, 20, 40, 80}, N_b ∈ {3, 5, 8, 10},
-    /// h ∈ {3, 10, 30}; ILC+PI² over σ ∈ {2, 5, 10, 20, 40}, N_b ∈ {3, 5, 10}, h ∈ {10, 30}
-    /// and decay ∈ {1, 0.99} with the paper's ILC gains κ = 1, η = 0.4 (checked on seeds 1–3);
-    /// with K_u > 0 η = 0.15, the gain whose first ILC step costs least (η ∈ {0.05 … 0.4}).
-    /// The other learners use σ = 20, N_b = 10, h = 10 untuned.
-    pub fn viapoint(kind: LearnerKind, k_u: f64) -> Self {
+    /// h ∈ {3, 10, 30} (seed 1). ILC+PI² with the norm-optimal map keeps the paper's gains
+    /// κ = 1, η = 0.4 and was swept on seeds 1–3 (see the comment in the body). With the
+    /// paper's refit map it was swept over σ ∈ {2, 5, 10, 20, 40}, N_b ∈ {3, 5, 10},
+    /// h ∈ {10, 30} and decay ∈ {1, 0.99}, and with K_u > 0 uses η = 0.15, the gain whose
+    /// first ILC step costs least (η ∈ {0.05 … 0.4}). The other learners use σ = 20,
+    /// N_b = 10, h = 10 untuned.
+    pub fn viapoint(kind: LearnerKind, k_u: f64, map: IlcMap) -> Self {
         let base = Self {
             n_best: 10,
             sigma: 20.0,
@@ -107,7 +111,16 @@ impl LearnerSettings {
             eta: 0.4,
         };
         let parameter_cost = k_u > 0.0;
+        let refit = map == IlcMap::Refit;
         match kind {
+            // Norm-optimal ILC with the paper's gains: N_b = 3, σ = 2 were best or within
+            // 0.5 % of best for both K_u on seeds 1–3 (η ∈ {0.2, 0.3, 0.4} with K_u = 0.5,
+            // {0.4, 0.7, 1} with K_u = 0; σ ∈ {0.5, 2, 5, 10, 20}; N_b ∈ {3, 5}).
+            LearnerKind::IlcPi2 if !refit => Self {
+                n_best: 3,
+                sigma: 2.0,
+                ..base
+            },
             // With K_u > 0 an ILC step trades a lower via-point term for larger weights:
             // along the ILC direction the first trial's cost is a parabola in η with its
             // minimum near 0.15 (6.57e6 against θ₁'s 7.35e6; 9.07e6 at the paper's 0.4).
@@ -167,7 +180,11 @@ pub fn viapoint_learner(
     };
     match kind {
         LearnerKind::IlcPi2 => {
-            let ilc = IlcConfig::new(settings.kappa, settings.eta).check(task.clone())?;
+            let ilc = IlcConfig {
+                shift: task.ilc_shift(),
+                ..IlcConfig::new(settings.kappa, settings.eta)
+            }
+            .check(task.clone())?;
             builder
                 .explorer(Scheduled::new(ilc, gaussian, SwitchRule::FirstNonDecrease)?)
                 .updater(pi2()?)
@@ -262,6 +279,8 @@ pub struct ViaPointRun {
     pub decay: Option<f64>,
     /// Overrides σ of the ILC error weighting, eq. (21).
     pub ilc_sigma: Option<f64>,
+    /// Overrides how ILC's corrected path becomes θ ([`IlcMap`]).
+    pub ilc_map: Option<IlcMap>,
 }
 
 /// Runs every learner of `run` on the via-point task; `progress` is called after each series.
@@ -277,6 +296,7 @@ pub fn run_viapoint(run: &ViaPointRun, progress: &(dyn Fn() + Sync)) -> Result<V
     let config = ViaPointConfig {
         k_u: run.k_u,
         sigma: run.ilc_sigma.unwrap_or(defaults.sigma),
+        ilc_map: run.ilc_map.unwrap_or(defaults.ilc_map),
         ..defaults
     };
     let task = Arc::new(ViaPoint::new(config.clone())?);
@@ -284,7 +304,7 @@ pub fn run_viapoint(run: &ViaPointRun, progress: &(dyn Fn() + Sync)) -> Result<V
         .learners
         .iter()
         .map(|&kind| {
-            let mut s = LearnerSettings::viapoint(kind, run.k_u);
+            let mut s = LearnerSettings::viapoint(kind, run.k_u, config.ilc_map);
             s.sigma = run.sigma.unwrap_or(s.sigma);
             s.h = run.h.unwrap_or(s.h);
             s.n_best = run.n_best.unwrap_or(s.n_best);

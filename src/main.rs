@@ -109,6 +109,10 @@ struct RunViaPointArgs {
     /// Override σ of the ILC error weighting exp(−(t − 0.3)²/σ), eq. (21).
     #[arg(long)]
     ilc_sigma: Option<f64>,
+    /// How ILC's corrected path becomes θ: norm-optimal (default) or refit (the paper's
+    /// IK + least-squares refit).
+    #[arg(long, value_parser = parse_ilc_map)]
+    ilc_map: Option<direx_tasks::IlcMap>,
     /// Output directory for results.json and the figures.
     #[arg(long, default_value = "out/viapoint")]
     out: PathBuf,
@@ -323,6 +327,7 @@ fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
         eta: a.eta,
         decay: a.decay,
         ilc_sigma: a.ilc_sigma,
+        ilc_map: a.ilc_map,
     };
     let total = (run.series * run.learners.len()) as u64;
     let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
@@ -428,6 +433,16 @@ fn eval_viapoint(a: &EvalArgs) -> Result<(), String> {
         writeln!(out, "{reply}").map_err(|e| format!("stdout: {e}"))?;
     }
     Ok(())
+}
+
+fn parse_ilc_map(s: &str) -> Result<direx_tasks::IlcMap, String> {
+    match s {
+        "norm-optimal" => Ok(direx_tasks::IlcMap::NormOptimal),
+        "refit" => Ok(direx_tasks::IlcMap::Refit),
+        _ => Err(format!(
+            "unknown ILC map `{s}` (expected norm-optimal or refit)"
+        )),
+    }
 }
 
 fn optimum_viapoint(a: &OptimumArgs) -> Result<(), String> {

@@ -2,6 +2,7 @@
 //! qualitative result, and the `run` / `eval` commands.
 
 use direx::experiment::{LearnerKind, ViaPointRun, run_viapoint};
+use direx_tasks::{IlcMap, OptimumOptions, ViaPoint, ViaPointConfig};
 use std::io::Write;
 use std::process::{Command, Stdio};
 
@@ -11,21 +12,53 @@ fn run(
     series: usize,
     iterations: usize,
 ) -> Vec<direx::experiment::RunRecord> {
+    run_with(
+        threads,
+        k_u,
+        series,
+        iterations,
+        &[LearnerKind::IlcPi2, LearnerKind::Pi2],
+        None,
+    )
+}
+
+fn run_with(
+    threads: usize,
+    k_u: f64,
+    series: usize,
+    iterations: usize,
+    learners: &[LearnerKind],
+    ilc_map: Option<IlcMap>,
+) -> Vec<direx::experiment::RunRecord> {
     let run = ViaPointRun {
         series,
         iterations,
         seed: 7,
         k_u,
         threads,
-        learners: vec![LearnerKind::IlcPi2, LearnerKind::Pi2],
+        learners: learners.to_vec(),
         sigma: None,
         h: None,
         n_best: None,
         eta: None,
         decay: None,
         ilc_sigma: None,
+        ilc_map,
     };
     run_viapoint(&run, &|| {}).unwrap()
+}
+
+/// The reference optimum of the via-point cost with parameter weight `k_u`.
+fn best_known(k_u: f64) -> f64 {
+    let task = ViaPoint::new(ViaPointConfig {
+        k_u,
+        ..Default::default()
+    })
+    .unwrap();
+    task.reference_optimum(task.theta_1(), &OptimumOptions::default())
+        .unwrap()
+        .cost
+        .total
 }
 
 #[test]
@@ -33,8 +66,7 @@ fn parallel_runs_are_bit_identical_to_serial() {
     let serial = run(1, 0.5, 3, 15);
     let parallel = run(2, 0.5, 3, 15);
     assert_eq!(serial, parallel);
-    // With K_u = 0.5 the preset ILC gain (η = 0.15) makes the first directed step pay off
-    // despite the parameter term (at the paper's 0.4 it costs more than θ₁).
+    // With K_u = 0.5 the first norm-optimal ILC step pays off despite the parameter term.
     assert!(
         serial[0].costs.iter().all(|c| c[1] < 0.95 * c[0]),
         "{:?}",
@@ -46,17 +78,16 @@ fn parallel_runs_are_bit_identical_to_serial() {
 
 #[test]
 fn ilc_directed_exploration_beats_pi2_alone_without_parameter_cost() {
-    let records = run(2, 0.0, 4, 20);
+    let records = run(2, 0.0, 4, 30);
     let (ilc, pi2) = (&records[0], &records[1]);
     assert_eq!(ilc.learner, "ilc-pi2");
-    // ILC lowers the cost steeply in its first trials; at trials 10 and 20 the mean policy
-    // cost is far below PI² alone on the same seeds.
+    // ILC lowers the cost steeply in its first trials; at trials 10, 20 and 30 the mean
+    // policy cost is far below PI² alone on the same seeds, and ILC has switched by 30.
     assert!(
         ilc.costs.iter().all(|c| c[2] < 0.6 * c[0]),
         "ILC's second step did not cut the cost"
     );
-    // With the weighting confined to 0.2–0.4 s (σ = 2 · 0.05², see `tasks::viapoint`), the
-    // ILC trials close in on the via-point geometrically: every one of the first five
+    // The ILC trials close in on the via-point geometrically: every one of the first five
     // steps at least halves the trial cost (which the via-point term dominates).
     for c in &ilc.costs {
         for k in 0..5 {
@@ -69,7 +100,7 @@ fn ilc_directed_exploration_beats_pi2_alone_without_parameter_cost() {
             );
         }
     }
-    for i in [9, 19] {
+    for i in [9, 19, 29] {
         assert!(
             ilc.mean[i] < 0.2 * pi2.mean[i],
             "trial {}: {} vs {}",
@@ -80,6 +111,47 @@ fn ilc_directed_exploration_beats_pi2_alone_without_parameter_cost() {
     }
     assert!(ilc.switch_iteration.iter().all(|s| s.is_some()));
     assert!(pi2.switch_iteration.iter().all(|s| s.is_none()));
+}
+
+#[test]
+fn ilc_pi2_reaches_the_issue_targets_against_the_reference_optimum() {
+    // Issue #6 §4: within 10 % of the best known cost by trial 50 with K_u = 0.5, within
+    // 2× by trial 100 with K_u = 0 (mean policy cost; the best known cost is recomputed
+    // here by the model-based reference optimiser).
+    let ilc = [LearnerKind::IlcPi2];
+    let r = &run_with(2, 0.5, 3, 50, &ilc, None)[0];
+    let best = best_known(0.5);
+    assert!(
+        r.mean[49] <= 1.1 * best,
+        "K_u = 0.5: {} vs {best}",
+        r.mean[49]
+    );
+    let r = &run_with(2, 0.0, 3, 100, &ilc, None)[0];
+    let best = best_known(0.0);
+    assert!(
+        r.mean[99] <= 2.0 * best,
+        "K_u = 0: {} vs {best}",
+        r.mean[99]
+    );
+}
+
+#[test]
+fn the_papers_refit_map_still_converges_onto_the_via_point() {
+    // With the IK + eq. (8) refit map and the window confined to 0.2–0.4 s (σ = 2 · 0.05²,
+    // see `tasks::viapoint`) each of the first five ILC steps at least halves the cost.
+    let r = &run_with(2, 0.0, 2, 8, &[LearnerKind::IlcPi2], Some(IlcMap::Refit))[0];
+    for c in &r.costs {
+        for k in 0..5 {
+            assert!(
+                c[k + 1] < 0.5 * c[k],
+                "step {}: {} -> {}",
+                k + 1,
+                c[k],
+                c[k + 1]
+            );
+        }
+    }
+    assert_eq!(r.task_config.ilc_map, IlcMap::Refit);
 }
 
 fn direx(args: &[&str], stdin: &str) -> (i32, String, String) {

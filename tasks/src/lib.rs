@@ -13,4 +13,4 @@ pub mod viapoint;
 
 pub use arm::PlanarArm;
 pub use reference::{Finish, Optimum, OptimumOptions};
-pub use viapoint::{JOINT_PATH, TaskError, ViaPoint, ViaPointConfig, ViaPointCost};
+pub use viapoint::{IlcMap, JOINT_PATH, TaskError, ViaPoint, ViaPointConfig, ViaPointCost};

@@ -17,6 +17,7 @@
 
 use crate::viapoint::{ViaPoint, ViaPointCost};
 use direx_core::{Params, Policy};
+use direx_policies::DmpPolicy;
 use nalgebra::{DMatrix, DVector, Vector2};
 use serde::{Deserialize, Serialize};
 
@@ -65,23 +66,23 @@ pub struct Optimum {
     pub iterations: usize,
 }
 
-/// The affine rollout model of the via-point DMP (see the module docs).
-struct Affine {
+/// The affine rollout model of the via-point DMP (see the module docs): the responses of
+/// every joint's samples to unit weights, and the rollout at θ = 0.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Affine {
     /// Unit-weight position responses P, samples × K.
-    position: DMatrix<f64>,
+    pub(crate) position: DMatrix<f64>,
     /// Unit-weight velocity responses, samples × K.
     velocity: DMatrix<f64>,
     /// Unit-weight acceleration responses A, samples × K.
-    acceleration: DMatrix<f64>,
+    pub(crate) acceleration: DMatrix<f64>,
     /// The rollout at θ = 0 (positions, velocities, accelerations: samples × d).
     zero: (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>),
 }
 
 impl Affine {
-    fn of(task: &ViaPoint) -> direx_core::Result<Self> {
-        let c = task.config();
-        let (d, k) = (c.dof, c.kernels);
-        let policy = task.policy();
+    /// Measures the model with K + 1 rollouts of `policy` (d joints, K kernels each).
+    pub(crate) fn of(policy: &DmpPolicy, d: usize, k: usize) -> direx_core::Result<Self> {
         let zero = policy.plan(&DVector::zeros(d * k))?;
         let n = zero.len();
         let mut position = DMatrix::zeros(n, k);
@@ -122,11 +123,11 @@ impl Affine {
 /// The residuals r (cost = ‖r‖²) and their Jacobian at θ.
 fn residuals(
     task: &ViaPoint,
-    model: &Affine,
     finish: Option<Finish>,
     theta: &[f64],
 ) -> (DVector<f64>, DMatrix<f64>) {
     let c = task.config();
+    let model = task.affine();
     let (d, k, n) = (c.dof, c.kernels, model.samples());
     let weights: Vec<f64> = (1..=d).map(|i| (d + 1 - i) as f64).collect();
     let wsum: f64 = weights.iter().sum();
@@ -227,9 +228,8 @@ impl ViaPoint {
             ))
             .into());
         }
-        let model = Affine::of(self)?;
         let mut theta = start.clone();
-        let (mut r, mut jac) = residuals(self, &model, options.finish, theta.as_slice());
+        let (mut r, mut jac) = residuals(self, options.finish, theta.as_slice());
         let mut cost = r.norm_squared();
         let mut mu = 1e-3;
         let mut iterations = 0;
@@ -246,7 +246,7 @@ impl ViaPoint {
                 continue;
             };
             let candidate = &theta + &step;
-            let (rc, jc) = residuals(self, &model, options.finish, candidate.as_slice());
+            let (rc, jc) = residuals(self, options.finish, candidate.as_slice());
             let cc = rc.norm_squared();
             if cc.is_finite() && cc < cost {
                 let gain = (cost - cc) / cost;
@@ -300,9 +300,8 @@ mod tests {
         // The model's ‖r‖² must be the task's cost for an arbitrary θ, or the optimum would
         // be the optimum of something else.
         let t = task(0.5);
-        let model = Affine::of(&t).unwrap();
         let theta: Params = DVector::from_fn(50, |i, _| 300.0 * ((i as f64 * 0.7).sin() + 0.2));
-        let (r, _) = residuals(&t, &model, None, theta.as_slice());
+        let (r, _) = residuals(&t, None, theta.as_slice());
         let real = t.cost(&theta).unwrap().total;
         assert!(
             (r.norm_squared() - real).abs() <= 1e-9 * real,
@@ -314,14 +313,13 @@ mod tests {
     #[test]
     fn the_jacobian_matches_finite_differences() {
         let t = task(0.5);
-        let model = Affine::of(&t).unwrap();
         let theta = t.theta_1().clone();
         let finish = Some(Finish { weight: 1.0 });
-        let (r, jac) = residuals(&t, &model, finish, theta.as_slice());
+        let (r, jac) = residuals(&t, finish, theta.as_slice());
         for p in [0, 7, 23, 49] {
             let mut moved = theta.clone();
             moved[p] += 1e-4;
-            let (r2, _) = residuals(&t, &model, finish, moved.as_slice());
+            let (r2, _) = residuals(&t, finish, moved.as_slice());
             let numeric = (r2 - &r) / 1e-4;
             let error = (numeric - jac.column(p)).amax();
             assert!(

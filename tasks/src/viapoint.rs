@@ -31,6 +31,7 @@
 //! 6× lower at K_u = 0 (see the README). `--ilc-sigma 0.05` restores the literal reading.
 
 use crate::arm::PlanarArm;
+use crate::reference::Affine;
 use direx_core::{IlcModel, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial, signal};
 use direx_policies::{
     Demo, Dmp, DmpPolicy, FitOptions, Gains, Kernels, PhaseModel, Sampling, Solver, fit,
@@ -77,6 +78,43 @@ pub struct ViaPointConfig {
     /// Damped pseudo-inverse steps per sample (1: one differential-IK step from the last
     /// joint path, as the paper describes).
     pub ik_iterations: usize,
+    /// How ILC's corrected tip path becomes θ; see [`IlcMap`].
+    #[serde(default)]
+    pub ilc_map: IlcMap,
+}
+
+/// How the via-point task's ILC model maps the corrected tip path u(·, j+1) of eq. (15)
+/// back to θ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IlcMap {
+    /// The paper's: damped pseudo-inverse IK of the whole corrected path from the last
+    /// joint path, then the least-squares refit of eq. (8) with τ, g and y₀ kept. The refit
+    /// must reproduce the whole corrected path, bump included, so ILC bends the path
+    /// locally around t_vp and each step adds acceleration (the fixed point costs about
+    /// 1.2e3 at K_u = 0, 2.4× the best known 505.9).
+    Refit,
+    /// Norm-optimal ILC (Amann, Owens & Rogers 1996) with θ as the input: the next θ
+    /// minimises ΔθᵀRΔθ + (θ + Δθ)ᵀS(θ + Δθ) subject to the linearised tip at t_vp moving by
+    /// the correction δ = u(t_vp) − x(t_vp) exactly (the via sample is the only error
+    /// sample: it is the only one the cost charges). With z = S̃θ, S̃ = (R + S)⁻¹S,
+    /// Δθ = −z + (R + S)⁻¹Gᵀ(G (R + S)⁻¹ Gᵀ)⁻¹ (δ + G z),   θ_{j+1} = θ_j + Δθ.
+    ///
+    /// - G = ∂x(t_vp)/∂θ: the arm's Jacobian at the trial's posture times the DMP's position
+    ///   response to unit weights at t_vp (the DMP is affine in θ).
+    /// - S = blockdiag_i (w_i/Σw) K_u N I, the input penalty: eq. (19)'s parameter term, a
+    ///   function of θ alone, so the step also sheds weight that does nothing for the tip
+    ///   at t_vp (a Q-filter in parameter space; z = 0 when K_u = 0).
+    /// - R = blockdiag_i (w_i/Σw) K_a AᵀA, with A the DMP's acceleration response
+    ///   (N samples × K) and w_i = d + 1 − i: ΔθᵀRΔθ is the acceleration cost the change
+    ///   alone would add, so the correction is the smoothest one that does the job.
+    ///
+    /// It uses the models [`IlcMap::Refit`] uses (the arm's Jacobian, the DMP) plus the
+    /// weights of eq. (19). The correction is taken at t_vp itself, so use it with the ILC
+    /// prediction shift 0 ([`ViaPoint::ilc_shift`]): the model already predicts how θ
+    /// moves the tip there.
+    #[default]
+    NormOptimal,
 }
 
 impl Default for ViaPointConfig {
@@ -96,6 +134,7 @@ impl Default for ViaPointConfig {
             sigma: 2.0 * 0.05 * 0.05,
             ik_damping: 0.05,
             ik_iterations: 1,
+            ilc_map: IlcMap::NormOptimal,
         }
     }
 }
@@ -123,6 +162,59 @@ pub struct ViaPoint {
     theta_1: Params,
     joint_weights: Vec<f64>,
     via_index: usize,
+    affine: Affine,
+    effort: NormOptimal,
+}
+
+/// The constant parts of [`IlcMap::NormOptimal`]: with p the position response at t_vp
+/// and M_i = R_i + S_i joint i's block, `direction[i]` = M_i⁻¹ p, `gain[i]` = pᵀ M_i⁻¹ p
+/// and `forget[i]` = M_i⁻¹ S_i.
+#[derive(Debug, Clone, PartialEq)]
+struct NormOptimal {
+    direction: Vec<DVector<f64>>,
+    gain: Vec<f64>,
+    response: DVector<f64>,
+    forget: Vec<DMatrix<f64>>,
+}
+
+impl NormOptimal {
+    fn new(
+        config: &ViaPointConfig,
+        affine: &Affine,
+        joint_weights: &[f64],
+        via_index: usize,
+    ) -> Result<Self, TaskError> {
+        let k = config.kernels;
+        let n = affine.position.nrows() as f64;
+        let a = &affine.acceleration;
+        let p = affine.position.row(via_index).transpose();
+        let wsum: f64 = joint_weights.iter().sum();
+        let mut direction = Vec::with_capacity(joint_weights.len());
+        let mut gain = Vec::with_capacity(joint_weights.len());
+        let mut forget = Vec::with_capacity(joint_weights.len());
+        for w in joint_weights {
+            let mut m = a.transpose() * a * config.k_a;
+            for j in 0..k {
+                m[(j, j)] += config.k_u * n;
+            }
+            m *= w / wsum;
+            let chol = m.cholesky().ok_or_else(|| {
+                TaskError::InvalidSetting(
+                    "norm-optimal ILC needs a positive definite metric: k_a > 0 or k_u > 0".into(),
+                )
+            })?;
+            let d = chol.solve(&p);
+            gain.push(p.dot(&d));
+            direction.push(d);
+            forget.push(chol.inverse() * (config.k_u * n * w / wsum));
+        }
+        Ok(Self {
+            direction,
+            gain,
+            response: p.clone_owned(),
+            forget,
+        })
+    }
 }
 
 /// Errors of the via-point task's set-up.
@@ -224,7 +316,18 @@ impl ViaPoint {
         let policy = DmpPolicy::new(dmp, sampling)?;
         let plan = Policy::plan(&policy, &theta_1)?;
         let via_index = plan.nearest_sample(config.t_via);
-        let joint_weights = (1..=d).map(|i| (d + 1 - i) as f64).collect();
+        let joint_weights: Vec<f64> = (1..=d).map(|i| (d + 1 - i) as f64).collect();
+        let affine = Affine::of(&policy, d, config.kernels)?;
+        let effort = NormOptimal::new(&config, &affine, &joint_weights, via_index);
+        let effort = match (config.ilc_map, effort) {
+            (IlcMap::NormOptimal, Err(e)) => return Err(e.into()),
+            (_, effort) => effort.unwrap_or(NormOptimal {
+                direction: Vec::new(),
+                gain: Vec::new(),
+                response: DVector::zeros(0),
+                forget: Vec::new(),
+            }),
+        };
         Ok(Self {
             config,
             arm,
@@ -232,6 +335,8 @@ impl ViaPoint {
             theta_1,
             joint_weights,
             via_index,
+            affine,
+            effort,
         })
     }
 
@@ -271,6 +376,21 @@ impl ViaPoint {
     /// The index of the sample nearest t_vp, where the via-point term is charged.
     pub fn via_index(&self) -> usize {
         self.via_index
+    }
+
+    /// The ILC prediction shift that fits [`ViaPointConfig::ilc_map`]: 1 (eq. 15's
+    /// e(k + 1)) for [`IlcMap::Refit`], 0 for [`IlcMap::NormOptimal`], whose model
+    /// predicts the tip at t_vp itself.
+    pub fn ilc_shift(&self) -> usize {
+        match self.config.ilc_map {
+            IlcMap::Refit => 1,
+            IlcMap::NormOptimal => 0,
+        }
+    }
+
+    /// The affine model of the DMP rollout.
+    pub(crate) fn affine(&self) -> &Affine {
+        &self.affine
     }
 
     /// The template DMP.
@@ -379,10 +499,62 @@ impl Task for ViaPoint {
     }
 }
 
+impl ViaPoint {
+    /// θ_j + Δθ of [`IlcMap::NormOptimal`] for the corrected path `u` of a trial with
+    /// joint path `q_path` and parameters `theta`.
+    fn norm_optimal(
+        &self,
+        u: &Signal,
+        q_path: &Signal,
+        theta: &Params,
+    ) -> direx_core::Result<Params> {
+        let c = &self.config;
+        let v = self.via_index;
+        let q: Vec<f64> = q_path.values.row(v).iter().copied().collect();
+        let x = self.arm.tip(&q);
+        let delta = Vector2::new(u.values[(v, 0)] - x[0], u.values[(v, 1)] - x[1]);
+        let jac = self.arm.jacobian(&q);
+        // G M⁻¹ Gᵀ = Σ_i g_i J_i J_iᵀ (2 × 2), J_i the Jacobian's column i.
+        let mut s = nalgebra::Matrix2::zeros();
+        for (i, g) in self.effort.gain.iter().enumerate() {
+            let ji = Vector2::new(jac[(0, i)], jac[(1, i)]);
+            s += ji * ji.transpose() * *g;
+        }
+        let k = c.kernels;
+        // z = (R + S)⁻¹ S θ, and δ + G z.
+        let z: Vec<DVector<f64>> = self
+            .effort
+            .forget
+            .iter()
+            .enumerate()
+            .map(|(i, f)| f * theta.rows(i * k, k))
+            .collect();
+        let mut delta = delta;
+        for (i, zi) in z.iter().enumerate() {
+            let pz = self.effort.response.dot(zi);
+            delta += Vector2::new(jac[(0, i)], jac[(1, i)]) * pz;
+        }
+        let lambda = s.cholesky().map(|ch| ch.solve(&delta)).ok_or_else(|| {
+            TaskError::InvalidSetting(format!(
+                "norm-optimal ILC: the tip cannot move at t_vp in posture {q:?}"
+            ))
+        })?;
+        let mut next = theta.clone();
+        for (i, d) in self.effort.direction.iter().enumerate() {
+            let scale = jac[(0, i)] * lambda[0] + jac[(1, i)] * lambda[1];
+            for j in 0..k {
+                next[i * k + j] += d[j] * scale - z[i][j];
+            }
+        }
+        Ok(next)
+    }
+}
+
 impl IlcModel for ViaPoint {
-    /// Damped pseudo-inverse IK of the corrected tip path `u` from the trial's joint path,
-    /// then the least-squares refit (eq. 8) with τ, g and y₀ kept; the start posture at
-    /// t = 0 is prepended so the fit sees where the motion begins.
+    /// θ for the corrected tip path `u`, by [`ViaPointConfig::ilc_map`]: the norm-optimal
+    /// step from the trial's θ, or damped pseudo-inverse IK of `u` from the trial's joint
+    /// path, then the least-squares refit (eq. 8) with τ, g and y₀ kept (the start posture
+    /// at t = 0 is prepended so the fit sees where the motion begins).
     fn to_params(&self, u: &Signal, trial: &Trial) -> direx_core::Result<Params> {
         let q_path = trial
             .signal(JOINT_PATH)
@@ -398,6 +570,9 @@ impl IlcModel for ViaPoint {
                 found: u.len(),
             }
             .into());
+        }
+        if c.ilc_map == IlcMap::NormOptimal {
+            return self.norm_optimal(u, q_path, &trial.theta);
         }
         let n = u.len();
         let mut t = Vec::with_capacity(n + 1);
@@ -450,5 +625,115 @@ mod tests {
         })
         .unwrap();
         assert!(near(free.cost(free.theta_1()).unwrap().total, 5.9734e6));
+    }
+
+    /// The tip path and joint path of θ, as a trial records them.
+    fn paths(task: &ViaPoint, theta: &Params) -> (Signal, Signal) {
+        let plan = task.policy().plan(theta).unwrap();
+        let tip = DMatrix::from_fn(plan.len(), 2, |s, a| {
+            task.arm().tip_of(plan.position.row(s).iter().copied())[a]
+        });
+        (
+            Signal::new(plan.time.clone(), tip),
+            Signal::new(plan.time.clone(), plan.position.clone()),
+        )
+    }
+
+    /// R + S's quadratic form plus the S-term's linear part: what the step minimises.
+    fn objective(task: &ViaPoint, theta: &Params, step: &DVector<f64>) -> f64 {
+        let c = task.config();
+        let (k, n) = (c.kernels, task.affine().position.nrows() as f64);
+        let a = &task.affine().acceleration;
+        let wsum: f64 = task.joint_weights.iter().sum();
+        task.joint_weights
+            .iter()
+            .enumerate()
+            .map(|(i, w)| {
+                let d = step.rows(i * k, k);
+                let next = theta.rows(i * k, k) + d;
+                w / wsum * (c.k_a * (a * d).norm_squared() + c.k_u * n * next.norm_squared())
+            })
+            .sum()
+    }
+
+    #[test]
+    fn norm_optimal_step_moves_the_tip_by_the_correction_at_least_cost() {
+        for k_u in [0.0, 0.5] {
+            let task = ViaPoint::new(ViaPointConfig {
+                k_u,
+                ..Default::default()
+            })
+            .unwrap();
+            let theta = task.theta_1().clone();
+            let (tip, q_path) = paths(&task, &theta);
+            let v = task.via_index();
+            let mut u = tip.clone();
+            let delta = [2e-4, -1e-4];
+            u.values[(v, 0)] += delta[0];
+            u.values[(v, 1)] += delta[1];
+            let next = task.norm_optimal(&u, &q_path, &theta).unwrap();
+            let step = &next - &theta;
+            // The linearised tip moves by exactly the correction...
+            let q: Vec<f64> = q_path.values.row(v).iter().copied().collect();
+            let jac = task.arm().jacobian(&q);
+            let p = task.affine().position.row(v).transpose();
+            let g = DMatrix::from_fn(2, 50, |a, i| jac[(a, i / 5)] * p[i % 5]);
+            let predicted = &g * &step;
+            for (got, want) in predicted.iter().zip(delta) {
+                assert!((got - want).abs() < 1e-9, "K_u = {k_u}: {predicted}");
+            }
+            // ... and so does the real one when the step is small (no parameter term).
+            if k_u == 0.0 {
+                let (moved, _) = paths(&task, &next);
+                for (a, want) in delta.iter().enumerate() {
+                    let got = moved.values[(v, a)] - tip.values[(v, a)];
+                    assert!((got - want).abs() < 1e-2 * 2e-4, "{got}");
+                }
+            }
+            // It is the least-cost such step: the objective's gradient has no component in
+            // the null space of G (the KKT condition), and moving within it costs more.
+            let null = DMatrix::<f64>::identity(50, 50)
+                - g.transpose() * (&g * g.transpose()).try_inverse().unwrap() * &g;
+            let h = 1e-3;
+            let gradient = DVector::from_fn(50, |i, _| {
+                let mut e = DVector::zeros(50);
+                e[i] = h;
+                (objective(&task, &theta, &(&step + &e)) - objective(&task, &theta, &(&step - &e)))
+                    / (2.0 * h)
+            });
+            let tangential = (&null * &gradient).norm();
+            assert!(
+                tangential < 1e-6 * gradient.norm().max(1.0),
+                "K_u = {k_u}: {tangential} of {}",
+                gradient.norm()
+            );
+            let best = objective(&task, &theta, &step);
+            for seed in 0..5 {
+                let raw = DVector::from_fn(50, |i, _| ((i * 7 + seed * 13) as f64).sin());
+                let other = &step + &null * raw * 1e-2;
+                assert!(objective(&task, &theta, &other) > best, "K_u = {k_u}");
+            }
+        }
+    }
+
+    #[test]
+    fn norm_optimal_ilc_needs_a_metric() {
+        let e = ViaPoint::new(ViaPointConfig {
+            k_a: 0.0,
+            k_u: 0.0,
+            ..Default::default()
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("k_a > 0 or k_u > 0"), "{e}");
+        // The paper's map needs none.
+        assert!(
+            ViaPoint::new(ViaPointConfig {
+                k_a: 0.0,
+                k_u: 0.0,
+                ilc_map: IlcMap::Refit,
+                ..Default::default()
+            })
+            .is_ok()
+        );
     }
 }
