@@ -66,12 +66,15 @@ where
         .iter()
         .flat_map(|r| r.mean.iter().zip(&r.std).map(|(m, s)| m + s))
         .fold(f64::NEG_INFINITY, f64::max);
+    // Whole decades, so a curve that spans less than one still gets labelled ticks.
+    let bottom = 10f64.powf((lo * 0.8).log10().floor());
+    let top = 10f64.powf((hi * 1.25).log10().ceil());
     let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(70)
-        .build_cartesian_2d(1f64..iterations as f64, (lo * 0.8..hi * 1.25).log_scale())
+        .build_cartesian_2d(1f64..iterations as f64, (bottom..top).log_scale())
         .map_err(err)?;
     chart
         .configure_mesh()
@@ -91,7 +94,7 @@ where
         let lower: Vec<(f64, f64)> = xs
             .clone()
             .zip(r.mean.iter().zip(&r.std))
-            .map(|(x, (m, s))| (x, positive(m - s).max(lo * 0.8)))
+            .map(|(x, (m, s))| (x, positive(m - s).max(bottom)))
             .collect();
         let band: Vec<(f64, f64)> = upper
             .iter()
@@ -116,8 +119,8 @@ where
             switches.sort_unstable();
             let s = switches[switches.len() / 2] as f64;
             let dashes = (0..20).map(|k| {
-                let a = (lo * 0.8f64).ln() + (hi * 1.25 / (lo * 0.8)).ln() * k as f64 / 20.0;
-                let b = a + (hi * 1.25 / (lo * 0.8)).ln() / 40.0;
+                let a = bottom.ln() + (top / bottom).ln() * k as f64 / 20.0;
+                let b = a + (top / bottom).ln() / 40.0;
                 PathElement::new(vec![(s, a.exp()), (s, b.exp())], color.stroke_width(1))
             });
             chart.draw_series(dashes).map_err(err)?;
