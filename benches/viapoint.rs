@@ -1,8 +1,11 @@
 //! One via-point rollout: DMP integration (10 DOF × 5 kernels, 500 Euler steps), kinematics
-//! and the cost of eqs. (19)–(20) (issue target ≤ 20 µs).
+//! and the cost of eqs. (19)–(20) (issue target ≤ 20 µs); one norm-optimal ILC step; and
+//! the Monte Carlo run of `direx run viapoint --series 15 --iterations 300` with one and
+//! with two threads (issue target: two at least 1.8× faster; compare the two medians).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use direx_core::{Policy, Purpose, StreamId, Task};
+use direx::experiment::{LearnerKind, ViaPointRun, run_viapoint};
+use direx_core::{IlcModel, Policy, Purpose, Signal, StreamId, Task, signal};
 use direx_tasks::{ViaPoint, ViaPointConfig};
 use std::hint::black_box;
 
@@ -32,7 +35,52 @@ fn benches(c: &mut Criterion) {
     c.bench_function("via-point run only (kinematics + cost + signals)", |b| {
         b.iter(|| task.run(black_box(&plan), &theta, &mut rng).unwrap())
     });
+    let outcome = task.run(&plan, &theta, &mut rng).unwrap();
+    let trial = direx_core::Trial {
+        id: direx_core::ProposalId {
+            series: 0,
+            index: 0,
+        },
+        iteration: 1,
+        theta: theta.clone(),
+        base: theta.clone(),
+        exploration: direx_core::Exploration::Directed,
+        total: outcome.total(),
+        outcome,
+    };
+    let tip = trial.signal(signal::ILC_CONTROL).unwrap();
+    let error = trial.signal(signal::ILC_ERROR).unwrap();
+    let corrected = Signal::new(tip.stamps.clone(), &tip.values + &error.values * 0.4);
+    c.bench_function("via-point norm-optimal ILC step (to_params)", |b| {
+        b.iter(|| task.to_params(black_box(&corrected), &trial).unwrap())
+    });
 }
 
-criterion_group!(viapoint_benches, benches);
+fn monte_carlo(c: &mut Criterion) {
+    let mut group = c.benchmark_group("run viapoint 15 x 300");
+    group.sample_size(10);
+    for threads in [1, 2] {
+        let run = ViaPointRun {
+            series: 15,
+            iterations: 300,
+            seed: 1,
+            k_u: 0.5,
+            threads,
+            learners: vec![LearnerKind::IlcPi2, LearnerKind::Pi2],
+            sigma: None,
+            h: None,
+            n_best: None,
+            eta: None,
+            decay: None,
+            ilc_sigma: None,
+            ilc_map: None,
+        };
+        group.bench_function(format!("threads {threads}"), |b| {
+            b.iter(|| run_viapoint(black_box(&run), &|| {}).unwrap())
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(viapoint_benches, benches, monte_carlo);
 criterion_main!(viapoint_benches);

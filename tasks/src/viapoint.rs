@@ -15,9 +15,22 @@
 //!   r(t) = Σ_i (d+1−i)(K_a q̈_i(t)² + K_u θ_iᵀθ_i) / Σ_i (d+1−i), K_a = 0.1, K_u = 0.5, plus
 //!   K_vp ‖(0.5, 0.5) − x(0.3 s)‖², K_vp = 1e8, at the sample at 0.3 s. Parts reported:
 //!   `acceleration`, `parameter`, `via_point`.
-//! - ILC, eq. (21): e(t) = (x_vp − x(t)) exp(−(t − 0.3)²/σ) on the end-effector path; the
-//!   corrected path goes to joint space by damped Jacobian pseudo-inverse IK from the last
-//!   joint path, then the weights are refitted with τ and g kept.
+//! - ILC, eq. (21): e(t) = (x_vp − x(t)) exp(−(t − 0.3)²/σ) on the end-effector path,
+//!   corrected by eq. (15); [`ViaPointConfig::ilc_map`] says how the corrected path becomes
+//!   θ. [`IlcMap::NormOptimal`] (the default) takes the smallest step in θ, measured by the
+//!   acceleration it adds and the parameter cost it leaves, that moves the tip at t_vp by
+//!   the correction. [`IlcMap::Refit`] is the paper's: the corrected path goes to joint
+//!   space by damped Jacobian pseudo-inverse IK from the last joint path, then the weights
+//!   are refitted with τ and g kept.
+//!
+//! # Why the default ILC map is not the paper's refit
+//! The refit must reproduce the whole corrected path, so each ILC step bends the path
+//! locally around t_vp; the fixed point passes the via-point but costs about 1.2e3 at
+//! K_u = 0 (the best known cost is 505.9), and with K_u = 0.5 every step buys a lower
+//! via-point term with larger weights, so ILC helps for one step only (3.8e6 at trial 50
+//! against the best known 2.05e6). The norm-optimal map uses the same models (the arm's
+//! Jacobian, the DMP) plus the weights of eq. (19) and reaches 598 (K_u = 0) and 2.07e6
+//! (K_u = 0.5) by trial 50 with the paper's gains κ = 1, η = 0.4 (see the README).
 //!
 //! # The width of the ILC weighting (a deliberate reading of the paper)
 //! The paper says "the width of the weighing function is defined by σ = 0.05". Read as the
@@ -29,6 +42,8 @@
 //! denominator 2 · 0.05² = 0.005 (the default of [`ViaPointConfig::sigma`]): the pull is
 //! confined to 0.2–0.4 s, ILC converges geometrically onto the via-point, and ILC+PI² ends
 //! 6× lower at K_u = 0 (see the README). `--ilc-sigma 0.05` restores the literal reading.
+//! The window matters to [`IlcMap::Refit`] only: the norm-optimal map reads the corrected
+//! path at t_vp, where the window is 1.
 
 use crate::arm::PlanarArm;
 use crate::reference::Affine;
