@@ -48,7 +48,7 @@ enum OptimumCommand {
 #[derive(Args)]
 struct OptimumArgs {
     /// K_u, the weight of the parameter cost.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     ku: f64,
     /// Require the motion to end at rest at the goal (a penalty of this weight on the final
     /// joint miss and τ × speed; 1e8 makes it nearly exact).
@@ -86,7 +86,7 @@ struct RunViaPointArgs {
     #[arg(long, value_delimiter = ',')]
     compare: Vec<String>,
     /// K_u, the weight of the parameter cost (0.5 in the paper).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     ku: f64,
     /// Worker threads (default: all cores).
     #[arg(long)]
@@ -121,7 +121,7 @@ struct RunViaPointArgs {
 #[derive(Args)]
 struct EvalArgs {
     /// K_u, the weight of the parameter cost.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     ku: f64,
 }
 
@@ -477,7 +477,17 @@ fn optimum_viapoint(a: &OptimumArgs) -> Result<(), String> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // Help and version go to stdout with exit 0; usage errors get the one-line form.
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            let text = e.to_string();
+            let line = text.lines().next().unwrap_or("invalid arguments");
+            eprintln!("direx: {}", line.trim_start_matches("error: "));
+            return ExitCode::from(2);
+        }
+    };
     let result = match &cli.command {
         Command::Dmp(DmpCommand::Fit(a)) => dmp_fit(a),
         Command::Dmp(DmpCommand::Rollout(a)) => dmp_rollout(a),

@@ -111,6 +111,16 @@ fn malformed_inputs_exit_2_with_one_line() {
     let (code, _, err) = direx(&["dmp", "rollout", "--dmp", "/nonexistent/x.json"]);
     assert_eq!(code, 2);
     assert!(err.contains("cannot read"), "{err}");
+
+    // Argument errors are one line too, and a negative K_u reaches the range check.
+    let (code, _, err) = direx(&["run", "viapoint", "--ilc-map", "foo"]);
+    assert_eq!(code, 2);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("expected norm-optimal or refit"), "{err}");
+    let (code, _, err) = direx(&["eval", "viapoint", "--ku", "-1"]);
+    assert_eq!(code, 2);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("--ku must be finite and >= 0"), "{err}");
 }
 
 #[test]
