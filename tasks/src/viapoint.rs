@@ -525,9 +525,32 @@ impl ViaPoint {
     ) -> direx_core::Result<Params> {
         let c = &self.config;
         let v = self.via_index;
+        if v >= u.len() {
+            return Err(TaskError::DimensionMismatch {
+                what: "ILC signal rows (they must reach t_vp)",
+                expected: v + 1,
+                found: u.len(),
+            }
+            .into());
+        }
+        if theta.len() != c.dof * c.kernels {
+            return Err(TaskError::DimensionMismatch {
+                what: "trial theta",
+                expected: c.dof * c.kernels,
+                found: theta.len(),
+            }
+            .into());
+        }
         let q: Vec<f64> = q_path.values.row(v).iter().copied().collect();
         let x = self.arm.tip(&q);
         let delta = Vector2::new(u.values[(v, 0)] - x[0], u.values[(v, 1)] - x[1]);
+        if !(delta.iter().all(|d| d.is_finite()) && theta.iter().all(|t| t.is_finite())) {
+            return Err(TaskError::InvalidSetting(
+                "norm-optimal ILC: the corrected path, joint path or theta is not finite at t_vp"
+                    .into(),
+            )
+            .into());
+        }
         let jac = self.arm.jacobian(&q);
         // G M⁻¹ Gᵀ = Σ_i g_i J_i J_iᵀ (2 × 2), J_i the Jacobian's column i.
         let mut s = nalgebra::Matrix2::zeros();
@@ -729,6 +752,26 @@ mod tests {
                 assert!(objective(&task, &theta, &other) > best, "K_u = {k_u}");
             }
         }
+    }
+
+    #[test]
+    fn norm_optimal_rejects_short_or_non_finite_signals() {
+        let task = ViaPoint::new(ViaPointConfig::default()).unwrap();
+        let theta = task.theta_1().clone();
+        let (tip, q_path) = paths(&task, &theta);
+        let short = |s: &Signal| Signal::new(s.stamps[..10].to_vec(), s.values.rows(0, 10).into());
+        let e = task
+            .norm_optimal(&short(&tip), &short(&q_path), &theta)
+            .unwrap_err();
+        assert!(e.to_string().contains("must reach t_vp"), "{e}");
+        let mut bad = tip.clone();
+        bad.values[(task.via_index(), 1)] = f64::NAN;
+        let e = task.norm_optimal(&bad, &q_path, &theta).unwrap_err();
+        assert!(e.to_string().contains("not finite"), "{e}");
+        let e = task
+            .norm_optimal(&tip, &q_path, &DVector::zeros(3))
+            .unwrap_err();
+        assert!(e.to_string().contains("trial theta"), "{e}");
     }
 
     #[test]
