@@ -4,7 +4,7 @@
 //! with two threads (issue target: two at least 1.8× faster; compare the two medians).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use direx::experiment::{LearnerKind, ViaPointRun, run_viapoint};
+use direx::experiment::{ViaPointRun, run_viapoint};
 use direx_core::{IlcModel, Policy, Purpose, Signal, StreamId, Task, signal};
 use direx_tasks::{ViaPoint, ViaPointConfig};
 use std::hint::black_box;
@@ -61,19 +61,9 @@ fn monte_carlo(c: &mut Criterion) {
     group.sample_size(10);
     for threads in [1, 2] {
         let run = ViaPointRun {
-            series: 15,
             iterations: 300,
-            seed: 1,
-            k_u: 0.5,
             threads,
-            learners: vec![LearnerKind::IlcPi2, LearnerKind::Pi2],
-            sigma: None,
-            h: None,
-            n_best: None,
-            eta: None,
-            decay: None,
-            ilc_sigma: None,
-            ilc_map: None,
+            ..ViaPointRun::default()
         };
         group.bench_function(format!("threads {threads}"), |b| {
             b.iter(|| run_viapoint(black_box(&run), &|| {}).unwrap())

@@ -283,6 +283,28 @@ pub struct ViaPointRun {
     pub ilc_map: Option<IlcMap>,
 }
 
+impl Default for ViaPointRun {
+    /// The defaults of `direx run viapoint` (15 series × 100 trials, seed 1, K_u = 0.5,
+    /// ILC+PI² and PI² alone, presets unchanged), serial.
+    fn default() -> Self {
+        Self {
+            series: 15,
+            iterations: 100,
+            seed: 1,
+            k_u: 0.5,
+            threads: 1,
+            learners: vec![LearnerKind::IlcPi2, LearnerKind::Pi2],
+            sigma: None,
+            h: None,
+            n_best: None,
+            eta: None,
+            decay: None,
+            ilc_sigma: None,
+            ilc_map: None,
+        }
+    }
+}
+
 /// Runs every learner of `run` on the via-point task; `progress` is called after each series.
 pub fn run_viapoint(run: &ViaPointRun, progress: &(dyn Fn() + Sync)) -> Result<Vec<RunRecord>> {
     if run.series == 0 || run.iterations == 0 {

@@ -397,16 +397,21 @@ fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn eval_viapoint(a: &EvalArgs) -> Result<(), String> {
-    use std::io::BufRead;
-    if !(a.ku.is_finite() && a.ku >= 0.0) {
-        return Err(format!("--ku must be finite and >= 0, got {}", a.ku));
+/// The default via-point task with parameter weight `ku`, after checking it.
+fn viapoint_task(ku: f64) -> Result<direx_tasks::ViaPoint, String> {
+    if !(ku.is_finite() && ku >= 0.0) {
+        return Err(format!("--ku must be finite and >= 0, got {ku}"));
     }
-    let task = direx_tasks::ViaPoint::new(direx_tasks::ViaPointConfig {
-        k_u: a.ku,
+    direx_tasks::ViaPoint::new(direx_tasks::ViaPointConfig {
+        k_u: ku,
         ..Default::default()
     })
-    .map_err(|e| e.to_string())?;
+    .map_err(|e| e.to_string())
+}
+
+fn eval_viapoint(a: &EvalArgs) -> Result<(), String> {
+    use std::io::BufRead;
+    let task = viapoint_task(a.ku)?;
     let n = task.theta_1().len();
     let stdin = std::io::stdin();
     let stdout = std::io::stdout();
@@ -446,14 +451,7 @@ fn parse_ilc_map(s: &str) -> Result<direx_tasks::IlcMap, String> {
 }
 
 fn optimum_viapoint(a: &OptimumArgs) -> Result<(), String> {
-    if !(a.ku.is_finite() && a.ku >= 0.0) {
-        return Err(format!("--ku must be finite and >= 0, got {}", a.ku));
-    }
-    let task = direx_tasks::ViaPoint::new(direx_tasks::ViaPointConfig {
-        k_u: a.ku,
-        ..Default::default()
-    })
-    .map_err(|e| e.to_string())?;
+    let task = viapoint_task(a.ku)?;
     let options = direx_tasks::OptimumOptions {
         finish: a.finish.map(|weight| direx_tasks::Finish { weight }),
         ..Default::default()

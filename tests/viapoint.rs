@@ -37,13 +37,8 @@ fn run_with(
         k_u,
         threads,
         learners: learners.to_vec(),
-        sigma: None,
-        h: None,
-        n_best: None,
-        eta: None,
-        decay: None,
-        ilc_sigma: None,
         ilc_map,
+        ..ViaPointRun::default()
     };
     run_viapoint(&run, &|| {}).unwrap()
 }
