@@ -149,6 +149,28 @@ fn the_papers_refit_map_still_converges_onto_the_via_point() {
     assert_eq!(r.task_config.ilc_map, IlcMap::Refit);
 }
 
+#[test]
+fn norm_optimal_ilc_rejects_the_wrong_prediction_shift() {
+    use direx_explorers::IlcConfig;
+    use std::sync::Arc;
+    let task = Arc::new(ViaPoint::new(ViaPointConfig::default()).unwrap());
+    let e = IlcConfig::new(1.0, 0.4).check(task.clone()).unwrap_err();
+    assert!(e.to_string().contains("requires 0"), "{e}");
+    let zero = IlcConfig {
+        shift: task.ilc_shift(),
+        ..IlcConfig::new(1.0, 0.4)
+    };
+    assert!(zero.check(task).is_ok());
+    let refit = Arc::new(
+        ViaPoint::new(ViaPointConfig {
+            ilc_map: IlcMap::Refit,
+            ..Default::default()
+        })
+        .unwrap(),
+    );
+    assert!(IlcConfig::new(1.0, 0.4).check(refit).is_ok());
+}
+
 fn direx(args: &[&str], stdin: &str) -> (i32, String, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_direx"))
         .args(args)

@@ -87,6 +87,14 @@ pub trait IlcModel: Send + Sync {
     /// θ whose execution reproduces the corrected signal `u` (e.g. inverse kinematics, then
     /// the policy's least-squares fit, eq. 8), starting from `trial`.
     fn to_params(&self, u: &Signal, trial: &Trial) -> Result<Params>;
+
+    /// The prediction shift (e(k + shift) in eq. 15) that `to_params` is written for, when
+    /// it needs a particular one; `None` (the default) when any shift will do. A model that
+    /// predicts the plant's response itself wants 0. ILC explorers reject a configuration
+    /// whose shift differs.
+    fn required_shift(&self) -> Option<usize> {
+        None
+    }
 }
 
 fn named_signal(trial: &Trial, name: &'static str) -> Result<Signal> {

@@ -20,6 +20,14 @@ pub enum ExplorerError {
     /// The ILC error and control signals do not fit together.
     #[error("ILC signals do not match: {0}")]
     SignalMismatch(String),
+    /// The ILC prediction shift is not the one the task's ILC model is written for.
+    #[error("ILC shift is {configured} but the task's ILC model requires {required}")]
+    ShiftMismatch {
+        /// What the model requires.
+        required: usize,
+        /// What the configuration says.
+        configured: usize,
+    },
     /// θ_i has a different length than Σ.
     #[error("θ has length {theta} but Σ is {sigma}×{sigma}")]
     DimensionMismatch {

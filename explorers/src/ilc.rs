@@ -44,9 +44,18 @@ impl IlcConfig {
         }
     }
 
-    /// Validates the gains and attaches the task's ILC model.
+    /// Validates the gains and attaches the task's ILC model; the shift must be the one
+    /// the model requires, if it requires one ([`IlcModel::required_shift`]).
     pub fn check(self, model: Arc<dyn IlcModel>) -> Result<Ilc> {
         check_gains(self.kappa, self.eta)?;
+        if let Some(required) = model.required_shift()
+            && required != self.shift
+        {
+            return Err(ExplorerError::ShiftMismatch {
+                required,
+                configured: self.shift,
+            });
+        }
         Ok(Ilc {
             config: self,
             model,

@@ -94,7 +94,6 @@ pub struct ViaPointConfig {
     /// joint path, as the paper describes).
     pub ik_iterations: usize,
     /// How ILC's corrected tip path becomes θ; see [`IlcMap`].
-    #[serde(default)]
     pub ilc_map: IlcMap,
 }
 
@@ -178,21 +177,21 @@ pub struct ViaPoint {
     joint_weights: Vec<f64>,
     via_index: usize,
     affine: Affine,
-    effort: NormOptimal,
+    ilc_parts: NormOptimalParts,
 }
 
 /// The constant parts of [`IlcMap::NormOptimal`]: with p the position response at t_vp
 /// and M_i = R_i + S_i joint i's block, `direction[i]` = M_i⁻¹ p, `gain[i]` = pᵀ M_i⁻¹ p
 /// and `forget[i]` = M_i⁻¹ S_i.
 #[derive(Debug, Clone, PartialEq)]
-struct NormOptimal {
+struct NormOptimalParts {
     direction: Vec<DVector<f64>>,
     gain: Vec<f64>,
     response: DVector<f64>,
     forget: Vec<DMatrix<f64>>,
 }
 
-impl NormOptimal {
+impl NormOptimalParts {
     fn new(
         config: &ViaPointConfig,
         affine: &Affine,
@@ -333,10 +332,10 @@ impl ViaPoint {
         let via_index = plan.nearest_sample(config.t_via);
         let joint_weights: Vec<f64> = (1..=d).map(|i| (d + 1 - i) as f64).collect();
         let affine = Affine::of(&policy, d, config.kernels)?;
-        let effort = NormOptimal::new(&config, &affine, &joint_weights, via_index);
-        let effort = match (config.ilc_map, effort) {
+        let ilc_parts = NormOptimalParts::new(&config, &affine, &joint_weights, via_index);
+        let ilc_parts = match (config.ilc_map, ilc_parts) {
             (IlcMap::NormOptimal, Err(e)) => return Err(e.into()),
-            (_, effort) => effort.unwrap_or(NormOptimal {
+            (_, parts) => parts.unwrap_or(NormOptimalParts {
                 direction: Vec::new(),
                 gain: Vec::new(),
                 response: DVector::zeros(0),
@@ -351,7 +350,7 @@ impl ViaPoint {
             joint_weights,
             via_index,
             affine,
-            effort,
+            ilc_parts,
         })
     }
 
@@ -395,7 +394,7 @@ impl ViaPoint {
 
     /// The ILC prediction shift that fits [`ViaPointConfig::ilc_map`]: 1 (eq. 15's
     /// e(k + 1)) for [`IlcMap::Refit`], 0 for [`IlcMap::NormOptimal`], whose model
-    /// predicts the tip at t_vp itself.
+    /// predicts the tip at t_vp itself (and requires 0, see [`IlcModel::required_shift`]).
     pub fn ilc_shift(&self) -> usize {
         match self.config.ilc_map {
             IlcMap::Refit => 1,
@@ -554,14 +553,14 @@ impl ViaPoint {
         let jac = self.arm.jacobian(&q);
         // G M⁻¹ Gᵀ = Σ_i g_i J_i J_iᵀ (2 × 2), J_i the Jacobian's column i.
         let mut s = nalgebra::Matrix2::zeros();
-        for (i, g) in self.effort.gain.iter().enumerate() {
+        for (i, g) in self.ilc_parts.gain.iter().enumerate() {
             let ji = Vector2::new(jac[(0, i)], jac[(1, i)]);
             s += ji * ji.transpose() * *g;
         }
         let k = c.kernels;
         // z = (R + S)⁻¹ S θ, and δ + G z.
         let z: Vec<DVector<f64>> = self
-            .effort
+            .ilc_parts
             .forget
             .iter()
             .enumerate()
@@ -569,7 +568,7 @@ impl ViaPoint {
             .collect();
         let mut delta = delta;
         for (i, zi) in z.iter().enumerate() {
-            let pz = self.effort.response.dot(zi);
+            let pz = self.ilc_parts.response.dot(zi);
             delta += Vector2::new(jac[(0, i)], jac[(1, i)]) * pz;
         }
         let lambda = s.cholesky().map(|ch| ch.solve(&delta)).ok_or_else(|| {
@@ -578,7 +577,7 @@ impl ViaPoint {
             ))
         })?;
         let mut next = theta.clone();
-        for (i, d) in self.effort.direction.iter().enumerate() {
+        for (i, d) in self.ilc_parts.direction.iter().enumerate() {
             let scale = jac[(0, i)] * lambda[0] + jac[(1, i)] * lambda[1];
             for j in 0..k {
                 next[i * k + j] += d[j] * scale - z[i][j];
@@ -626,6 +625,12 @@ impl IlcModel for ViaPoint {
             y.row_mut(s + 1).copy_from_slice(q.as_slice());
         }
         Ok(self.dmp().refit(&t, &y, PhaseModel::Euler { dt: c.dt })?)
+    }
+
+    /// 0 for [`IlcMap::NormOptimal`] (its correction is read at t_vp itself); any shift
+    /// for [`IlcMap::Refit`].
+    fn required_shift(&self) -> Option<usize> {
+        (self.config.ilc_map == IlcMap::NormOptimal).then_some(0)
     }
 }
 
