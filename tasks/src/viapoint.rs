@@ -699,63 +699,91 @@ mod tests {
             .sum()
     }
 
+    /// Checks the norm-optimal step from `theta` for the tip correction `delta` at t_vp: the
+    /// linearised tip moves by exactly `delta`, and the step is the least-cost one that
+    /// does (the objective's gradient has no component in the null space of G, the KKT
+    /// condition, and moving within that null space costs more). Returns the step.
+    fn check_norm_optimal(task: &ViaPoint, theta: &Params, delta: [f64; 2]) -> DVector<f64> {
+        let k_u = task.config().k_u;
+        let (tip, q_path) = paths(task, theta);
+        let v = task.via_index();
+        let mut u = tip.clone();
+        u.values[(v, 0)] += delta[0];
+        u.values[(v, 1)] += delta[1];
+        let step = task.norm_optimal(&u, &q_path, theta).unwrap() - theta;
+        let q: Vec<f64> = q_path.values.row(v).iter().copied().collect();
+        let jac = task.arm().jacobian(&q);
+        let p = task.affine().position.row(v).transpose();
+        let g = DMatrix::from_fn(2, 50, |a, i| jac[(a, i / 5)] * p[i % 5]);
+        let predicted = &g * &step;
+        for (got, want) in predicted.iter().zip(delta) {
+            assert!((got - want).abs() < 1e-9, "K_u = {k_u}: {predicted}");
+        }
+        let null = DMatrix::<f64>::identity(50, 50)
+            - g.transpose() * (&g * g.transpose()).try_inverse().unwrap() * &g;
+        let h = 1e-3;
+        let gradient = DVector::from_fn(50, |i, _| {
+            let mut e = DVector::zeros(50);
+            e[i] = h;
+            (objective(task, theta, &(&step + &e)) - objective(task, theta, &(&step - &e)))
+                / (2.0 * h)
+        });
+        let tangential = (&null * &gradient).norm();
+        assert!(
+            tangential < 1e-6 * gradient.norm().max(1.0),
+            "K_u = {k_u}: {tangential} of {}",
+            gradient.norm()
+        );
+        let best = objective(task, theta, &step);
+        for seed in 0..5 {
+            let raw = DVector::from_fn(50, |i, _| ((i * 7 + seed * 13) as f64).sin());
+            let other = &step + &null * raw * 1e-2;
+            assert!(objective(task, theta, &other) > best, "K_u = {k_u}");
+        }
+        step
+    }
+
+    fn task_with(k_u: f64) -> ViaPoint {
+        ViaPoint::new(ViaPointConfig {
+            k_u,
+            ..Default::default()
+        })
+        .unwrap()
+    }
+
     #[test]
     fn norm_optimal_step_moves_the_tip_by_the_correction_at_least_cost() {
         for k_u in [0.0, 0.5] {
-            let task = ViaPoint::new(ViaPointConfig {
-                k_u,
-                ..Default::default()
-            })
-            .unwrap();
+            let task = task_with(k_u);
             let theta = task.theta_1().clone();
-            let (tip, q_path) = paths(&task, &theta);
-            let v = task.via_index();
-            let mut u = tip.clone();
             let delta = [2e-4, -1e-4];
-            u.values[(v, 0)] += delta[0];
-            u.values[(v, 1)] += delta[1];
-            let next = task.norm_optimal(&u, &q_path, &theta).unwrap();
-            let step = &next - &theta;
-            // The linearised tip moves by exactly the correction...
-            let q: Vec<f64> = q_path.values.row(v).iter().copied().collect();
-            let jac = task.arm().jacobian(&q);
-            let p = task.affine().position.row(v).transpose();
-            let g = DMatrix::from_fn(2, 50, |a, i| jac[(a, i / 5)] * p[i % 5]);
-            let predicted = &g * &step;
-            for (got, want) in predicted.iter().zip(delta) {
-                assert!((got - want).abs() < 1e-9, "K_u = {k_u}: {predicted}");
-            }
-            // ... and so does the real one when the step is small (no parameter term).
+            let step = check_norm_optimal(&task, &theta, delta);
+            // Without the parameter term the step is small, and the real rollout's tip
+            // moves by the correction too, to first order.
             if k_u == 0.0 {
-                let (moved, _) = paths(&task, &next);
+                let v = task.via_index();
+                let (tip, _) = paths(&task, &theta);
+                let (moved, _) = paths(&task, &(&theta + step));
                 for (a, want) in delta.iter().enumerate() {
                     let got = moved.values[(v, a)] - tip.values[(v, a)];
                     assert!((got - want).abs() < 1e-2 * 2e-4, "{got}");
                 }
             }
-            // It is the least-cost such step: the objective's gradient has no component in
-            // the null space of G (the KKT condition), and moving within it costs more.
-            let null = DMatrix::<f64>::identity(50, 50)
-                - g.transpose() * (&g * g.transpose()).try_inverse().unwrap() * &g;
-            let h = 1e-3;
-            let gradient = DVector::from_fn(50, |i, _| {
-                let mut e = DVector::zeros(50);
-                e[i] = h;
-                (objective(&task, &theta, &(&step + &e)) - objective(&task, &theta, &(&step - &e)))
-                    / (2.0 * h)
-            });
-            let tangential = (&null * &gradient).norm();
-            assert!(
-                tangential < 1e-6 * gradient.norm().max(1.0),
-                "K_u = {k_u}: {tangential} of {}",
-                gradient.norm()
-            );
-            let best = objective(&task, &theta, &step);
-            for seed in 0..5 {
-                let raw = DVector::from_fn(50, |i, _| ((i * 7 + seed * 13) as f64).sin());
-                let other = &step + &null * raw * 1e-2;
-                assert!(objective(&task, &theta, &other) > best, "K_u = {k_u}");
-            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        #[test]
+        fn norm_optimal_step_is_optimal_anywhere(
+            k_u in proptest::sample::select(vec![0.0, 0.1, 0.5]),
+            dx in -0.05f64..0.05,
+            dy in -0.05f64..0.05,
+            offsets in proptest::collection::vec(-100.0f64..100.0, 50),
+        ) {
+            let task = task_with(k_u);
+            let theta = task.theta_1() + DVector::from_vec(offsets);
+            check_norm_optimal(&task, &theta, [dx, dy]);
         }
     }
 
