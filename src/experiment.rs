@@ -121,7 +121,8 @@ impl LearnerSettings {
                 sigma: 2.0,
                 ..base
             },
-            // With K_u > 0 an ILC step trades a lower via-point term for larger weights:
+            // The paper's refit map. With K_u > 0 an ILC step trades a lower via-point term
+            // for larger weights:
             // along the ILC direction the first trial's cost is a parabola in η with its
             // minimum near 0.15 (6.57e6 against θ₁'s 7.35e6; 9.07e6 at the paper's 0.4).
             LearnerKind::IlcPi2 if parameter_cost => Self {
@@ -130,8 +131,9 @@ impl LearnerSettings {
                 eta: 0.15,
                 ..base
             },
-            // Once ILC has brought the tip near the via-point, only small random
-            // steps keep it there (final miss ~0.2 mm) while PI² lowers the accelerations.
+            // Refit, K_u = 0: once ILC has brought the tip near the via-point, only small
+            // random steps keep it there (final miss ~0.2 mm) while PI² lowers the
+            // accelerations.
             LearnerKind::IlcPi2 => Self {
                 n_best: 3,
                 sigma: 2.0,
