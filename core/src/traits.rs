@@ -90,8 +90,9 @@ pub trait IlcModel: Send + Sync {
 
     /// The prediction shift (e(k + shift) in eq. 15) that `to_params` is written for, when
     /// it needs a particular one; `None` (the default) when any shift will do. A model that
-    /// predicts the plant's response itself wants 0. ILC explorers reject a configuration
-    /// whose shift differs.
+    /// predicts the plant's response itself wants 0. The trajectory ILC explorer
+    /// (`direx_explorers::Ilc`) rejects a configuration whose shift differs; the
+    /// phase-domain speed ILC has no sample shift and does not ask.
     fn required_shift(&self) -> Option<usize> {
         None
     }

@@ -129,7 +129,7 @@ fn residuals(
     let c = task.config();
     let model = task.affine();
     let (d, k, n) = (c.dof, c.kernels, model.samples());
-    let weights: Vec<f64> = (1..=d).map(|i| (d + 1 - i) as f64).collect();
+    let weights = task.joint_weights();
     let wsum: f64 = weights.iter().sum();
     let finish_rows = if finish.is_some() { 2 * d } else { 0 };
     let rows = n * d + d * k + 2 + finish_rows;

@@ -177,7 +177,8 @@ pub struct ViaPoint {
     joint_weights: Vec<f64>,
     via_index: usize,
     affine: Affine,
-    ilc_parts: NormOptimalParts,
+    /// The constant parts of the norm-optimal ILC step; `None` with [`IlcMap::Refit`].
+    ilc_parts: Option<NormOptimalParts>,
 }
 
 /// The constant parts of [`IlcMap::NormOptimal`]: with p the position response at t_vp
@@ -225,7 +226,7 @@ impl NormOptimalParts {
         Ok(Self {
             direction,
             gain,
-            response: p.clone_owned(),
+            response: p,
             forget,
         })
     }
@@ -332,15 +333,14 @@ impl ViaPoint {
         let via_index = plan.nearest_sample(config.t_via);
         let joint_weights: Vec<f64> = (1..=d).map(|i| (d + 1 - i) as f64).collect();
         let affine = Affine::of(&policy, d, config.kernels)?;
-        let ilc_parts = NormOptimalParts::new(&config, &affine, &joint_weights, via_index);
-        let ilc_parts = match (config.ilc_map, ilc_parts) {
-            (IlcMap::NormOptimal, Err(e)) => return Err(e.into()),
-            (_, parts) => parts.unwrap_or(NormOptimalParts {
-                direction: Vec::new(),
-                gain: Vec::new(),
-                response: DVector::zeros(0),
-                forget: Vec::new(),
-            }),
+        let ilc_parts = match config.ilc_map {
+            IlcMap::NormOptimal => Some(NormOptimalParts::new(
+                &config,
+                &affine,
+                &joint_weights,
+                via_index,
+            )?),
+            IlcMap::Refit => None,
         };
         Ok(Self {
             config,
@@ -396,10 +396,12 @@ impl ViaPoint {
     /// e(k + 1)) for [`IlcMap::Refit`], 0 for [`IlcMap::NormOptimal`], whose model
     /// predicts the tip at t_vp itself (and requires 0, see [`IlcModel::required_shift`]).
     pub fn ilc_shift(&self) -> usize {
-        match self.config.ilc_map {
-            IlcMap::Refit => 1,
-            IlcMap::NormOptimal => 0,
-        }
+        self.required_shift().unwrap_or(1)
+    }
+
+    /// The weights w_i = d + 1 − i of the joints in eq. (19).
+    pub(crate) fn joint_weights(&self) -> &[f64] {
+        &self.joint_weights
     }
 
     /// The affine model of the DMP rollout.
@@ -523,6 +525,12 @@ impl ViaPoint {
         theta: &Params,
     ) -> direx_core::Result<Params> {
         let c = &self.config;
+        let Some(parts) = &self.ilc_parts else {
+            return Err(TaskError::InvalidSetting(
+                "the norm-optimal ILC step needs ilc_map = norm-optimal".into(),
+            )
+            .into());
+        };
         let v = self.via_index;
         if v >= u.len() {
             return Err(TaskError::DimensionMismatch {
@@ -553,14 +561,13 @@ impl ViaPoint {
         let jac = self.arm.jacobian(&q);
         // G M⁻¹ Gᵀ = Σ_i g_i J_i J_iᵀ (2 × 2), J_i the Jacobian's column i.
         let mut s = nalgebra::Matrix2::zeros();
-        for (i, g) in self.ilc_parts.gain.iter().enumerate() {
+        for (i, g) in parts.gain.iter().enumerate() {
             let ji = Vector2::new(jac[(0, i)], jac[(1, i)]);
             s += ji * ji.transpose() * *g;
         }
         let k = c.kernels;
         // z = (R + S)⁻¹ S θ, and δ + G z.
-        let z: Vec<DVector<f64>> = self
-            .ilc_parts
+        let z: Vec<DVector<f64>> = parts
             .forget
             .iter()
             .enumerate()
@@ -568,7 +575,7 @@ impl ViaPoint {
             .collect();
         let mut delta = delta;
         for (i, zi) in z.iter().enumerate() {
-            let pz = self.ilc_parts.response.dot(zi);
+            let pz = parts.response.dot(zi);
             delta += Vector2::new(jac[(0, i)], jac[(1, i)]) * pz;
         }
         let lambda = s.cholesky().map(|ch| ch.solve(&delta)).ok_or_else(|| {
@@ -577,7 +584,7 @@ impl ViaPoint {
             ))
         })?;
         let mut next = theta.clone();
-        for (i, d) in self.ilc_parts.direction.iter().enumerate() {
+        for (i, d) in parts.direction.iter().enumerate() {
             let scale = jac[(0, i)] * lambda[0] + jac[(1, i)] * lambda[1];
             for j in 0..k {
                 next[i * k + j] += d[j] * scale - z[i][j];
