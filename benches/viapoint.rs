@@ -4,13 +4,13 @@
 //! with two threads (issue target: two at least 1.8× faster; compare the two medians).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use direx::experiment::{ViaPointRun, run_viapoint};
 use direx_core::{IlcModel, Policy, Purpose, Signal, StreamId, Task, signal};
-use direx_tasks::{ViaPoint, ViaPointConfig};
+use direx_tasks::experiment::{RunSpec, run};
+use direx_tasks::{ViaPoint, ViaPointConfig, ViaPointExperiment};
 use std::hint::black_box;
 
 fn benches(c: &mut Criterion) {
-    let task = ViaPoint::new(ViaPointConfig::default()).unwrap();
+    let task = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
     let theta = task.theta_1().clone();
     c.bench_function("via-point cost (plan + kinematics + cost)", |b| {
         b.iter(|| task.cost(black_box(&theta)).unwrap())
@@ -59,14 +59,15 @@ fn benches(c: &mut Criterion) {
 fn monte_carlo(c: &mut Criterion) {
     let mut group = c.benchmark_group("run viapoint 15 x 300");
     group.sample_size(10);
+    let experiment = ViaPointExperiment::new(ViaPointConfig::default().check().unwrap()).unwrap();
     for threads in [1, 2] {
-        let run = ViaPointRun {
+        let spec = RunSpec {
             iterations: 300,
             threads,
-            ..ViaPointRun::default()
+            ..RunSpec::defaults_for(&experiment)
         };
         group.bench_function(format!("threads {threads}"), |b| {
-            b.iter(|| run_viapoint(black_box(&run), &|| {}).unwrap())
+            b.iter(|| run(&experiment, black_box(&spec), &()).unwrap())
         });
     }
     group.finish();

@@ -246,3 +246,95 @@ mod tests {
         assert!(err("t,y1\n0,0\n").contains("at least 2"));
     }
 }
+
+/// Output files written next to their final place and moved there only once every one of
+/// them was written, so a failure leaves the previous outputs as they were (a rename within
+/// one directory replaces a file atomically).
+#[derive(Debug)]
+pub struct Staged {
+    dir: std::path::PathBuf,
+    staged: Vec<(std::path::PathBuf, std::path::PathBuf)>,
+}
+
+impl Staged {
+    /// Outputs to go into `dir` (created if missing).
+    pub fn new(dir: &Path) -> Result<Self, String> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+        if !dir.is_dir() {
+            return Err(format!("{}: not a directory", dir.display()));
+        }
+        Ok(Self {
+            dir: dir.to_owned(),
+            staged: Vec::new(),
+        })
+    }
+
+    /// The temporary path for the output `name`; write it there, then [`commit`](Self::commit).
+    pub fn path(&mut self, name: &str) -> std::path::PathBuf {
+        let final_path = self.dir.join(name);
+        let temp = self.dir.join(format!(".tmp-{}-{name}", std::process::id()));
+        self.staged.push((temp.clone(), final_path));
+        temp
+    }
+
+    /// Writes `name` through `write` into its temporary file.
+    pub fn write(
+        &mut self,
+        name: &str,
+        write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+    ) -> Result<(), String> {
+        let path = self.path(name);
+        write_file(&path, write).map_err(|e| format!("{}: {e}", self.dir.join(name).display()))
+    }
+
+    /// Moves every staged file into place.
+    pub fn commit(mut self) -> Result<Vec<std::path::PathBuf>, String> {
+        let staged = std::mem::take(&mut self.staged);
+        let mut done = Vec::with_capacity(staged.len());
+        for (temp, final_path) in staged {
+            std::fs::rename(&temp, &final_path)
+                .map_err(|e| format!("{}: cannot replace: {e}", final_path.display()))?;
+            done.push(final_path);
+        }
+        Ok(done)
+    }
+}
+
+impl Drop for Staged {
+    /// Removes temporary files that were never committed.
+    fn drop(&mut self) {
+        for (temp, _) in &self.staged {
+            let _ = std::fs::remove_file(temp);
+        }
+    }
+}
+
+/// Writes a file through a buffer and flushes it, reporting any write error.
+fn write_file(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    write(&mut f)?;
+    f.flush()?;
+    f.into_inner().map_err(|e| e.into_error())?.sync_all()
+}
+
+/// Writes `path` atomically: into a temporary file beside it, then renamed over it.
+pub fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<(), String> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
+        _ => std::path::PathBuf::from("."),
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .ok_or_else(|| format!("{}: not a file name", path.display()))?;
+    let mut staged = Staged::new(&dir)?;
+    staged.write(&name, write)?;
+    staged.commit().map(|_| ())
+}

@@ -1,9 +1,8 @@
 #![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
 
-pub mod demo;
-pub mod experiment;
 pub mod io;
+#[cfg(feature = "cli")]
 pub mod plot;
 
 pub use direx_core as core;
@@ -15,10 +14,13 @@ pub use direx_updaters as updaters;
 /// The names most programs need: `use direx::prelude::*;`.
 pub mod prelude {
     pub use direx_core::{
-        Error, Exploration, Explorer, History, Learner, Outcome, Params, Plan, Policy, Proposal,
-        Task, Trial, Updater,
+        Check, Error, Exploration, Explorer, History, Learner, Observer, Outcome, Params, Plan,
+        Policy, Proposal, Task, Trial, Updater,
     };
     pub use direx_explorers::{Gaussian, GaussianConfig};
     pub use direx_policies::{Demo, Dmp, DmpPolicy, FitOptions, Sampling, SpeedPolicy, fit};
+    pub use direx_tasks::experiment::{
+        Experiment, LearnerKind, Registry, Results, RunSpec, assemble, run,
+    };
     pub use direx_updaters::{RewardWeighted, RwrConfig};
 }

@@ -1,9 +1,14 @@
-//! The `direx` command line: fit and roll out DMPs, and run the demo learner.
+//! The `direx` command line: every registered task through one path (`tasks`, `run`,
+//! `eval`, `optimum`), and fitting and rolling out DMPs.
 
 use clap::{Args, Parser, Subcommand};
-use direx::io::{InputError, read_demo_csv, write_plan_csv};
+use direx::io::{InputError, Staged, read_demo_csv, write_atomic, write_plan_csv};
+use direx_core::{Observer, Params, TrialEvent};
 use direx_policies::{Dmp, FitOptions, Sampling, fit};
-use std::io::Write;
+use direx_tasks::experiment::{
+    Experiment, LearnerKind, Overrides, Registry, RunSpec, TrialLog, evaluate, resolve_config, run,
+};
+use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -20,109 +25,103 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// List the registered tasks, one line each.
+    Tasks,
+    /// Run a task's Monte Carlo experiment: every learner × series, the learning curves
+    /// (mean ± std) and the task's figure, all in `--out`.
+    Run(Box<RunArgs>),
+    /// Score θ vectors (JSON arrays, one per line on stdin) on a task; one JSON line out
+    /// per θ with `total` and the task's named cost parts.
+    Eval(EvalArgs),
+    /// The model-based reference optimum of a task's cost (the yardstick learners are
+    /// measured against); one JSON line.
+    Optimum(OptimumArgs),
     /// Fit or roll out a dynamic movement primitive.
     #[command(subcommand)]
     Dmp(DmpCommand),
-    /// Learn a 2-DOF via-point DMP (Gaussian exploration + reward-weighted regression) and
-    /// print the mean ± std learning curve over independent series.
-    Demo(DemoArgs),
-    /// Run a paper experiment as a Monte Carlo study and plot its learning curves.
-    #[command(subcommand)]
-    Run(RunCommand),
-    /// Evaluate θ vectors (JSON arrays, one per line on stdin) on a task; one JSON line out
-    /// per θ.
-    #[command(subcommand)]
-    Eval(EvalCommand),
-    /// The model-based reference optimum of a task's cost (Levenberg–Marquardt from θ₁ on
-    /// the task's own model): the yardstick learners are measured against. One JSON line.
-    #[command(subcommand)]
-    Optimum(OptimumCommand),
 }
 
-#[derive(Subcommand)]
-enum OptimumCommand {
-    /// The 10-DOF via-point task.
-    Viapoint(OptimumArgs),
+/// How a task's configuration is given.
+#[derive(Args)]
+struct ConfigArgs {
+    /// The task, as `direx tasks` lists it.
+    task: String,
+    /// A task setting, `key=value` (repeatable; JSON values, or plain strings).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// A JSON file with task settings (applied before `--set`).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// K_u, the weight of the parameter cost: an alias of `--set k_u=K`.
+    #[arg(long, value_name = "K")]
+    ku: Option<f64>,
 }
 
 #[derive(Args)]
-struct OptimumArgs {
-    /// K_u, the weight of the parameter cost.
-    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
-    ku: f64,
-    /// Require the motion to end at rest at the goal (a penalty of this weight on the final
-    /// joint miss and τ × speed; 1e8 makes it nearly exact).
+#[command(allow_negative_numbers = true)]
+struct RunArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Independent series per learner (default: the task's).
     #[arg(long)]
-    finish: Option<f64>,
-}
-
-#[derive(Subcommand)]
-enum RunCommand {
-    /// The 10-DOF via-point task (paper §4.1, Fig. 1).
-    Viapoint(RunViaPointArgs),
-}
-
-#[derive(Subcommand)]
-enum EvalCommand {
-    /// The 10-DOF via-point task: prints total, acceleration, parameter and via_point.
-    Viapoint(EvalArgs),
-}
-
-#[derive(Args)]
-struct RunViaPointArgs {
-    /// Independent series.
-    #[arg(long, default_value_t = 15)]
-    series: usize,
-    /// Trials per series.
-    #[arg(long, default_value_t = 100)]
-    iterations: usize,
+    series: Option<usize>,
+    /// Trials per series (default: the task's).
+    #[arg(long)]
+    iterations: Option<usize>,
     /// Master seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// One learner (ilc-pi2, pi2, pi2-batch, pi-bb, power, rwr).
     #[arg(long)]
     learner: Option<String>,
-    /// Several learners, comma-separated (default: ilc-pi2,pi2).
+    /// Several learners, comma-separated (default: the task's).
     #[arg(long, value_delimiter = ',')]
     compare: Vec<String>,
-    /// K_u, the weight of the parameter cost (0.5 in the paper).
-    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
-    ku: f64,
-    /// Worker threads (default: all cores).
+    /// Worker threads (default: all cores; never more than there are jobs).
     #[arg(long)]
     threads: Option<usize>,
+    /// Output directory for results.json and the figures (default: out/<task>).
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Override the Gaussian exploration σ of every learner.
     #[arg(long)]
     sigma: Option<f64>,
-    /// Override the eliteness h of every learner.
-    #[arg(long)]
-    h: Option<f64>,
     /// Override N_b (the best trials an update uses) of every learner.
     #[arg(long)]
     n_best: Option<usize>,
-    /// Override the ILC learning gain η (eq. 15; the paper's 0.4).
+    /// Override the eliteness h of every learner.
     #[arg(long)]
-    eta: Option<f64>,
+    h: Option<f64>,
     /// Override the per-trial decay γ of the Gaussian σ (σ_i = γ^(i−1) σ).
     #[arg(long)]
     decay: Option<f64>,
-    /// Override σ of the ILC error weighting exp(−(t − 0.3)²/σ), eq. (21).
+    /// Override the ILC learning gain η (eq. 15 or 17).
     #[arg(long)]
-    ilc_sigma: Option<f64>,
-    /// How ILC's corrected path becomes θ: norm-optimal (default) or refit (the paper's
-    /// IK + least-squares refit).
-    #[arg(long, value_parser = parse_ilc_map)]
-    ilc_map: Option<direx_tasks::IlcMap>,
-    /// Output directory for results.json and the figures.
-    #[arg(long, default_value = "out/viapoint")]
-    out: PathBuf,
+    eta: Option<f64>,
+    /// Write one JSON line per trial to this file.
+    #[arg(long, value_name = "FILE")]
+    log: Option<PathBuf>,
+    /// Print the resolved task configuration as JSON and exit.
+    #[arg(long)]
+    print_config: bool,
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 struct EvalArgs {
-    /// K_u, the weight of the parameter cost.
-    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
-    ku: f64,
+    #[command(flatten)]
+    config: ConfigArgs,
+}
+
+#[derive(Args)]
+#[command(allow_negative_numbers = true)]
+struct OptimumArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Require the motion to end at rest at the goal with this penalty weight: an alias of
+    /// `--set optimum_finish=W` (1e8 makes it nearly exact).
+    #[arg(long, value_name = "W")]
+    finish: Option<f64>,
 }
 
 #[derive(Subcommand)]
@@ -159,37 +158,13 @@ struct RolloutArgs {
     out: Option<PathBuf>,
 }
 
-#[derive(Args)]
-struct DemoArgs {
-    /// Independent series (Monte Carlo runs).
-    #[arg(long, default_value_t = 10)]
-    series: usize,
-    /// Trials per series.
-    #[arg(long, default_value_t = 200)]
-    iterations: usize,
-    /// Master seed.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Also write the curve as CSV (iteration,mean,std).
-    #[arg(long)]
-    out: Option<PathBuf>,
-}
-
 /// Writes `text` to `path`, or to stdout without one.
 fn emit(
     path: Option<&Path>,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), String> {
     match path {
-        Some(p) => {
-            let mut f = std::io::BufWriter::new(
-                std::fs::File::create(p)
-                    .map_err(|e| format!("{}: cannot create: {e}", p.display()))?,
-            );
-            write(&mut f)
-                .and_then(|()| f.flush())
-                .map_err(|e| format!("{}: cannot write: {e}", p.display()))
-        }
+        Some(p) => write_atomic(p, write),
         None => {
             let stdout = std::io::stdout();
             let mut lock = stdout.lock();
@@ -248,137 +223,196 @@ fn dmp_rollout(a: &RolloutArgs) -> Result<(), String> {
     emit(a.out.as_deref(), |w| write_plan_csv(&plan, w))
 }
 
-fn demo(a: &DemoArgs) -> Result<(), String> {
-    if a.series == 0 || a.iterations == 0 {
-        return Err("--series and --iterations must be at least 1".into());
-    }
-    let run = direx::demo::run(a.series, a.iterations, a.seed).map_err(|e| e.to_string())?;
-    let curve = run.mean_std();
+fn list_tasks(registry: &Registry) -> Result<(), String> {
     let mut out = String::new();
-    outln!(
-        out,
-        "2-DOF via-point DMP, Gaussian + RWR, {} series x {} trials, seed {}",
-        a.series,
-        a.iterations,
-        a.seed
-    );
-    outln!(out, "initial policy cost {:.4}", run.initial_cost);
-    outln!(
-        out,
-        "{:>9}  {:>12}  {:>12}",
-        "iteration",
-        "mean cost",
-        "std"
-    );
-    for i in [1, 10, 25, 50, 100, 200, 500, 1000] {
-        if i <= curve.len() {
-            outln!(
-                out,
-                "{i:>9}  {:>12.4}  {:>12.4}",
-                curve[i - 1].0,
-                curve[i - 1].1
-            );
-        }
+    let width = registry.names().iter().map(|n| n.len()).max().unwrap_or(0);
+    for e in registry.entries() {
+        outln!(out, "{:<width$}  {}", e.name(), e.summary());
     }
-    if let Some(p) = &a.out {
-        emit(Some(p), |w| {
-            writeln!(w, "iteration,mean,std")?;
-            for (i, (m, s)) in curve.iter().enumerate() {
-                writeln!(w, "{},{m},{s}", i + 1)?;
-            }
-            Ok(())
-        })?;
-    }
-    report(&out)?;
-    Ok(())
+    report(&out)
 }
 
-fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
-    use direx::experiment::{LearnerKind, ViaPointRun, run_viapoint};
+/// The experiment a command names, with its configuration resolved from the defaults,
+/// `--config`, the aliases and `--set`, in that order.
+fn experiment(
+    registry: &Registry,
+    a: &ConfigArgs,
+    aliases: &[(&str, Option<f64>)],
+) -> Result<Box<dyn Experiment>, String> {
+    let entry = registry.get(&a.task).map_err(|e| e.to_string())?;
+    let file = match &a.config {
+        None => None,
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| format!("{}: cannot read: {e}", p.display()))?;
+            Some(
+                serde_json::from_str(&text)
+                    .map_err(|e| format!("{}: not JSON: {e}", p.display()))?,
+            )
+        }
+    };
+    let mut sets: Vec<String> = Vec::new();
+    for (key, value) in aliases {
+        match value {
+            Some(v) if !v.is_finite() => return Err(format!("{key} must be finite, got {v}")),
+            Some(v) => sets.push(format!("{key}={v}")),
+            None => {}
+        }
+    }
+    sets.extend(a.set.iter().cloned());
+    let config = resolve_config(entry, file, &sets).map_err(|e| e.to_string())?;
+    entry.build(config).map_err(|e| e.to_string())
+}
+
+/// A progress bar over every trial of a run, drawn only on a terminal.
+struct Progress(indicatif::ProgressBar);
+
+impl Observer for Progress {
+    fn trial(&self, _event: &TrialEvent<'_>) {
+        self.0.inc(1);
+    }
+}
+
+fn learners(a: &RunArgs, experiment: &dyn Experiment) -> Result<Vec<LearnerKind>, String> {
     let names: Vec<String> = match (&a.learner, a.compare.is_empty()) {
         (Some(l), true) => vec![l.clone()],
         (None, false) => a.compare.clone(),
-        (None, true) => vec!["ilc-pi2".into(), "pi2".into()],
+        (None, true) => return Ok(experiment.default_learners()),
         (Some(_), false) => return Err("give --learner or --compare, not both".into()),
     };
-    let learners = names
+    names
         .iter()
         .map(|n| n.trim().parse::<LearnerKind>())
-        .collect::<Result<Vec<_>, _>>()?;
-    if !(a.ku.is_finite() && a.ku >= 0.0) {
-        return Err(format!("--ku must be finite and >= 0, got {}", a.ku));
+        .collect()
+}
+
+fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
+    let experiment = experiment(registry, &a.config, &[("k_u", a.config.ku)])?;
+    if a.print_config {
+        let text =
+            serde_json::to_string_pretty(&experiment.config_json()).map_err(|e| e.to_string())?;
+        return report(&format!("{text}\n"));
     }
+    let defaults = RunSpec::defaults_for(experiment.as_ref());
     let threads = a
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    if threads == 0 {
-        return Err("--threads must be at least 1".into());
-    }
-    let run = ViaPointRun {
-        series: a.series,
-        iterations: a.iterations,
+    let spec = RunSpec {
+        learners: learners(a, experiment.as_ref())?,
+        series: a.series.unwrap_or(defaults.series),
+        iterations: a.iterations.unwrap_or(defaults.iterations),
         seed: a.seed,
-        k_u: a.ku,
         threads,
-        learners,
-        sigma: a.sigma,
-        h: a.h,
-        n_best: a.n_best,
-        eta: a.eta,
-        decay: a.decay,
-        ilc_sigma: a.ilc_sigma,
-        ilc_map: a.ilc_map,
+        overrides: Overrides {
+            sigma: a.sigma,
+            h: a.h,
+            n_best: a.n_best,
+            eta: a.eta,
+            decay: a.decay,
+        },
     };
-    let total = (run.series * run.learners.len()) as u64;
+    let out_dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| Path::new("out").join(experiment.name()));
+    // Writable before the work, not after it.
+    let mut staged = Staged::new(&out_dir)?;
+    let total = (spec.series * spec.learners.len()) as u64 * spec.iterations as u64;
     let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         indicatif::ProgressBar::new(total)
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let started = std::time::Instant::now();
-    let records = run_viapoint(&run, &|| bar.inc(1)).map_err(|e| e.to_string())?;
-    bar.finish_and_clear();
-    let elapsed = started.elapsed();
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| format!("{}: cannot create: {e}", a.out.display()))?;
-    // The first learner's record at the top level, every learner's under `runs`.
-    let mut json = serde_json::to_value(&records[0]).expect("serialisable");
-    json["series"] = serde_json::json!(a.series);
-    json["k_u"] = serde_json::json!(a.ku);
-    json["threads"] = serde_json::json!(threads);
-    json["runs"] = serde_json::to_value(&records).expect("serialisable");
-    let path = a.out.join("results.json");
-    emit(Some(&path), |w| {
-        writeln!(w, "{}", serde_json::to_string(&json).expect("serialisable"))
-    })?;
-    let task = direx_tasks::ViaPoint::new(direx_tasks::ViaPointConfig {
-        k_u: a.ku,
-        ..Default::default()
-    })
+    let log = match &a.log {
+        None => None,
+        Some(path) => {
+            let mut staged_log = Staged::new(
+                path.parent()
+                    .filter(|p| !p.as_os_str().is_empty())
+                    .unwrap_or(Path::new(".")),
+            )?;
+            let name = path
+                .file_name()
+                .ok_or_else(|| format!("{}: not a file name", path.display()))?
+                .to_string_lossy()
+                .into_owned();
+            let temp = staged_log.path(&name);
+            let file = std::fs::File::create(&temp)
+                .map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
+            let names = spec.learners.iter().map(|k| k.name().to_owned()).collect();
+            Some((
+                TrialLog::new(Box::new(std::io::BufWriter::new(file)), names, spec.series),
+                staged_log,
+                path.clone(),
+            ))
+        }
+    };
+    let (trial_log, staged_log, log_path) = match log {
+        Some((l, s, p)) => (Some(l), Some(s), Some(p)),
+        None => (None, None, None),
+    };
+    let results = run(
+        experiment.as_ref(),
+        &spec,
+        &(Progress(bar.clone()), trial_log.as_ref()),
+    )
     .map_err(|e| e.to_string())?;
-    let title = format!("via-point, K_u = {}: {} series", a.ku, a.series);
-    direx::plot::write_viapoint_figures(&a.out, &records, &task, &title)?;
+    bar.finish_and_clear();
+    let title = format!("{}: {} series", experiment.title(), results.series);
+    let learned: Vec<(String, Params)> = results
+        .runs
+        .iter()
+        .map(|r| {
+            (
+                r.learner.clone(),
+                Params::from_column_slice(&r.final_theta[0]),
+            )
+        })
+        .collect();
+    let scene = experiment.scene(&learned).map_err(|e| e.to_string())?;
+    staged.write("results.json", |w| {
+        writeln!(
+            w,
+            "{}",
+            serde_json::to_string(&results).map_err(std::io::Error::other)?
+        )
+    })?;
+    let mut written = vec!["results.json".to_owned()];
+    written.extend(direx::plot::write_figures(
+        &mut staged,
+        &results,
+        scene.as_ref(),
+        &title,
+    )?);
+    if let (Some(l), Some(s), Some(p)) = (trial_log, staged_log, &log_path) {
+        l.finish().map_err(|e| format!("{}: {e}", p.display()))?;
+        s.commit()?;
+    }
+    staged.commit()?;
     let mut out = String::new();
     outln!(
         out,
-        "via-point task (K_u = {}), {} series x {} trials, seed {}, {} thread(s), {:.2} s",
-        a.ku,
-        a.series,
-        a.iterations,
-        a.seed,
-        threads,
-        elapsed.as_secs_f64()
+        "{}, {} series x {} trials, seed {}, {} thread(s), {:.2} s",
+        experiment.title(),
+        results.series,
+        results.iterations,
+        results.seed,
+        results.threads,
+        results.wall_s
     );
     outp!(out, "{:>10}", "learner");
-    let marks: Vec<usize> = [1, 6, 10, 50, 100]
+    let mut marks: Vec<usize> = [1, 6, 10, 50, 100, 200, 300, 500, 1000]
         .into_iter()
-        .filter(|&i| i <= a.iterations)
+        .filter(|&i| i <= results.iterations)
         .collect();
+    if marks.last() != Some(&results.iterations) {
+        marks.push(results.iterations);
+    }
     for i in &marks {
         outp!(out, "  {:>12}", format!("trial {i}"));
     }
     outln!(out, "  {:>8}", "switch");
-    for r in &records {
+    for r in &results.runs {
         outp!(out, "{:>10}", r.learner);
         for &i in &marks {
             outp!(out, "  {:>12.5e}", r.mean[i - 1]);
@@ -390,88 +424,105 @@ fn run_viapoint(a: &RunViaPointArgs) -> Result<(), String> {
     }
     outln!(
         out,
-        "wrote {}, convergence.png, convergence.svg, arm.png",
-        path.display()
+        "wrote {} in {}{}",
+        written.join(", "),
+        out_dir.display(),
+        log_path.map_or(String::new(), |p| format!(", and {}", p.display()))
     );
-    report(&out)?;
-    Ok(())
+    report(&out)
 }
 
-/// The default via-point task with parameter weight `ku`, after checking it.
-fn viapoint_task(ku: f64) -> Result<direx_tasks::ViaPoint, String> {
-    if !(ku.is_finite() && ku >= 0.0) {
-        return Err(format!("--ku must be finite and >= 0, got {ku}"));
+/// One stdin line scored, or why it cannot be.
+fn eval_line(experiment: &dyn Experiment, line: &str) -> Result<serde_json::Value, String> {
+    let values: Vec<f64> =
+        serde_json::from_str(line).map_err(|e| format!("not a JSON array of numbers: {e}"))?;
+    let theta = Params::from_vec(values);
+    let n = experiment.policy().n_params();
+    if theta.len() != n {
+        return Err(format!("theta has {} entries, expected {n}", theta.len()));
     }
-    direx_tasks::ViaPoint::new(direx_tasks::ViaPointConfig {
-        k_u: ku,
-        ..Default::default()
-    })
-    .map_err(|e| e.to_string())
+    let outcome = evaluate(experiment, &theta).map_err(|e| e.to_string())?;
+    let mut reply = serde_json::Map::new();
+    reply.insert("total".into(), serde_json::json!(outcome.total()));
+    for name in experiment.cost_parts() {
+        if let Some(v) = outcome.part(name) {
+            reply.insert((*name).into(), serde_json::json!(v));
+        }
+    }
+    Ok(serde_json::Value::Object(reply))
 }
 
-fn eval_viapoint(a: &EvalArgs) -> Result<(), String> {
-    use std::io::BufRead;
-    let task = viapoint_task(a.ku)?;
-    let n = task.theta_1().len();
+fn eval_task(registry: &Registry, a: &EvalArgs) -> Result<(), String> {
+    let experiment = experiment(registry, &a.config, &[("k_u", a.config.ku)])?;
     let stdin = std::io::stdin();
+    let mut input = stdin.lock();
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    for (k, line) in stdin.lock().lines().enumerate() {
-        let line = line.map_err(|e| format!("stdin: {e}"))?;
-        if line.trim().is_empty() {
+    let mut bytes = Vec::new();
+    let mut number = 0;
+    loop {
+        bytes.clear();
+        let read = input
+            .read_until(b'\n', &mut bytes)
+            .map_err(|e| format!("stdin: {e}"))?;
+        if read == 0 {
+            break;
+        }
+        number += 1;
+        let text = match std::str::from_utf8(&bytes) {
+            Ok(t) => t,
+            Err(_) => {
+                let reply = serde_json::json!({ "line": number, "error": "not UTF-8 text" });
+                if write_line(&mut out, &reply)? {
+                    return Ok(());
+                }
+                continue;
+            }
+        };
+        let text = if number == 1 {
+            text.trim_start_matches('\u{feff}')
+        } else {
+            text
+        };
+        if text.trim().is_empty() {
             continue;
         }
-        let reply = match serde_json::from_str::<Vec<f64>>(&line) {
-            Err(e) => {
-                serde_json::json!({ "line": k + 1, "error": format!("not a JSON array of numbers: {e}") })
-            }
-            Ok(v) if v.len() != n => {
-                serde_json::json!({ "line": k + 1, "error": format!("theta has {} entries, expected {n}", v.len()) })
-            }
-            Ok(v) => match task.cost(&direx::experiment::params(&v)) {
-                Ok(c) => {
-                    serde_json::json!({ "total": c.total, "acceleration": c.acceleration, "parameter": c.parameter, "via_point": c.via_point })
-                }
-                Err(e) => serde_json::json!({ "line": k + 1, "error": e.to_string() }),
-            },
-        };
-        writeln!(out, "{reply}").map_err(|e| format!("stdout: {e}"))?;
+        let reply = eval_line(experiment.as_ref(), text.trim())
+            .unwrap_or_else(|e| serde_json::json!({ "line": number, "error": e }));
+        if write_line(&mut out, &reply)? {
+            return Ok(());
+        }
     }
     Ok(())
 }
 
-fn parse_ilc_map(s: &str) -> Result<direx_tasks::IlcMap, String> {
-    match s {
-        "norm-optimal" => Ok(direx_tasks::IlcMap::NormOptimal),
-        "refit" => Ok(direx_tasks::IlcMap::Refit),
-        _ => Err(format!(
-            "unknown ILC map `{s}` (expected norm-optimal or refit)"
-        )),
+/// Writes one JSON line; `Ok(true)` when stdout was closed (the caller stops quietly).
+fn write_line(out: &mut impl Write, value: &serde_json::Value) -> Result<bool, String> {
+    match writeln!(out, "{value}").and_then(|()| out.flush()) {
+        Ok(()) => Ok(false),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(true),
+        Err(e) => Err(format!("stdout: {e}")),
     }
 }
 
-fn optimum_viapoint(a: &OptimumArgs) -> Result<(), String> {
-    let task = viapoint_task(a.ku)?;
-    let options = direx_tasks::OptimumOptions {
-        finish: a.finish.map(|weight| direx_tasks::Finish { weight }),
-        ..Default::default()
-    };
-    let o = task
-        .reference_optimum(task.theta_1(), &options)
+fn optimum_task(registry: &Registry, a: &OptimumArgs) -> Result<(), String> {
+    let experiment = experiment(
+        registry,
+        &a.config,
+        &[("k_u", a.config.ku), ("optimum_finish", a.finish)],
+    )?;
+    let o = experiment
+        .optimum()
+        .ok_or_else(|| format!("task `{}` has no reference optimum", experiment.name()))?
         .map_err(|e| e.to_string())?;
-    let reply = serde_json::json!({
-        "total": o.cost.total,
-        "acceleration": o.cost.acceleration,
-        "parameter": o.cost.parameter,
-        "via_point": o.cost.via_point,
-        "end_miss": o.end_miss,
-        "end_speed": o.end_speed,
-        "distance_from_theta_1": (&o.theta - task.theta_1()).norm(),
-        "iterations": o.iterations,
-        "theta": o.theta.as_slice(),
-    });
-    println!("{reply}");
-    Ok(())
+    let mut reply = serde_json::Map::new();
+    reply.insert("total".into(), serde_json::json!(o.total));
+    for p in o.parts.iter().chain(&o.extra) {
+        reply.insert(p.name.clone(), serde_json::json!(p.value));
+    }
+    reply.insert("iterations".into(), serde_json::json!(o.iterations));
+    reply.insert("theta".into(), serde_json::json!(o.theta.as_slice()));
+    report(&format!("{}\n", serde_json::Value::Object(reply)))
 }
 
 fn main() -> ExitCode {
@@ -486,13 +537,14 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    let registry = Registry::builtin();
     let result = match &cli.command {
         Command::Dmp(DmpCommand::Fit(a)) => dmp_fit(a),
         Command::Dmp(DmpCommand::Rollout(a)) => dmp_rollout(a),
-        Command::Demo(a) => demo(a),
-        Command::Run(RunCommand::Viapoint(a)) => run_viapoint(a),
-        Command::Eval(EvalCommand::Viapoint(a)) => eval_viapoint(a),
-        Command::Optimum(OptimumCommand::Viapoint(a)) => optimum_viapoint(a),
+        Command::Tasks => list_tasks(&registry),
+        Command::Run(a) => run_task(&registry, a),
+        Command::Eval(a) => eval_task(&registry, a),
+        Command::Optimum(a) => optimum_task(&registry, a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

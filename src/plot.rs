@@ -1,12 +1,10 @@
-//! Learning-curve and arm-motion figures (plotters, with the DejaVu Sans font bundled so no
-//! system font library is needed).
+//! Figures of a run: the learning curves every task gets, and the task's own [`Scene`]
+//! (plotters, with the DejaVu Sans font bundled so no system font library is needed).
 
-use crate::experiment::RunRecord;
-use direx_core::Policy;
-use direx_tasks::ViaPoint;
+use crate::io::Staged;
+use direx_tasks::experiment::{Color as SceneColor, MarkerShape, Panel, Results, RunRecord, Scene};
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use std::path::Path;
 use std::sync::Once;
 
 static FONT: Once = Once::new();
@@ -34,8 +32,8 @@ const COLORS: [RGBColor; 6] = [
 
 type DrawResult<T> = Result<T, String>;
 
-fn err<E: std::fmt::Debug>(e: E) -> String {
-    format!("plot: {e:?}")
+fn err<E: std::fmt::Display>(e: E) -> String {
+    e.to_string()
 }
 
 /// Mean policy cost per trial on a log axis with ±1 std bands, one line per learner, and a
@@ -52,6 +50,15 @@ where
     root.fill(&WHITE).map_err(err)?;
     let iterations = runs.iter().map(|r| r.mean.len()).max().unwrap_or(1);
     let positive = |v: f64| v.max(1e-12);
+    if let Some(r) = runs
+        .iter()
+        .find(|r| r.mean.iter().chain(&r.std).any(|v| !v.is_finite()))
+    {
+        return Err(format!(
+            "cannot plot {}: its mean or std cost is not finite",
+            r.learner
+        ));
+    }
     let lo = runs
         .iter()
         .flat_map(|r| {
@@ -136,102 +143,172 @@ where
     root.present().map_err(err)
 }
 
-/// The arm every 50 ms for θ₁ and for the learned θ, with the tip path and the via-point
-/// (the paper's Fig. 1, left and middle).
-fn arm_motion<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    task: &ViaPoint,
-    learned: &[f64],
-    learner: &str,
-) -> DrawResult<()>
+fn color(c: SceneColor) -> RGBColor {
+    match c {
+        SceneColor::Palette(i) => COLORS[i % COLORS.len()],
+        SceneColor::Gray(level) => {
+            let v = (255.0 * (1.0 - level.clamp(0.0, 1.0))).round() as u8;
+            RGBColor(v, v, v)
+        }
+    }
+}
+
+/// The range of `values` with a 5 % margin, or `fixed`.
+fn range(fixed: Option<[f64; 2]>, values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    if let Some([a, b]) = fixed {
+        return a..b;
+    }
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !(lo.is_finite() && hi.is_finite()) {
+        return 0.0..1.0;
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    (lo - pad)..(hi + pad)
+}
+
+/// One panel of a scene.
+fn panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> DrawResult<()>
+where
+    DB::ErrorType: 'static,
+{
+    let xs = p
+        .lines
+        .iter()
+        .flat_map(|l| l.points.iter().map(|q| q[0]))
+        .chain(p.markers.iter().map(|m| m.at[0]));
+    let ys = p
+        .lines
+        .iter()
+        .flat_map(|l| l.points.iter().map(|q| q[1]))
+        .chain(p.markers.iter().map(|m| m.at[1]));
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(40)
+        .build_cartesian_2d(range(p.x_range, xs), range(p.y_range, ys))
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(p.x_label.as_str())
+        .y_desc(p.y_label.as_str())
+        .draw()
+        .map_err(err)?;
+    let mut legend = false;
+    for line in &p.lines {
+        let c = color(line.color);
+        let style = c.stroke_width(line.width);
+        let points: Vec<(f64, f64)> = line.points.iter().map(|q| (q[0], q[1])).collect();
+        let drawn = if line.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(points, 6, 4, style))
+                .map_err(err)?
+        } else {
+            chart
+                .draw_series(LineSeries::new(points, style))
+                .map_err(err)?
+        };
+        if let Some(label) = &line.legend {
+            legend = true;
+            let w = line.width;
+            drawn.label(label.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(w))
+            });
+        }
+    }
+    for m in &p.markers {
+        let c = color(m.color);
+        let size = m.size as i32;
+        let drawn = match m.shape {
+            MarkerShape::Cross => chart
+                .draw_series(std::iter::once(Cross::new(
+                    (m.at[0], m.at[1]),
+                    size,
+                    c.stroke_width(3),
+                )))
+                .map_err(err)?,
+            MarkerShape::Circle => chart
+                .draw_series(std::iter::once(Circle::new(
+                    (m.at[0], m.at[1]),
+                    size,
+                    c.filled(),
+                )))
+                .map_err(err)?,
+        };
+        if let Some(label) = &m.legend {
+            legend = true;
+            drawn
+                .label(label.as_str())
+                .legend(move |(x, y)| Cross::new((x + 10, y), 5, c.stroke_width(2)));
+        }
+    }
+    for l in &p.labels {
+        chart
+            .draw_series(std::iter::once(Text::new(
+                l.text.clone(),
+                (l.at[0], l.at[1]),
+                ("sans-serif", 14),
+            )))
+            .map_err(err)?;
+    }
+    if legend {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// Draws a scene's panels side by side.
+fn scene<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scene) -> DrawResult<()>
 where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(err)?;
-    let panels = root.split_evenly((1, 2));
-    let thetas = [
-        (
-            task.theta_1().as_slice().to_vec(),
-            "initial (θ₁)".to_owned(),
-        ),
-        (learned.to_vec(), format!("learned ({learner}, series 0)")),
-    ];
-    for (panel, (theta, title)) in panels.iter().zip(thetas) {
-        let plan = task
-            .policy()
-            .plan(&crate::experiment::params(&theta))
-            .map_err(err)?;
-        let mut chart = ChartBuilder::on(panel)
-            .caption(title, ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(40)
-            .build_cartesian_2d(-0.4f64..1.1, -0.3f64..1.0)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("x [m]")
-            .y_desc("y [m]")
-            .draw()
-            .map_err(err)?;
-        let arm = task.arm();
-        let mut poses: Vec<Vec<f64>> = vec![task.dmp().start().to_vec()];
-        poses.extend(
-            (4..plan.len())
-                .step_by(5)
-                .map(|k| plan.position.row(k).iter().copied().collect()),
-        );
-        for (i, q) in poses.iter().enumerate() {
-            let shade = 0.25 + 0.75 * i as f64 / poses.len() as f64;
-            let pts: Vec<(f64, f64)> = arm.joints(q).iter().map(|p| (p[0], p[1])).collect();
-            chart
-                .draw_series(LineSeries::new(pts, BLACK.mix(shade).stroke_width(1)))
-                .map_err(err)?;
-        }
-        let tip: Vec<(f64, f64)> = (0..plan.len())
-            .map(|k| {
-                let q: Vec<f64> = plan.position.row(k).iter().copied().collect();
-                let p = arm.tip(&q);
-                (p[0], p[1])
-            })
-            .collect();
-        chart
-            .draw_series(LineSeries::new(tip, COLORS[0].stroke_width(2)))
-            .map_err(err)?;
-        let v = task.config().via;
-        chart
-            .draw_series(std::iter::once(Cross::new(
-                (v[0], v[1]),
-                7,
-                COLORS[1].stroke_width(3),
-            )))
-            .map_err(err)?;
+    let areas = root.split_evenly((1, s.panels.len().max(1)));
+    for (area, p) in areas.iter().zip(&s.panels) {
+        panel(area, p)?;
     }
     root.present().map_err(err)
 }
 
-/// Writes `convergence.png`, `convergence.svg` and `arm.png` into `dir`.
-pub fn write_viapoint_figures(
-    dir: &Path,
-    runs: &[RunRecord],
-    task: &ViaPoint,
+/// Writes `convergence.png` and `convergence.svg` (every learner's mean ± std policy cost,
+/// switch marked) and the task's scene as `<file>.png` into `out`; returns the file names.
+pub fn write_figures(
+    out: &mut Staged,
+    results: &Results,
+    task_scene: Option<&Scene>,
     title: &str,
-) -> DrawResult<()> {
+) -> DrawResult<Vec<String>> {
     register_font();
+    let mut names = vec![];
     {
-        let png = dir.join("convergence.png");
+        let png = out.path("convergence.png");
         let root = BitMapBackend::new(&png, (900, 600)).into_drawing_area();
-        convergence(&root, runs, title)?;
+        convergence(&root, &results.runs, title).map_err(|e| format!("convergence.png: {e}"))?;
+        names.push("convergence.png".to_owned());
     }
     {
-        let svg = dir.join("convergence.svg");
+        let svg = out.path("convergence.svg");
         let root = SVGBackend::new(&svg, (900, 600)).into_drawing_area();
-        convergence(&root, runs, title)?;
+        convergence(&root, &results.runs, title).map_err(|e| format!("convergence.svg: {e}"))?;
+        names.push("convergence.svg".to_owned());
     }
-    if let Some(best) = runs.first() {
-        let arm = dir.join("arm.png");
-        let root = BitMapBackend::new(&arm, (1100, 520)).into_drawing_area();
-        arm_motion(&root, task, &best.final_theta[0], &best.learner)?;
+    if let Some(s) = task_scene {
+        let name = format!("{}.png", s.file);
+        let png = out.path(&name);
+        let width = 550 * s.panels.len().max(1) as u32;
+        let root = BitMapBackend::new(&png, (width, 520)).into_drawing_area();
+        scene(&root, s).map_err(|e| format!("{name}: {e}"))?;
+        names.push(name);
     }
-    Ok(())
+    Ok(names)
 }

@@ -113,35 +113,42 @@ fn malformed_inputs_exit_2_with_one_line() {
     assert!(err.contains("cannot read"), "{err}");
 
     // Argument errors are one line too, and a negative K_u reaches the range check.
-    let (code, _, err) = direx(&["run", "viapoint", "--ilc-map", "foo"]);
+    let (code, _, err) = direx(&["run", "viapoint", "--set", "ilc_map=foo"]);
     assert_eq!(code, 2);
     assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(err.contains("expected norm-optimal or refit"), "{err}");
+    assert!(
+        err.contains("bad value for `ilc_map`") && err.contains("`norm-optimal`"),
+        "{err}"
+    );
     let (code, _, err) = direx(&["eval", "viapoint", "--ku", "-1"]);
     assert_eq!(code, 2);
     assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(err.contains("--ku must be finite and >= 0"), "{err}");
+    assert!(err.contains("k_u must be finite and >= 0"), "{err}");
 }
 
 #[test]
 fn demo_learns() {
-    let curve = scratch("curve.csv");
+    let dir = scratch("demo-run");
     let (code, out, err) = direx(&[
+        "run",
         "demo",
         "--series",
         "2",
         "--iterations",
         "60",
         "--out",
-        curve.to_str().unwrap(),
+        dir.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
-    assert!(out.contains("mean cost"));
-    let text = std::fs::read_to_string(&curve).unwrap();
-    let means: Vec<f64> = text
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+    assert!(out.contains("rwr"), "{out}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
+    assert_eq!(json["task"], "demo");
+    let means: Vec<f64> = json["runs"][0]["mean"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
         .collect();
     assert_eq!(means.len(), 60);
     assert!(means[59] < 0.9 * means[0], "{} -> {}", means[0], means[59]);

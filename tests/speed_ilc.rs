@@ -6,13 +6,13 @@ use direx::prelude::*;
 use direx_core::{
     Exploration, ExploreContext, IlcModel, ProposalId, Purpose, Signal, StreamId, signal,
 };
-use direx_explorers::{SpeedIlcConfig, phase_shift};
+use direx_explorers::{SpeedIlc, SpeedIlcConfig, phase_shift};
 use direx_policies::{Gains, Kernels};
 use nalgebra::{DMatrix, DVector};
 use std::sync::Arc;
 
 fn speed_policy() -> SpeedPolicy {
-    let run = direx::demo::demonstration();
+    let run = direx::tasks::demo::demonstration();
     let dmp = fit(&run, &FitOptions::with_kernels(8).unwrap()).unwrap();
     let kernels = Kernels::spaced(12, Gains::default().alpha_x).unwrap();
     SpeedPolicy::new(
@@ -73,7 +73,7 @@ fn speeds_up_where_b_is_negative_and_slows_where_positive() {
         |x| if x > 0.3 { 1.0 } else { -1.0 },
     );
     let model: Arc<dyn IlcModel> = policy.clone();
-    let mut ilc = config(0.0).check(model).unwrap();
+    let mut ilc = SpeedIlc::new(config(0.0).check().unwrap(), model);
     let mut history = History::new();
     history.push(last.clone());
     let theta = Params::zeros(12);
@@ -114,7 +114,7 @@ fn error_is_read_at_the_phase_shifted_by_eq_18() {
     let v = DVector::from_fn(12, |j, _| 0.3 * ((j as f64) * 0.7).sin());
     let last = trial(&policy, v.clone(), |x| x);
     let model: Arc<dyn IlcModel> = policy.clone();
-    let ilc = config(0.0).check(model.clone()).unwrap();
+    let ilc = SpeedIlc::new(config(0.0).check().unwrap(), model.clone());
     let next = ilc.corrected(&last).unwrap();
     let nu_j = model.control(&last).unwrap();
     let c = config(0.0);
@@ -135,7 +135,7 @@ fn missing_deviation_signal_is_a_typed_error() {
     let policy = Arc::new(speed_policy());
     let mut last = trial(&policy, Params::zeros(12), |_| 0.0);
     last.outcome.signals.clear();
-    let ilc = config(1.0).check(policy.clone()).unwrap();
+    let ilc = SpeedIlc::new(config(1.0).check().unwrap(), policy.clone());
     assert!(matches!(
         ilc.corrected(&last),
         Err(direx_core::Error::MissingSignal {

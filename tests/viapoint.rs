@@ -1,24 +1,27 @@
 //! The via-point experiment end to end: reproducibility across thread counts, the paper's
 //! qualitative result, and the `run` / `eval` commands.
 
-use direx::experiment::{LearnerKind, ViaPointRun, run_viapoint};
-use direx_tasks::{IlcMap, OptimumOptions, ViaPoint, ViaPointConfig};
+use direx_tasks::experiment::{LearnerKind, Overrides, Results, RunSpec};
+use direx_tasks::{IlcMap, OptimumOptions, ViaPoint, ViaPointConfig, ViaPointExperiment};
 use std::io::Write;
 use std::process::{Command, Stdio};
 
-fn run(
-    threads: usize,
-    k_u: f64,
-    series: usize,
-    iterations: usize,
-) -> Vec<direx::experiment::RunRecord> {
+fn config(k_u: f64, ilc_map: IlcMap) -> ViaPointConfig {
+    ViaPointConfig {
+        k_u,
+        ilc_map,
+        ..Default::default()
+    }
+}
+
+fn run(threads: usize, k_u: f64, series: usize, iterations: usize) -> Results {
     run_with(
         threads,
         k_u,
         series,
         iterations,
         &[LearnerKind::IlcPi2, LearnerKind::Pi2],
-        None,
+        IlcMap::NormOptimal,
     )
 }
 
@@ -28,28 +31,23 @@ fn run_with(
     series: usize,
     iterations: usize,
     learners: &[LearnerKind],
-    ilc_map: Option<IlcMap>,
-) -> Vec<direx::experiment::RunRecord> {
-    let run = ViaPointRun {
+    ilc_map: IlcMap,
+) -> Results {
+    let experiment = ViaPointExperiment::new(config(k_u, ilc_map).check().unwrap()).unwrap();
+    let spec = RunSpec {
+        learners: learners.to_vec(),
         series,
         iterations,
         seed: 7,
-        k_u,
         threads,
-        learners: learners.to_vec(),
-        ilc_map,
-        ..ViaPointRun::default()
+        overrides: Overrides::default(),
     };
-    run_viapoint(&run, &|| {}).unwrap()
+    direx_tasks::experiment::run(&experiment, &spec, &()).unwrap()
 }
 
 /// The reference optimum of the via-point cost with parameter weight `k_u`.
 fn best_known(k_u: f64) -> f64 {
-    let task = ViaPoint::new(ViaPointConfig {
-        k_u,
-        ..Default::default()
-    })
-    .unwrap();
+    let task = ViaPoint::new(config(k_u, IlcMap::NormOptimal).check().unwrap()).unwrap();
     task.reference_optimum(task.theta_1(), &OptimumOptions::default())
         .unwrap()
         .cost
@@ -58,8 +56,8 @@ fn best_known(k_u: f64) -> f64 {
 
 #[test]
 fn parallel_runs_are_bit_identical_to_serial() {
-    let serial = run(1, 0.5, 3, 15);
-    let parallel = run(2, 0.5, 3, 15);
+    let serial = run(1, 0.5, 3, 15).runs;
+    let parallel = run(2, 0.5, 3, 15).runs;
     assert_eq!(serial, parallel);
     // With K_u = 0.5 the first norm-optimal ILC step pays off despite the parameter term.
     assert!(
@@ -73,7 +71,7 @@ fn parallel_runs_are_bit_identical_to_serial() {
 
 #[test]
 fn ilc_directed_exploration_beats_pi2_alone_without_parameter_cost() {
-    let records = run(2, 0.0, 4, 30);
+    let records = run(2, 0.0, 4, 30).runs;
     let (ilc, pi2) = (&records[0], &records[1]);
     assert_eq!(ilc.learner, "ilc-pi2");
     // ILC lowers the cost steeply in its first trials; at trials 10, 20 and 30 the mean
@@ -109,19 +107,19 @@ fn ilc_directed_exploration_beats_pi2_alone_without_parameter_cost() {
 }
 
 #[test]
-fn ilc_pi2_reaches_the_issue_targets_against_the_reference_optimum() {
-    // Issue #6 §4: within 10 % of the best known cost by trial 50 with K_u = 0.5, within
-    // 2× by trial 100 with K_u = 0 (mean policy cost; the best known cost is recomputed
-    // here by the model-based reference optimiser).
+fn ilc_pi2_gets_near_the_reference_optimum() {
+    // Within 10 % of the best known cost by trial 50 with K_u = 0.5, within 2× by trial
+    // 100 with K_u = 0 (mean policy cost; the best known cost is recomputed here by the
+    // model-based reference optimiser).
     let ilc = [LearnerKind::IlcPi2];
-    let r = &run_with(2, 0.5, 3, 50, &ilc, None)[0];
+    let r = &run_with(2, 0.5, 3, 50, &ilc, IlcMap::NormOptimal).runs[0];
     let best = best_known(0.5);
     assert!(
         r.mean[49] <= 1.1 * best,
         "K_u = 0.5: {} vs {best}",
         r.mean[49]
     );
-    let r = &run_with(2, 0.0, 3, 100, &ilc, None)[0];
+    let r = &run_with(2, 0.0, 3, 100, &ilc, IlcMap::NormOptimal).runs[0];
     let best = best_known(0.0);
     assert!(
         r.mean[99] <= 2.0 * best,
@@ -134,7 +132,8 @@ fn ilc_pi2_reaches_the_issue_targets_against_the_reference_optimum() {
 fn the_papers_refit_map_still_converges_onto_the_via_point() {
     // With the IK + eq. (8) refit map and the window confined to 0.2–0.4 s (σ = 2 · 0.05²,
     // see `tasks::viapoint`) each of the first five ILC steps at least halves the cost.
-    let r = &run_with(2, 0.0, 2, 8, &[LearnerKind::IlcPi2], Some(IlcMap::Refit))[0];
+    let results = run_with(2, 0.0, 2, 8, &[LearnerKind::IlcPi2], IlcMap::Refit);
+    let r = &results.runs[0];
     for c in &r.costs {
         for k in 0..5 {
             assert!(
@@ -146,29 +145,24 @@ fn the_papers_refit_map_still_converges_onto_the_via_point() {
             );
         }
     }
-    assert_eq!(r.task_config.ilc_map, IlcMap::Refit);
+    assert_eq!(results.task_config["ilc_map"], "refit");
 }
 
 #[test]
 fn norm_optimal_ilc_rejects_the_wrong_prediction_shift() {
-    use direx_explorers::IlcConfig;
+    use direx_explorers::{Ilc, IlcConfig};
     use std::sync::Arc;
-    let task = Arc::new(ViaPoint::new(ViaPointConfig::default()).unwrap());
-    let e = IlcConfig::new(1.0, 0.4).check(task.clone()).unwrap_err();
+    let gains = || IlcConfig::new(1.0, 0.4).check().unwrap();
+    let task = Arc::new(ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap());
+    let e = Ilc::new(gains(), task.clone()).unwrap_err();
     assert!(e.to_string().contains("requires 0"), "{e}");
     let zero = IlcConfig {
         shift: task.ilc_shift(),
         ..IlcConfig::new(1.0, 0.4)
     };
-    assert!(zero.check(task).is_ok());
-    let refit = Arc::new(
-        ViaPoint::new(ViaPointConfig {
-            ilc_map: IlcMap::Refit,
-            ..Default::default()
-        })
-        .unwrap(),
-    );
-    assert!(IlcConfig::new(1.0, 0.4).check(refit).is_ok());
+    assert!(Ilc::new(zero.check().unwrap(), task).is_ok());
+    let refit = Arc::new(ViaPoint::new(config(0.5, IlcMap::Refit).check().unwrap()).unwrap());
+    assert!(Ilc::new(gains(), refit).is_ok());
 }
 
 fn direx(args: &[&str], stdin: &str) -> (i32, String, String) {
@@ -195,7 +189,7 @@ fn direx(args: &[&str], stdin: &str) -> (i32, String, String) {
 
 #[test]
 fn eval_scores_each_line_and_reports_bad_ones() {
-    let task = direx_tasks::ViaPoint::new(Default::default()).unwrap();
+    let task = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
     let theta: Vec<f64> = task.theta_1().iter().copied().collect();
     let good = serde_json::to_string(&theta).unwrap();
     let input = format!("{good}\n[1.0, 2.0]\n[1, \"x\"]\n{good}\n");
@@ -249,7 +243,19 @@ fn optimum_prints_the_reference_and_its_theta_scores_the_same_in_eval() {
     let (code, _, err) = direx(&["optimum", "viapoint", "--finish", "nan"], "");
     assert_eq!(code, 2);
     assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(err.contains("finish weight"), "{err}");
+    assert!(err.contains("optimum_finish must be finite"), "{err}");
+    let (code, _, err) = direx(&["optimum", "viapoint", "--finish", "-1"], "");
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("optimum_finish must be finite and > 0"),
+        "{err}"
+    );
+    let (code, _, err) = direx(&["optimum", "demo"], "");
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("task `demo` has no reference optimum"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -275,25 +281,34 @@ fn run_writes_results_and_figures() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
     for key in [
+        "schema",
         "task",
-        "learner",
-        "seed",
-        "iterations",
-        "costs",
-        "policy_costs",
-        "mean",
-        "std",
-        "switch_iteration",
         "task_config",
-        "settings",
+        "seed",
+        "series",
+        "iterations",
         "runs",
+        "threads",
+        "wall_s",
     ] {
         assert!(!json[key].is_null(), "results.json lacks {key}");
     }
-    assert_eq!(json["runs"].as_array().unwrap().len(), 3);
-    assert_eq!(json["runs"][2]["learner"], "pi-bb");
-    assert_eq!(json["policy_costs"].as_array().unwrap().len(), 2);
-    assert_eq!(json["mean"].as_array().unwrap().len(), 12);
+    assert_eq!(json["schema"], 1);
+    assert_eq!(json["task"], "viapoint");
+    assert_eq!(json["task_config"]["k_u"], 0.5);
+    let runs = json["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 3);
+    assert_eq!(runs[2]["learner"], "pi-bb");
+    for r in runs {
+        assert_eq!(r["policy_costs"].as_array().unwrap().len(), 2);
+        assert_eq!(r["mean"].as_array().unwrap().len(), 12);
+        assert_eq!(r["policy_parts"]["via_point"].as_array().unwrap().len(), 2);
+        assert!(!r["settings"]["sigma"].is_null());
+    }
+    assert!(
+        json.get("learner").is_none(),
+        "no duplicated first record at the top level"
+    );
     for f in ["convergence.png", "convergence.svg", "arm.png"] {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 1000, "{f}");
     }

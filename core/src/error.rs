@@ -5,7 +5,8 @@
 //! explorers, updaters, tasks) keep their own error enums and convert into
 //! [`Error::Component`] at the trait boundary, so the source error stays inspectable.
 
-use crate::trial::ProposalId;
+use crate::trial::{OutcomeProblem, ProposalId};
+use crate::validate::Invalid;
 use std::fmt;
 
 /// Which pluggable part of a learner an error came from.
@@ -30,61 +31,6 @@ impl fmt::Display for Component {
             Component::Explorer => "explorer",
             Component::Updater => "updater",
         })
-    }
-}
-
-/// What is wrong with an [`Outcome`](crate::Outcome) handed to
-/// [`Learner::tell`](crate::Learner::tell).
-#[derive(Debug, Clone, PartialEq)]
-#[non_exhaustive]
-pub enum OutcomeProblem {
-    /// No per-step costs r(1..N): a trial has at least one step.
-    NoSteps,
-    /// A cost (or the phase stamps, or a signal) holds NaN or ±inf.
-    NotFinite {
-        /// Which field: `costs`, `terminal`, `phase`, `parts`, or a signal's name.
-        field: String,
-        /// Index of the first bad value.
-        index: usize,
-        /// The bad value itself.
-        value: f64,
-    },
-    /// The phase stamps are neither empty nor one per cost step.
-    PhaseLength {
-        /// Number of per-step costs N.
-        steps: usize,
-        /// Number of phase stamps given.
-        phase: usize,
-    },
-    /// A signal's stamps and value rows disagree, or it is empty.
-    SignalShape {
-        /// The signal's name.
-        name: String,
-        /// Number of stamps.
-        stamps: usize,
-        /// Number of value rows.
-        rows: usize,
-    },
-}
-
-impl fmt::Display for OutcomeProblem {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            OutcomeProblem::NoSteps => f.write_str("no per-step costs (a trial needs N >= 1)"),
-            OutcomeProblem::NotFinite {
-                field,
-                index,
-                value,
-            } => write!(f, "{field}[{index}] is not finite ({value})"),
-            OutcomeProblem::PhaseLength { steps, phase } => write!(
-                f,
-                "{phase} phase stamps for {steps} cost steps (give none or one per step)"
-            ),
-            OutcomeProblem::SignalShape { name, stamps, rows } => write!(
-                f,
-                "signal `{name}` has {stamps} stamps but {rows} rows (must be equal and non-zero)"
-            ),
-        }
     }
 }
 
@@ -116,10 +62,10 @@ pub enum Error {
         value: f64,
     },
     /// A scalar setting is out of its valid range.
-    #[error("{what} must be {requirement}, got {value}")]
+    #[error("{name} must be {requirement}, got {value}")]
     InvalidSetting {
         /// The setting's name (paper symbol where there is one, e.g. `N_b`).
-        what: &'static str,
+        name: &'static str,
         /// The rule it breaks, e.g. `>= 1`.
         requirement: &'static str,
         /// The value given.
@@ -196,27 +142,28 @@ impl Error {
     }
 }
 
-/// Checks that every entry of `values` is finite, naming the first that is not.
-pub fn check_finite(what: &'static str, values: &[f64]) -> crate::Result<()> {
-    match values.iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(index) => Err(Error::NotFinite {
-            what,
-            index,
-            value: values[index],
-        }),
-    }
-}
-
-/// Checks that a vector has the expected length.
-pub fn check_len(what: &'static str, expected: usize, found: usize) -> crate::Result<()> {
-    if expected == found {
-        Ok(())
-    } else {
-        Err(Error::DimensionMismatch {
-            what,
-            expected,
-            found,
-        })
+impl From<Invalid> for Error {
+    fn from(e: Invalid) -> Self {
+        match e {
+            Invalid::Setting {
+                name,
+                requirement,
+                value,
+            } => Error::InvalidSetting {
+                name,
+                requirement,
+                value,
+            },
+            Invalid::NotFinite { what, index, value } => Error::NotFinite { what, index, value },
+            Invalid::Length {
+                what,
+                expected,
+                found,
+            } => Error::DimensionMismatch {
+                what,
+                expected,
+                found,
+            },
+        }
     }
 }

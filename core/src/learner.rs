@@ -1,10 +1,11 @@
 //! The learner: Algorithm 1's bookkeeping behind an ask/tell interface.
 
-use crate::error::{Error, check_finite, check_len};
+use crate::error::Error;
 use crate::history::History;
 use crate::seed::{Purpose, StreamId};
 use crate::traits::{ExploreContext, Explorer, Policy, Task, UpdateContext, Updater};
-use crate::trial::{Exploration, Outcome, Plan, ProposalId, Trial};
+use crate::trial::{CostPart, Exploration, Outcome, Plan, ProposalId, Trial};
+use crate::validate::{at_least, finite as check_finite, same_len as check_len};
 use crate::{Params, Result};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -39,6 +40,19 @@ pub struct Told {
     pub total: f64,
     /// `true` when this outcome completed the iteration, so θ_{i+1} is now current.
     pub iteration_done: bool,
+}
+
+/// One simulated trial as [`Learner::run_trial`] reports it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stepped {
+    /// What `tell` reported.
+    pub told: Told,
+    /// The iteration i (1-based) the trial belonged to.
+    pub iteration: usize,
+    /// How its θ was produced.
+    pub exploration: Exploration,
+    /// The cost parts the task named.
+    pub parts: Vec<CostPart>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -307,14 +321,32 @@ impl Learner {
 
     /// One simulated trial: [`ask`](Self::ask), run the task, [`tell`](Self::tell).
     pub fn step(&mut self) -> Result<Told> {
+        self.run_trial().map(|s| s.told)
+    }
+
+    /// [`step`](Self::step), reporting also how θ was explored and the cost parts the task
+    /// named: what a Monte Carlo observer logs per trial.
+    pub fn run_trial(&mut self) -> Result<Stepped> {
         let task = self.task.clone().ok_or(Error::NoTask)?;
         let proposal = self.ask()?;
         let mut rng = self.stream(proposal.slot as u64).rng(Purpose::Task);
         match task.run(&proposal.plan, &proposal.theta, &mut rng) {
-            Ok(outcome) => self.tell(proposal.id, outcome).inspect_err(|_| {
-                // A malformed simulated outcome must not leave a dangling proposal.
-                let _ = self.cancel(proposal.id);
-            }),
+            Ok(outcome) => {
+                let parts = outcome.parts.clone();
+                match self.tell(proposal.id, outcome) {
+                    Ok(told) => Ok(Stepped {
+                        told,
+                        iteration: proposal.iteration,
+                        exploration: proposal.exploration,
+                        parts,
+                    }),
+                    Err(e) => {
+                        // A malformed simulated outcome must not leave a dangling proposal.
+                        let _ = self.cancel(proposal.id);
+                        Err(e)
+                    }
+                }
+            }
             Err(e) => {
                 self.cancel(proposal.id)?;
                 Err(e)
@@ -542,13 +574,7 @@ impl LearnerBuilder {
         let mut updater = self.updater.ok_or(Error::Missing("updater"))?;
         let n = policy.n_params();
         let batch = updater.batch();
-        if batch == 0 {
-            return Err(Error::InvalidSetting {
-                what: "updater batch",
-                requirement: ">= 1",
-                value: 0.0,
-            });
-        }
+        at_least("updater batch", batch, 1)?;
         if let Some(snap) = self.snapshot {
             check_len("snapshot theta_1", n, snap.theta_1.len())?;
             check_len("snapshot theta", n, snap.theta.len())?;
@@ -609,12 +635,5 @@ impl LearnerBuilder {
 }
 
 fn check_n_best(n_best: usize) -> Result<usize> {
-    if n_best == 0 {
-        return Err(Error::InvalidSetting {
-            what: "N_b",
-            requirement: ">= 1",
-            value: 0.0,
-        });
-    }
-    Ok(n_best)
+    Ok(at_least("N_b", n_best, 1)?)
 }

@@ -27,16 +27,23 @@ pub mod montecarlo;
 pub mod seed;
 pub mod traits;
 pub mod trial;
+pub mod validate;
 
-pub use error::{Component, Error, OutcomeProblem, check_finite, check_len};
+pub use error::{Component, Error};
 pub use history::History;
-pub use learner::{DEFAULT_N_BEST, Learner, LearnerBuilder, Proposal, Snapshot, Told};
-pub use montecarlo::{MonteCarlo, SeriesResult, mean_std, monte_carlo, run_series};
+pub use learner::{DEFAULT_N_BEST, Learner, LearnerBuilder, Proposal, Snapshot, Stepped, Told};
+pub use montecarlo::{
+    MonteCarlo, Observer, SeriesResult, TrialEvent, mean_std, monte_carlo, run_series,
+};
 pub use seed::{Purpose, StreamId, StreamRng};
 pub use traits::{
     ExploreContext, Explored, Explorer, IlcModel, LinearBasis, Policy, Task, UpdateContext, Updater,
 };
-pub use trial::{CostPart, Exploration, Outcome, Plan, ProposalId, Signal, Signals, Trial, signal};
+pub use trial::{
+    CostPart, Exploration, Outcome, OutcomeProblem, Plan, ProposalId, Signal, Signals, Trial,
+    signal,
+};
+pub use validate::{Check, Invalid, Valid};
 
 /// Policy parameters θ (Algorithm 1), e.g. DMP weights stacked DOF-major.
 pub type Params = nalgebra::DVector<f64>;

@@ -5,6 +5,7 @@
 //! series: a run is bit-identical to its serial counterpart on any number of threads.
 
 use crate::learner::Learner;
+use crate::trial::{CostPart, Exploration, Outcome};
 use crate::{Params, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -28,13 +29,90 @@ pub struct SeriesResult {
     pub final_theta: Params,
 }
 
-/// Runs `learner` for `trials` simulated trials, evaluating the policy after each.
-pub fn run_series(learner: &mut Learner, trials: usize) -> Result<SeriesResult> {
+/// One recorded trial of a Monte Carlo job, as [`Observer::trial`] sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct TrialEvent<'a> {
+    /// The job's index in the run (see [`monte_carlo`]).
+    pub job: usize,
+    /// The learner's series.
+    pub series: u64,
+    /// The trial's position in its series, from 1.
+    pub trial: usize,
+    /// The iteration i it belonged to.
+    pub iteration: usize,
+    /// How its θ was produced.
+    pub exploration: Exploration,
+    /// Its total cost C.
+    pub total: f64,
+    /// The cost parts the task named for it.
+    pub parts: &'a [CostPart],
+    /// The noiseless evaluation of the policy after it.
+    pub policy: &'a Outcome,
+}
+
+/// Watches a Monte Carlo run: a progress bar, a trial log. Observers are called from the
+/// worker threads, so they must be `Sync`; they see every trial of a job in order, but
+/// trials of different jobs interleave in no fixed order.
+pub trait Observer: Sync {
+    /// After every trial and its evaluation.
+    fn trial(&self, _event: &TrialEvent<'_>) {}
+
+    /// After the last trial of job `job`.
+    fn job_done(&self, _job: usize) {}
+}
+
+/// The observer that watches nothing.
+impl Observer for () {}
+
+impl<T: Observer + ?Sized> Observer for &T {
+    fn trial(&self, event: &TrialEvent<'_>) {
+        (**self).trial(event);
+    }
+    fn job_done(&self, job: usize) {
+        (**self).job_done(job);
+    }
+}
+
+/// An observer that may be absent (e.g. a trial log only when asked for).
+impl<T: Observer> Observer for Option<T> {
+    fn trial(&self, event: &TrialEvent<'_>) {
+        if let Some(o) = self {
+            o.trial(event);
+        }
+    }
+    fn job_done(&self, job: usize) {
+        if let Some(o) = self {
+            o.job_done(job);
+        }
+    }
+}
+
+/// Two observers, called in order.
+impl<A: Observer, B: Observer> Observer for (A, B) {
+    fn trial(&self, event: &TrialEvent<'_>) {
+        self.0.trial(event);
+        self.1.trial(event);
+    }
+    fn job_done(&self, job: usize) {
+        self.0.job_done(job);
+        self.1.job_done(job);
+    }
+}
+
+/// Runs `learner` for `trials` simulated trials, evaluating the policy after each and
+/// reporting each trial to `observer` as part of job `job`.
+pub fn run_series(
+    learner: &mut Learner,
+    trials: usize,
+    job: usize,
+    observer: &dyn Observer,
+) -> Result<SeriesResult> {
     let mut costs = Vec::with_capacity(trials);
     let mut policy_costs = Vec::with_capacity(trials);
     let mut policy_parts: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-    for _ in 0..trials {
-        costs.push(learner.step()?.total);
+    for k in 0..trials {
+        let stepped = learner.run_trial()?;
+        costs.push(stepped.told.total);
         let eval = learner.evaluate()?;
         policy_costs.push(eval.total());
         for p in &eval.parts {
@@ -43,6 +121,16 @@ pub fn run_series(learner: &mut Learner, trials: usize) -> Result<SeriesResult> 
                 .or_default()
                 .push(p.value);
         }
+        observer.trial(&TrialEvent {
+            job,
+            series: learner.series(),
+            trial: k + 1,
+            iteration: stepped.iteration,
+            exploration: stepped.exploration,
+            total: stepped.told.total,
+            parts: &stepped.parts,
+            policy: &eval,
+        });
     }
     Ok(SeriesResult {
         series: learner.series(),
@@ -82,33 +170,36 @@ pub fn mean_std(curves: &[&[f64]]) -> (Vec<f64>, Vec<f64>) {
     (mean, std)
 }
 
-/// Runs `series` learners built by `build(series index)` for `trials` trials each on
-/// `threads` threads (1 = serial), calling `progress` after each finished series.
+/// Runs `jobs` learners built by `build(job index)` for `trials` trials each on `threads`
+/// threads (1 = serial; never more threads than jobs), reporting to `observer`. The job
+/// index is what a caller maps to (learner, series); the results come back in job order
+/// whatever thread ran which job.
 pub fn monte_carlo(
-    series: usize,
+    jobs: usize,
     trials: usize,
     threads: usize,
-    build: &(dyn Fn(u64) -> Result<Learner> + Sync),
-    progress: &(dyn Fn() + Sync),
+    build: &(dyn Fn(usize) -> Result<Learner> + Sync),
+    observer: &dyn Observer,
 ) -> Result<MonteCarlo> {
-    let one = |s: usize| -> Result<SeriesResult> {
-        let mut learner = build(s as u64)?;
-        let r = run_series(&mut learner, trials);
-        progress();
+    let one = |job: usize| -> Result<SeriesResult> {
+        let mut learner = build(job)?;
+        let r = run_series(&mut learner, trials, job, observer);
+        observer.job_done(job);
         r
     };
+    let threads = threads.min(jobs);
     let results: Vec<SeriesResult> = if threads <= 1 {
-        (0..series).map(one).collect::<Result<_>>()?
+        (0..jobs).map(one).collect::<Result<_>>()?
     } else {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .map_err(|_| crate::Error::InvalidSetting {
-                what: "threads",
+                name: "threads",
                 requirement: "a thread count the OS can start",
                 value: threads as f64,
             })?;
-        pool.install(|| (0..series).into_par_iter().map(one).collect::<Result<_>>())?
+        pool.install(|| (0..jobs).into_par_iter().map(one).collect::<Result<_>>())?
     };
     let curves: Vec<&[f64]> = results.iter().map(|r| r.policy_costs.as_slice()).collect();
     let (mean, std) = mean_std(&curves);

@@ -1,7 +1,6 @@
 //! Plans, outcomes and trials: the data that flows through one iteration of Algorithm 1.
 
 use crate::Params;
-use crate::error::OutcomeProblem;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -87,6 +86,61 @@ impl Plan {
             .enumerate()
             .min_by(|a, b| (a.1 - t).abs().total_cmp(&(b.1 - t).abs()))
             .map_or(0, |(k, _)| k)
+    }
+}
+
+/// What is wrong with an [`Outcome`] handed to
+/// [`Learner::tell`](crate::Learner::tell).
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum OutcomeProblem {
+    /// No per-step costs r(1..N): a trial has at least one step.
+    NoSteps,
+    /// A cost (or the phase stamps, or a signal) holds NaN or ±inf.
+    NotFinite {
+        /// Which field: `costs`, `terminal`, `phase`, `parts`, or a signal's name.
+        field: String,
+        /// Index of the first bad value.
+        index: usize,
+        /// The bad value itself.
+        value: f64,
+    },
+    /// The phase stamps are neither empty nor one per cost step.
+    PhaseLength {
+        /// Number of per-step costs N.
+        steps: usize,
+        /// Number of phase stamps given.
+        phase: usize,
+    },
+    /// A signal's stamps and value rows disagree, or it is empty.
+    SignalShape {
+        /// The signal's name.
+        name: String,
+        /// Number of stamps.
+        stamps: usize,
+        /// Number of value rows.
+        rows: usize,
+    },
+}
+
+impl fmt::Display for OutcomeProblem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            OutcomeProblem::NoSteps => f.write_str("no per-step costs (a trial needs N >= 1)"),
+            OutcomeProblem::NotFinite {
+                field,
+                index,
+                value,
+            } => write!(f, "{field}[{index}] is not finite ({value})"),
+            OutcomeProblem::PhaseLength { steps, phase } => write!(
+                f,
+                "{phase} phase stamps for {steps} cost steps (give none or one per step)"
+            ),
+            OutcomeProblem::SignalShape { name, stamps, rows } => write!(
+                f,
+                "signal `{name}` has {stamps} stamps but {rows} rows (must be equal and non-zero)"
+            ),
+        }
     }
 }
 

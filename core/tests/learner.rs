@@ -90,7 +90,7 @@ struct Broken;
 impl Updater for Broken {
     fn update(&mut self, _ctx: &UpdateContext<'_>) -> Result<Params> {
         Err(Error::InvalidSetting {
-            what: "lambda",
+            name: "lambda",
             requirement: "> 0",
             value: -1.0,
         })
@@ -276,7 +276,7 @@ fn failing_update_rolls_back() {
     let p = l.ask().unwrap();
     let before = l.snapshot();
     let err = l.tell(p.id, Outcome::new(vec![1.0], 0.0)).unwrap_err();
-    assert!(matches!(err, Error::InvalidSetting { what: "lambda", .. }));
+    assert!(matches!(err, Error::InvalidSetting { name: "lambda", .. }));
     assert_eq!(l.snapshot(), before);
     assert_eq!(l.pending().len(), 1);
 }
@@ -433,7 +433,7 @@ fn builder_misuse_is_rejected() {
         })
     ));
     let e = base().n_best(0).build();
-    assert!(matches!(e, Err(Error::InvalidSetting { what: "N_b", .. })));
+    assert!(matches!(e, Err(Error::InvalidSetting { name: "N_b", .. })));
     let e = base()
         .theta_1(DVector::from_vec(vec![0.0, f64::NAN]))
         .build();

@@ -28,6 +28,26 @@ pub enum ExplorerError {
         /// What the configuration says.
         configured: usize,
     },
+    /// A vector holds NaN or ±inf.
+    #[error("{what}[{index}] is not finite ({value})")]
+    NotFinite {
+        /// Which vector.
+        what: &'static str,
+        /// Index of the first bad entry.
+        index: usize,
+        /// The bad value.
+        value: f64,
+    },
+    /// A vector has the wrong length.
+    #[error("{what}: expected length {expected}, found {found}")]
+    Length {
+        /// What was measured.
+        what: &'static str,
+        /// The length required.
+        expected: usize,
+        /// The length given.
+        found: usize,
+    },
     /// θ_i has a different length than Σ.
     #[error("θ has length {theta} but Σ is {sigma}×{sigma}")]
     DimensionMismatch {
@@ -41,6 +61,34 @@ pub enum ExplorerError {
 impl From<ExplorerError> for direx_core::Error {
     fn from(e: ExplorerError) -> Self {
         direx_core::Error::component(direx_core::Component::Explorer, e)
+    }
+}
+
+impl From<direx_core::Invalid> for ExplorerError {
+    fn from(e: direx_core::Invalid) -> Self {
+        match e {
+            direx_core::Invalid::Setting {
+                name,
+                requirement,
+                value,
+            } => ExplorerError::InvalidSetting {
+                name,
+                requirement,
+                value,
+            },
+            direx_core::Invalid::NotFinite { what, index, value } => {
+                ExplorerError::NotFinite { what, index, value }
+            }
+            direx_core::Invalid::Length {
+                what,
+                expected,
+                found,
+            } => ExplorerError::Length {
+                what,
+                expected,
+                found,
+            },
+        }
     }
 }
 

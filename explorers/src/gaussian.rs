@@ -1,6 +1,7 @@
 //! Random exploration θ ~ N(θ_i, Σ) (Algorithm 1, "use random exploration policy").
 
 use crate::error::{ExplorerError, Result};
+use direx_core::validate::unit_interval;
 use direx_core::{Exploration, ExploreContext, Explored, Explorer, StreamRng};
 use nalgebra::{DMatrix, DVector};
 use rand_distr::{Distribution, StandardNormal};
@@ -49,14 +50,8 @@ impl GaussianConfig {
 
     /// Validates the configuration: Σ symmetric positive definite of size `n_params`,
     /// γ in (0, 1].
-    pub fn check(&self) -> Result<Gaussian> {
-        if !(self.decay > 0.0 && self.decay <= 1.0) {
-            return Err(ExplorerError::InvalidSetting {
-                name: "decay",
-                requirement: "in (0, 1]",
-                value: self.decay,
-            });
-        }
+    pub fn check(self) -> Result<Gaussian> {
+        unit_interval("decay", self.decay)?;
         let n = self.n_params;
         let positive_std = |s: f64| {
             if s.is_finite() && s > 0.0 {
@@ -84,7 +79,7 @@ impl GaussianConfig {
             Covariance::Full(rows) => Factor::Lower(cholesky(rows, n)?),
         };
         Ok(Gaussian {
-            config: self.clone(),
+            config: self,
             factor,
         })
     }

@@ -2,6 +2,7 @@
 //! the phase-domain speed-profile form of eqs. (16)–(18).
 
 use crate::error::{ExplorerError, Result};
+use direx_core::validate::{Check, Valid, non_negative, positive, require, unit_interval};
 use direx_core::{
     Exploration, ExploreContext, Explored, Explorer, IlcModel, Signal, StreamRng, Trial, signal,
 };
@@ -44,40 +45,28 @@ impl IlcConfig {
         }
     }
 
-    /// Validates the gains and attaches the task's ILC model; the shift must be the one
-    /// the model requires, if it requires one ([`IlcModel::required_shift`]).
-    pub fn check(self, model: Arc<dyn IlcModel>) -> Result<Ilc> {
-        check_gains(self.kappa, self.eta)?;
-        if let Some(required) = model.required_shift()
-            && required != self.shift
-        {
-            return Err(ExplorerError::ShiftMismatch {
-                required,
-                configured: self.shift,
-            });
-        }
-        Ok(Ilc {
-            config: self,
-            model,
-        })
+    /// Validates the gains (κ in (0, 1], η finite and non-zero); attach the task's ILC
+    /// model with [`Ilc::new`].
+    pub fn check(self) -> Result<Valid<Self>> {
+        Check::check(self)
+    }
+}
+
+impl Check for IlcConfig {
+    type Error = ExplorerError;
+    fn validate(&self) -> Result<()> {
+        check_gains(self.kappa, self.eta)
     }
 }
 
 fn check_gains(kappa: f64, eta: f64) -> Result<()> {
-    if !(kappa > 0.0 && kappa <= 1.0) {
-        return Err(ExplorerError::InvalidSetting {
-            name: "kappa",
-            requirement: "in (0, 1]",
-            value: kappa,
-        });
-    }
-    if !eta.is_finite() || eta == 0.0 {
-        return Err(ExplorerError::InvalidSetting {
-            name: "eta",
-            requirement: "finite and non-zero",
-            value: eta,
-        });
-    }
+    unit_interval("kappa", kappa)?;
+    require(
+        "eta",
+        "finite and non-zero",
+        eta,
+        eta.is_finite() && eta != 0.0,
+    )?;
     Ok(())
 }
 
@@ -100,6 +89,21 @@ impl std::fmt::Debug for Ilc {
 }
 
 impl Ilc {
+    /// The explorer for checked gains and the task's ILC model. The prediction shift must
+    /// be the one the model requires, if it requires one ([`IlcModel::required_shift`]).
+    pub fn new(config: Valid<IlcConfig>, model: Arc<dyn IlcModel>) -> Result<Self> {
+        let config = config.into_inner();
+        if let Some(required) = model.required_shift()
+            && required != config.shift
+        {
+            return Err(ExplorerError::ShiftMismatch {
+                required,
+                configured: config.shift,
+            });
+        }
+        Ok(Self { config, model })
+    }
+
     /// The corrected signal u(·, j+1) for trial j (eq. 15).
     pub fn corrected(&self, last: &Trial) -> direx_core::Result<Signal> {
         let e = self.model.error(last)?;
@@ -182,42 +186,23 @@ pub struct SpeedIlcConfig {
 }
 
 impl SpeedIlcConfig {
-    /// Validates the settings and attaches the speed policy's ILC model, whose
-    /// [`control`](IlcModel::control) gives ν_j(x_n) of a trial and whose
-    /// [`to_params`](IlcModel::to_params) fits v to sampled ν (eq. 12).
-    pub fn check(self, model: Arc<dyn IlcModel>) -> Result<SpeedIlc> {
+    /// Validates the settings; attach the speed policy's ILC model with [`SpeedIlc::new`].
+    pub fn check(self) -> Result<Valid<Self>> {
+        Check::check(self)
+    }
+}
+
+impl Check for SpeedIlcConfig {
+    type Error = ExplorerError;
+    fn validate(&self) -> Result<()> {
         check_gains(self.kappa, self.eta)?;
-        let nonneg = |name, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(ExplorerError::InvalidSetting {
-                    name,
-                    requirement: "finite and >= 0",
-                    value: v,
-                })
-            }
-        };
-        nonneg("xi_nu", self.xi_nu)?;
-        nonneg("xi_d", self.xi_d)?;
-        for (name, v) in [
-            ("nu_max", self.nu_max),
-            ("delta_t", self.delta_t),
-            ("alpha_x", self.alpha_x),
-            ("tau", self.tau),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(ExplorerError::InvalidSetting {
-                    name,
-                    requirement: "finite and > 0",
-                    value: v,
-                });
-            }
-        }
-        Ok(SpeedIlc {
-            config: self,
-            model,
-        })
+        non_negative("xi_nu", self.xi_nu)?;
+        non_negative("xi_d", self.xi_d)?;
+        positive("nu_max", self.nu_max)?;
+        positive("delta_t", self.delta_t)?;
+        positive("alpha_x", self.alpha_x)?;
+        positive("tau", self.tau)?;
+        Ok(())
     }
 }
 
@@ -272,6 +257,16 @@ impl std::fmt::Debug for SpeedIlc {
 }
 
 impl SpeedIlc {
+    /// The explorer for checked settings and the speed policy's ILC model, whose
+    /// [`control`](IlcModel::control) gives ν_j(x_n) of a trial and whose
+    /// [`to_params`](IlcModel::to_params) fits v to sampled ν (eq. 12).
+    pub fn new(config: Valid<SpeedIlcConfig>, model: Arc<dyn IlcModel>) -> Self {
+        Self {
+            config: config.into_inner(),
+            model,
+        }
+    }
+
     /// ν_{j+1} at the phases of trial j (eqs. 16–18), as a phase-stamped signal.
     pub fn corrected(&self, last: &Trial) -> direx_core::Result<Signal> {
         let nu = self.model.control(last)?;

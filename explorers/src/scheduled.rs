@@ -1,7 +1,8 @@
 //! Algorithm 1's schedule: a first explorer (ILC) while it keeps lowering the cost, then a
 //! second (random) for good.
 
-use crate::error::{ExplorerError, Result};
+use crate::error::Result;
+use direx_core::validate::{at_least, require};
 use direx_core::{Exploration, ExploreContext, Explored, Explorer, History, StreamRng, Trial};
 use serde::{Deserialize, Serialize};
 
@@ -26,20 +27,20 @@ pub enum SwitchRule {
 impl SwitchRule {
     fn check(self) -> Result<Self> {
         match self {
-            SwitchRule::Patience(0) => Err(ExplorerError::InvalidSetting {
-                name: "patience",
-                requirement: ">= 1",
-                value: 0.0,
-            }),
-            SwitchRule::RelativeImprovement(r) if !(0.0..1.0).contains(&r) => {
-                Err(ExplorerError::InvalidSetting {
-                    name: "relative improvement",
-                    requirement: "in [0, 1)",
-                    value: r,
-                })
+            SwitchRule::Patience(k) => {
+                at_least("patience", k, 1)?;
             }
-            rule => Ok(rule),
+            SwitchRule::RelativeImprovement(r) => {
+                require(
+                    "relative improvement",
+                    "in [0, 1)",
+                    r,
+                    (0.0..1.0).contains(&r),
+                )?;
+            }
+            SwitchRule::FirstNonDecrease => {}
         }
+        Ok(self)
     }
 }
 
@@ -75,9 +76,18 @@ impl Scheduled {
         second: impl Explorer + 'static,
         rule: SwitchRule,
     ) -> Result<Self> {
+        Self::boxed(Box::new(first), Box::new(second), rule)
+    }
+
+    /// [`new`](Self::new) for explorers already boxed (e.g. a task's directed explorer).
+    pub fn boxed(
+        first: Box<dyn Explorer>,
+        second: Box<dyn Explorer>,
+        rule: SwitchRule,
+    ) -> Result<Self> {
         Ok(Self {
-            first: Box::new(first),
-            second: Box::new(second),
+            first,
+            second,
             rule: rule.check()?,
             state: ScheduleState::default(),
         })

@@ -84,7 +84,11 @@ impl Updater for Keep {
 }
 
 fn error_norms(gain: f64, eta: f64, iterations: usize) -> Vec<f64> {
-    let ilc = IlcConfig::new(1.0, eta).check(Arc::new(Identity)).unwrap();
+    let ilc = Ilc::new(
+        IlcConfig::new(1.0, eta).check().unwrap(),
+        Arc::new(Identity),
+    )
+    .unwrap();
     let mut l = Learner::builder()
         .policy(Direct)
         .explorer(ilc)
@@ -128,15 +132,15 @@ fn ilc_diverges_outside_the_stability_region() {
 fn ilc_end_rule_and_gain_validation() {
     let model: Arc<dyn IlcModel> = Arc::new(Identity);
     assert!(matches!(
-        IlcConfig::new(0.0, 0.4).check(model.clone()),
+        IlcConfig::new(0.0, 0.4).check(),
         Err(ExplorerError::InvalidSetting { name: "kappa", .. })
     ));
     assert!(matches!(
-        IlcConfig::new(1.5, 0.4).check(model.clone()),
+        IlcConfig::new(1.5, 0.4).check(),
         Err(ExplorerError::InvalidSetting { name: "kappa", .. })
     ));
     assert!(matches!(
-        IlcConfig::new(1.0, f64::NAN).check(model.clone()),
+        IlcConfig::new(1.0, f64::NAN).check(),
         Err(ExplorerError::InvalidSetting { name: "eta", .. })
     ));
     // Hold vs zero past the end: with shift 3 the last three samples differ.
@@ -154,7 +158,9 @@ fn ilc_end_rule_and_gain_validation() {
         shift: 3,
         ..IlcConfig::new(1.0, 1.0)
     }
-    .check(model.clone())
+    .check()
+    .map(|c| Ilc::new(c, model.clone()))
+    .unwrap()
     .unwrap()
     .corrected(last)
     .unwrap();
@@ -163,7 +169,9 @@ fn ilc_end_rule_and_gain_validation() {
         end: EndRule::Hold,
         ..IlcConfig::new(1.0, 1.0)
     }
-    .check(model)
+    .check()
+    .map(|c| Ilc::new(c, model))
+    .unwrap()
     .unwrap()
     .corrected(last)
     .unwrap();

@@ -91,40 +91,32 @@ impl From<PolicyError> for direx_core::Error {
 /// The result type of `direx-policies`.
 pub type Result<T, E = PolicyError> = std::result::Result<T, E>;
 
-/// Checks every value is finite, naming the first that is not.
-pub(crate) fn finite(what: &'static str, values: &[f64]) -> Result<()> {
-    match values.iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(index) => Err(PolicyError::NotFinite {
-            what,
-            index,
-            value: values[index],
-        }),
+impl From<direx_core::Invalid> for PolicyError {
+    fn from(e: direx_core::Invalid) -> Self {
+        match e {
+            direx_core::Invalid::Setting {
+                name,
+                requirement,
+                value,
+            } => PolicyError::InvalidSetting {
+                name,
+                requirement,
+                value,
+            },
+            direx_core::Invalid::NotFinite { what, index, value } => {
+                PolicyError::NotFinite { what, index, value }
+            }
+            direx_core::Invalid::Length {
+                what,
+                expected,
+                found,
+            } => PolicyError::DimensionMismatch {
+                what,
+                expected,
+                found,
+            },
+        }
     }
 }
 
-/// Checks a scalar is finite and strictly positive.
-pub(crate) fn positive(name: &'static str, value: f64) -> Result<f64> {
-    if value.is_finite() && value > 0.0 {
-        Ok(value)
-    } else {
-        Err(PolicyError::InvalidSetting {
-            name,
-            requirement: "finite and > 0",
-            value,
-        })
-    }
-}
-
-/// Checks two sizes agree.
-pub(crate) fn same(what: &'static str, expected: usize, found: usize) -> Result<()> {
-    if expected == found {
-        Ok(())
-    } else {
-        Err(PolicyError::DimensionMismatch {
-            what,
-            expected,
-            found,
-        })
-    }
-}
+pub(crate) use direx_core::validate::{finite, positive, same_len as same};

@@ -49,8 +49,8 @@ impl Policy for DmpPolicy {
     }
 
     fn plan(&self, theta: &Params) -> direx_core::Result<Plan> {
-        direx_core::check_len("theta", self.n_params(), theta.len())?;
-        direx_core::check_finite("theta", theta.as_slice())?;
+        direx_core::validate::same_len("theta", self.n_params(), theta.len())?;
+        direx_core::validate::finite("theta", theta.as_slice())?;
         Ok(self
             .dmp
             .integrate(theta.as_slice(), &self.sampling, Some(&self.cache))?)
@@ -142,7 +142,7 @@ impl Policy for SpeedPolicy {
     }
 
     fn plan(&self, theta: &Params) -> direx_core::Result<Plan> {
-        direx_core::check_len("theta", self.n_params(), theta.len())?;
+        direx_core::validate::same_len("theta", self.n_params(), theta.len())?;
         Ok(self.dmp_with(theta)?.rollout(&self.sampling)?)
     }
 

@@ -1,16 +1,29 @@
 //! # direx-tasks
 //!
-//! Task plugins reproducing the paper's experiments. [`viapoint`]: the 10-DOF planar
-//! via-point task of §4.1 (Theodorou et al. 2010), with its ILC model; [`reference`](mod@reference): its
-//! model-based reference optimum, the yardstick for learners. The pendulum on a
-//! compliant robot (§4.2) and the cup of liquid (§4.3) come next.
+//! The paper's experiments as task plugins, and the one path every experiment takes.
+//!
+//! - [`experiment`]: what a task supplies ([`Experiment`](experiment::Experiment): its
+//!   policy and θ₁, its simulated [`Task`](direx_core::Task), its directed explorer, its
+//!   learner presets, an optional reference optimum, the names of its cost parts and a scene
+//!   for its figures), Algorithm 1's assembly ([`experiment::assemble`]), the Monte Carlo
+//!   runner with its results record, observers, and the [`Registry`](experiment::Registry)
+//!   that names the tasks.
+//! - [`viapoint`]: the 10-DOF planar via-point task of §4.1 (Theodorou et al. 2010), with
+//!   its ILC models and its model-based reference optimum.
+//! - [`demo`]: the smallest learning run, a 2-DOF joint-space via-point; also the template
+//!   for a task of one's own.
+//!
+//! Adding a task means one module here and one line in [`Registry::builtin`](experiment::Registry::builtin).
 
 #![warn(missing_docs)]
 
 pub mod arm;
-pub mod reference;
+pub mod demo;
+pub mod experiment;
 pub mod viapoint;
 
 pub use arm::PlanarArm;
-pub use reference::{Finish, Optimum, OptimumOptions};
-pub use viapoint::{IlcMap, JOINT_PATH, TaskError, ViaPoint, ViaPointConfig, ViaPointCost};
+pub use viapoint::{
+    Finish, IlcMap, JOINT_PATH, Optimum, OptimumOptions, ViaPoint, ViaPointConfig, ViaPointCost,
+    ViaPointError, ViaPointExperiment,
+};

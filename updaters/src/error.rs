@@ -29,6 +29,16 @@ pub enum UpdaterError {
         /// The trial's iteration.
         iteration: usize,
     },
+    /// A vector holds NaN or ±inf.
+    #[error("{what}[{index}] is not finite ({value})")]
+    NotFinite {
+        /// Which vector.
+        what: &'static str,
+        /// Index of the first bad entry.
+        index: usize,
+        /// The bad value.
+        value: f64,
+    },
     /// Parameter vectors (θ_i, a trial's θ_k, the policy's basis) disagree in length.
     #[error("{what} has {found} parameters, expected {expected}")]
     DimensionMismatch {
@@ -44,6 +54,34 @@ pub enum UpdaterError {
 impl From<UpdaterError> for direx_core::Error {
     fn from(e: UpdaterError) -> Self {
         direx_core::Error::component(direx_core::Component::Updater, e)
+    }
+}
+
+impl From<direx_core::Invalid> for UpdaterError {
+    fn from(e: direx_core::Invalid) -> Self {
+        match e {
+            direx_core::Invalid::Setting {
+                name,
+                requirement,
+                value,
+            } => UpdaterError::InvalidSetting {
+                name,
+                requirement,
+                value,
+            },
+            direx_core::Invalid::NotFinite { what, index, value } => {
+                UpdaterError::NotFinite { what, index, value }
+            }
+            direx_core::Invalid::Length {
+                what,
+                expected,
+                found,
+            } => UpdaterError::DimensionMismatch {
+                what,
+                expected,
+                found,
+            },
+        }
     }
 }
 

@@ -24,6 +24,7 @@
 
 use crate::error::{Result, UpdaterError};
 use crate::weights::{eliteness_into, normalise};
+use direx_core::validate::{at_least, positive};
 use direx_core::{LinearBasis, Params, Trial, UpdateContext, Updater};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -50,15 +51,8 @@ impl Temperature {
             Temperature::Fixed(l) => ("lambda", l),
             Temperature::Spread(h) => ("h", h),
         };
-        if v.is_finite() && v > 0.0 {
-            Ok(self)
-        } else {
-            Err(UpdaterError::InvalidSetting {
-                name,
-                requirement: "finite and > 0",
-                value: v,
-            })
-        }
+        positive(name, v)?;
+        Ok(self)
     }
 
     /// P_k over rollouts for one step's costs S_k.
@@ -141,13 +135,7 @@ impl Default for Pi2BatchConfig {
 impl Pi2BatchConfig {
     /// Validates K ≥ 1 and λ or h.
     pub fn check(self) -> Result<Pi2Batch> {
-        if self.rollouts == 0 {
-            return Err(UpdaterError::InvalidSetting {
-                name: "rollouts",
-                requirement: ">= 1",
-                value: 0.0,
-            });
-        }
+        at_least("rollouts", self.rollouts, 1)?;
         Ok(Pi2Batch {
             config: Pi2BatchConfig {
                 temperature: self.temperature.check()?,

@@ -2,6 +2,7 @@
 
 use crate::error::{Result, UpdaterError};
 use crate::weights::eliteness;
+use direx_core::validate::{at_least, positive, require};
 use direx_core::{Params, UpdateContext, Updater};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -55,36 +56,20 @@ impl Default for PiBbConfig {
 }
 
 fn setting(name: &'static str, ok: bool, requirement: &'static str, value: f64) -> Result<()> {
-    if ok {
-        Ok(())
-    } else {
-        Err(UpdaterError::InvalidSetting {
-            name,
-            requirement,
-            value,
-        })
-    }
+    require(name, requirement, value, ok)?;
+    Ok(())
 }
 
 fn positive_sigma0(sigma0: f64) -> Result<()> {
-    setting(
-        "sigma0",
-        sigma0.is_finite() && sigma0 > 0.0,
-        "finite and > 0",
-        sigma0,
-    )
+    positive("sigma0", sigma0)?;
+    Ok(())
 }
 
 impl PiBbConfig {
     /// Validates the settings.
     pub fn check(self) -> Result<PiBb> {
-        setting("rollouts", self.rollouts >= 1, ">= 1", self.rollouts as f64)?;
-        setting(
-            "h",
-            self.h.is_finite() && self.h > 0.0,
-            "finite and > 0",
-            self.h,
-        )?;
+        at_least("rollouts", self.rollouts, 1)?;
+        positive("h", self.h)?;
         match self.covariance {
             CovarianceUpdate::Keep => {}
             CovarianceUpdate::Decay { sigma0, gamma } => {

@@ -4,6 +4,7 @@
 use crate::error::{Result, UpdaterError};
 use crate::pi2::cost_to_go;
 use crate::weights::eliteness;
+use direx_core::validate::positive;
 use direx_core::{Params, Trial, UpdateContext, Updater};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -78,14 +79,8 @@ impl Default for PowerConfig {
 impl PowerConfig {
     /// Validates h of exponential returns.
     pub fn check(self) -> Result<Power> {
-        if let Returns::Exponential(h) = self.returns
-            && !(h.is_finite() && h > 0.0)
-        {
-            return Err(UpdaterError::InvalidSetting {
-                name: "h",
-                requirement: "finite and > 0",
-                value: h,
-            });
+        if let Returns::Exponential(h) = self.returns {
+            positive("h", h)?;
         }
         Ok(Power { config: self })
     }

@@ -2,6 +2,7 @@
 
 use crate::error::{Result, UpdaterError};
 use crate::weights::eliteness;
+use direx_core::validate::positive;
 use direx_core::{Params, UpdateContext, Updater};
 use serde::{Deserialize, Serialize};
 
@@ -21,13 +22,7 @@ impl Default for RwrConfig {
 impl RwrConfig {
     /// Validates: h finite and > 0.
     pub fn check(self) -> Result<RewardWeighted> {
-        if !(self.h.is_finite() && self.h > 0.0) {
-            return Err(UpdaterError::InvalidSetting {
-                name: "h",
-                requirement: "finite and > 0",
-                value: self.h,
-            });
-        }
+        positive("h", self.h)?;
         Ok(RewardWeighted { config: self })
     }
 }

@@ -15,9 +15,9 @@
 //! the goal. Without it, the K_u = 0 optimum stops short of the goal while still moving
 //! (see the README), which no robot user would accept as a via-point motion.
 
-use crate::viapoint::{ViaPoint, ViaPointCost};
+use super::affine::Affine;
+use super::{ViaPoint, ViaPointCost, ViaPointError};
 use direx_core::{Params, Policy};
-use direx_policies::DmpPolicy;
 use nalgebra::{DMatrix, DVector, Vector2};
 use serde::{Deserialize, Serialize};
 
@@ -64,60 +64,6 @@ pub struct Optimum {
     pub end_speed: f64,
     /// Levenberg–Marquardt iterations used.
     pub iterations: usize,
-}
-
-/// The affine rollout model of the via-point DMP (see the module docs): the responses of
-/// every joint's samples to unit weights, and the rollout at θ = 0.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct Affine {
-    /// Unit-weight position responses P, samples × K.
-    pub(crate) position: DMatrix<f64>,
-    /// Unit-weight velocity responses, samples × K.
-    velocity: DMatrix<f64>,
-    /// Unit-weight acceleration responses A, samples × K.
-    pub(crate) acceleration: DMatrix<f64>,
-    /// The rollout at θ = 0 (positions, velocities, accelerations: samples × d).
-    zero: (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>),
-}
-
-impl Affine {
-    /// Measures the model with K + 1 rollouts of `policy` (d joints, K kernels each).
-    pub(crate) fn of(policy: &DmpPolicy, d: usize, k: usize) -> direx_core::Result<Self> {
-        let zero = policy.plan(&DVector::zeros(d * k))?;
-        let n = zero.len();
-        let mut position = DMatrix::zeros(n, k);
-        let mut velocity = DMatrix::zeros(n, k);
-        let mut acceleration = DMatrix::zeros(n, k);
-        for j in 0..k {
-            let mut theta = DVector::zeros(d * k);
-            theta[j] = 1.0;
-            let p = policy.plan(&theta)?;
-            for s in 0..n {
-                position[(s, j)] = p.position[(s, 0)] - zero.position[(s, 0)];
-                velocity[(s, j)] = p.velocity[(s, 0)] - zero.velocity[(s, 0)];
-                acceleration[(s, j)] = p.acceleration[(s, 0)] - zero.acceleration[(s, 0)];
-            }
-        }
-        Ok(Self {
-            position,
-            velocity,
-            acceleration,
-            zero: (zero.position, zero.velocity, zero.acceleration),
-        })
-    }
-
-    fn samples(&self) -> usize {
-        self.position.nrows()
-    }
-
-    /// Joint i's value of `response` θ_i + `base` at sample s.
-    fn at(response: &DMatrix<f64>, base: &DMatrix<f64>, theta: &[f64], s: usize, i: usize) -> f64 {
-        let k = response.ncols();
-        base[(s, i)]
-            + (0..k)
-                .map(|j| response[(s, j)] * theta[i * k + j])
-                .sum::<f64>()
-    }
 }
 
 /// The residuals r (cost = ‖r‖²) and their Jacobian at θ.
@@ -188,8 +134,7 @@ fn residuals(
 
 impl ViaPoint {
     /// The best θ Levenberg–Marquardt finds from `start` on this task's cost (plus the
-    /// finish penalty when asked), using the task's model; see the module docs. From θ₁ it
-    /// finds the best known costs: 2.0492e6 with K_u = 0.5 and 505.9 with K_u = 0.
+    /// finish penalty when asked), using the task's model; see the module docs.
     ///
     /// Errors when `start` has the wrong length or is not finite, or the settings are out
     /// of range.
@@ -200,7 +145,7 @@ impl ViaPoint {
     ) -> direx_core::Result<Optimum> {
         let n_params = self.theta_1().len();
         if start.len() != n_params {
-            return Err(crate::TaskError::DimensionMismatch {
+            return Err(ViaPointError::DimensionMismatch {
                 what: "start theta",
                 expected: n_params,
                 found: start.len(),
@@ -208,13 +153,13 @@ impl ViaPoint {
             .into());
         }
         if let Some(i) = start.iter().position(|v| !v.is_finite()) {
-            return Err(crate::TaskError::InvalidSetting(format!(
+            return Err(ViaPointError::InvalidSetting(format!(
                 "start theta entry {i} is not finite"
             ))
             .into());
         }
         if options.max_iterations == 0 || options.tolerance.is_nan() || options.tolerance < 0.0 {
-            return Err(crate::TaskError::InvalidSetting(
+            return Err(ViaPointError::InvalidSetting(
                 "max_iterations must be >= 1 and tolerance >= 0".into(),
             )
             .into());
@@ -222,7 +167,7 @@ impl ViaPoint {
         if let Some(f) = options.finish
             && !(f.weight.is_finite() && f.weight > 0.0)
         {
-            return Err(crate::TaskError::InvalidSetting(format!(
+            return Err(ViaPointError::InvalidSetting(format!(
                 "finish weight must be finite and > 0, got {}",
                 f.weight
             ))
@@ -285,13 +230,17 @@ impl ViaPoint {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ViaPointConfig;
+    use crate::viapoint::ViaPointConfig;
 
     fn task(k_u: f64) -> ViaPoint {
-        ViaPoint::new(ViaPointConfig {
-            k_u,
-            ..Default::default()
-        })
+        ViaPoint::new(
+            ViaPointConfig {
+                k_u,
+                ..Default::default()
+            }
+            .check()
+            .unwrap(),
+        )
         .unwrap()
     }
 

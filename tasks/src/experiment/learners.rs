@@ -1,0 +1,274 @@
+//! The learners a run can assemble, their settings, and Algorithm 1's assembly.
+
+use super::{Experiment, ExperimentError, Result};
+use direx_core::{Learner, Params, Policy, Task};
+use direx_explorers::{GaussianConfig, Scheduled, SwitchRule};
+use direx_updaters::{
+    CovarianceUpdate, Pi2BatchConfig, Pi2Config, PiBbConfig, PowerConfig, RwrConfig, Temperature,
+};
+use serde::{Deserialize, Serialize};
+use std::str::FromStr;
+use std::sync::Arc;
+
+/// The learners [`assemble`] can build.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum LearnerKind {
+    /// The paper's Algorithm 1: the task's directed explorer (ILC) while it lowers the
+    /// cost, then Gaussian exploration, with PI².
+    IlcPi2,
+    /// PI² of Algorithm 1 with Gaussian exploration only.
+    Pi2,
+    /// Classic batch PI² (K = 10, reuse 5, decaying noise).
+    Pi2Batch,
+    /// PI-BB (K = 10) with decaying exploration noise.
+    PiBb,
+    /// PoWER (episodic, N_b best).
+    Power,
+    /// Reward-weighted regression (N_b best).
+    Rwr,
+}
+
+impl LearnerKind {
+    /// The CLI name.
+    pub fn name(self) -> &'static str {
+        match self {
+            LearnerKind::IlcPi2 => "ilc-pi2",
+            LearnerKind::Pi2 => "pi2",
+            LearnerKind::Pi2Batch => "pi2-batch",
+            LearnerKind::PiBb => "pi-bb",
+            LearnerKind::Power => "power",
+            LearnerKind::Rwr => "rwr",
+        }
+    }
+
+    /// Whether the learner needs the task's directed explorer.
+    pub fn is_directed(self) -> bool {
+        self == LearnerKind::IlcPi2
+    }
+
+    /// Every learner.
+    pub const ALL: [LearnerKind; 6] = [
+        LearnerKind::IlcPi2,
+        LearnerKind::Pi2,
+        LearnerKind::Pi2Batch,
+        LearnerKind::PiBb,
+        LearnerKind::Power,
+        LearnerKind::Rwr,
+    ];
+}
+
+impl std::fmt::Display for LearnerKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for LearnerKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        LearnerKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = LearnerKind::ALL.iter().map(|k| k.name()).collect();
+                format!(
+                    "unknown learner `{s}` (expected one of {})",
+                    names.join(", ")
+                )
+            })
+    }
+}
+
+/// A learner's settings: Algorithm 1's N_b, the random-exploration noise, the eliteness
+/// of the cost → weight transforms, and the directed explorer's gains.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LearnerSettings {
+    /// N_b.
+    pub n_best: usize,
+    /// Standard deviation σ of the Gaussian exploration on every weight.
+    pub sigma: f64,
+    /// Per-iteration decay γ of that standard deviation (σ_i = γ^(i−1) σ).
+    pub decay: f64,
+    /// Eliteness h of the cost → weight transforms.
+    pub h: f64,
+    /// ILC forgetting factor κ (eq. 15 or 17).
+    pub kappa: f64,
+    /// ILC learning gain η (eq. 15 or 17).
+    pub eta: f64,
+}
+
+impl Default for LearnerSettings {
+    /// N_b = 10, σ = 20, no decay, h = 10 and the paper's via-point gains κ = 1, η = 0.4:
+    /// the untuned starting point every task's presets depart from.
+    fn default() -> Self {
+        Self {
+            n_best: 10,
+            sigma: 20.0,
+            decay: 1.0,
+            h: 10.0,
+            kappa: 1.0,
+            eta: 0.4,
+        }
+    }
+}
+
+/// Overrides of every learner's settings, as the CLI's typed flags give them.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Overrides {
+    /// σ.
+    pub sigma: Option<f64>,
+    /// h.
+    pub h: Option<f64>,
+    /// N_b.
+    pub n_best: Option<usize>,
+    /// η.
+    pub eta: Option<f64>,
+    /// γ.
+    pub decay: Option<f64>,
+}
+
+impl LearnerSettings {
+    /// These settings with `overrides` applied.
+    #[must_use]
+    pub fn with(self, overrides: &Overrides) -> Self {
+        Self {
+            sigma: overrides.sigma.unwrap_or(self.sigma),
+            h: overrides.h.unwrap_or(self.h),
+            n_best: overrides.n_best.unwrap_or(self.n_best),
+            eta: overrides.eta.unwrap_or(self.eta),
+            decay: overrides.decay.unwrap_or(self.decay),
+            ..self
+        }
+    }
+}
+
+/// The parts every learner of one run shares: the policy, the task and θ₁.
+#[derive(Clone)]
+pub(crate) struct Shared {
+    pub(crate) policy: Arc<dyn Policy>,
+    pub(crate) task: Arc<dyn Task>,
+    pub(crate) theta_1: Params,
+}
+
+impl Shared {
+    pub(crate) fn of(experiment: &dyn Experiment) -> Self {
+        Self {
+            policy: experiment.policy(),
+            task: experiment.task(),
+            theta_1: experiment.theta_1(),
+        }
+    }
+}
+
+/// Builds learner `kind` with `settings` on `experiment` for series `series` of a run with
+/// master seed `seed`. This is the one place where Algorithm 1 is assembled:
+/// [`LearnerKind::IlcPi2`] is `Scheduled(directed, Gaussian)` with the paper's switch
+/// rule (the first directed trial that does not lower the best cost) and PI², the
+/// directed explorer being the task's own ([`Experiment::directed`]).
+pub fn assemble(
+    experiment: &dyn Experiment,
+    kind: LearnerKind,
+    settings: &LearnerSettings,
+    seed: u64,
+    series: u64,
+) -> Result<Learner> {
+    assemble_shared(
+        &Shared::of(experiment),
+        experiment,
+        kind,
+        settings,
+        seed,
+        series,
+    )
+}
+
+pub(crate) fn assemble_shared(
+    shared: &Shared,
+    experiment: &dyn Experiment,
+    kind: LearnerKind,
+    settings: &LearnerSettings,
+    seed: u64,
+    series: u64,
+) -> Result<Learner> {
+    let n = shared.theta_1.len();
+    let gaussian = GaussianConfig::isotropic(n, settings.sigma)
+        .with_decay(settings.decay)
+        .check()?;
+    let builder = Learner::builder()
+        .shared_policy(shared.policy.clone())
+        .shared_task(shared.task.clone())
+        .theta_1(shared.theta_1.clone())
+        .seed(seed)
+        .series(series)
+        .n_best(settings.n_best);
+    let pi2 = || {
+        Pi2Config {
+            temperature: Temperature::Spread(settings.h),
+        }
+        .check()
+    };
+    let learner = match kind {
+        LearnerKind::IlcPi2 => {
+            let directed = experiment
+                .directed(settings)
+                .ok_or(ExperimentError::NoDirected {
+                    task: experiment.name(),
+                    learner: kind.name(),
+                })??;
+            builder
+                .explorer(Scheduled::boxed(
+                    directed,
+                    Box::new(gaussian),
+                    SwitchRule::FirstNonDecrease,
+                )?)
+                .updater(pi2()?)
+                .build()
+        }
+        LearnerKind::Pi2 => builder.explorer(gaussian).updater(pi2()?).build(),
+        LearnerKind::Pi2Batch => builder
+            .explorer(gaussian)
+            .updater(
+                Pi2BatchConfig {
+                    temperature: Temperature::Spread(settings.h),
+                    ..Default::default()
+                }
+                .check()?,
+            )
+            .build(),
+        LearnerKind::PiBb => builder
+            .explorer(gaussian)
+            .updater(
+                PiBbConfig {
+                    h: settings.h,
+                    covariance: CovarianceUpdate::Keep,
+                    ..Default::default()
+                }
+                .check()?,
+            )
+            .build(),
+        LearnerKind::Power => builder
+            .explorer(gaussian)
+            .updater(PowerConfig::default().check()?)
+            .build(),
+        LearnerKind::Rwr => builder
+            .explorer(gaussian)
+            .updater(RwrConfig { h: settings.h }.check()?)
+            .build(),
+    };
+    Ok(learner?)
+}
+
+impl From<direx_explorers::ExplorerError> for ExperimentError {
+    fn from(e: direx_explorers::ExplorerError) -> Self {
+        ExperimentError::Core(e.into())
+    }
+}
+
+impl From<direx_updaters::UpdaterError> for ExperimentError {
+    fn from(e: direx_updaters::UpdaterError) -> Self {
+        ExperimentError::Core(e.into())
+    }
+}

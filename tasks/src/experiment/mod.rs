@@ -1,0 +1,166 @@
+//! One path for every experiment: what a task supplies, Algorithm 1's assembly, the Monte
+//! Carlo runner and its results record, observers, figures as data, and the registry.
+//!
+//! A task is data, not a copy of the runner. It implements [`Experiment`]: its policy and
+//! θ₁, its simulated [`Task`], the directed explorer it uses (trajectory ILC, eq. 15, or
+//! speed-profile ILC, eqs. 16–18) built from a learner's gains, its learner presets with
+//! their provenance, an optional reference optimum, the names of its cost parts and a small
+//! [`Scene`] for its figures. [`TaskDef`] adds its serde configuration, and one line in
+//! [`Registry::builtin`] makes it reachable as `direx run|eval|optimum <task>`.
+//!
+//! Everything else is written once, here: [`assemble`] builds every learner
+//! (Algorithm 1 is `Scheduled(directed, Gaussian)` with PI², [`LearnerKind::IlcPi2`]),
+//! [`run`] runs the (learner, series) jobs in parallel with reproducible streams and
+//! returns one [`Results`] record, [`evaluate`] scores θ vectors, and [`TrialLog`] writes
+//! one JSON line per trial.
+
+mod learners;
+mod log;
+mod registry;
+mod run;
+mod scene;
+
+pub use learners::{LearnerKind, LearnerSettings, Overrides, assemble};
+pub use log::TrialLog;
+pub use registry::{Entry, Registry, TaskDef, TaskEntry, resolve_config};
+pub use run::{RESULTS_SCHEMA, Results, RunRecord, RunSpec, evaluate, run};
+pub use scene::{Color, Label, Marker, MarkerShape, Panel, Polyline, Scene};
+
+use direx_core::{CostPart, Explorer, Params, Policy, Task};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// What a task supplies to the experiment path: data, no runner.
+pub trait Experiment: Send + Sync {
+    /// The task's registry name, e.g. `viapoint`.
+    fn name(&self) -> &'static str;
+
+    /// A human title for reports and figures, e.g. with the settings that distinguish
+    /// runs; the name by default.
+    fn title(&self) -> String {
+        self.name().to_owned()
+    }
+
+    /// The resolved configuration, as recorded in `results.json` under `task_config`.
+    fn config_json(&self) -> serde_json::Value;
+
+    /// The policy that renders θ, shared by every learner of a run.
+    fn policy(&self) -> Arc<dyn Policy>;
+
+    /// θ₁, the initial policy.
+    fn theta_1(&self) -> Params;
+
+    /// The simulated task, shared by every learner of a run.
+    fn task(&self) -> Arc<dyn Task>;
+
+    /// The directed explorer of Algorithm 1's first phase for a learner's gains
+    /// (κ, η of eq. 15 or 17 in `settings`), or `None` when the task has none (then
+    /// learners that need one are refused).
+    fn directed(&self, settings: &LearnerSettings)
+    -> Option<direx_core::Result<Box<dyn Explorer>>>;
+
+    /// The learners `direx run <task>` runs when none are named.
+    fn default_learners(&self) -> Vec<LearnerKind>;
+
+    /// The settings of `kind` on this task; the implementation says how they were chosen.
+    fn preset(&self, kind: LearnerKind) -> LearnerSettings;
+
+    /// The names of the cost parts the task reports, in the order `eval` prints them.
+    fn cost_parts(&self) -> &'static [&'static str];
+
+    /// Series and trials per series of the task's default run.
+    fn default_run(&self) -> (usize, usize) {
+        (15, 100)
+    }
+
+    /// The model-based reference optimum of the cost (the yardstick learners are measured
+    /// against), or `None` when the task has none.
+    fn optimum(&self) -> Option<direx_core::Result<Reference>> {
+        None
+    }
+
+    /// The figure of the task itself (e.g. the arm's motion) for θ₁ and the learned θ of
+    /// each learner (`learned`: learner name and its series-0 θ), or `None` for none.
+    fn scene(&self, _learned: &[(String, Params)]) -> direx_core::Result<Option<Scene>> {
+        Ok(None)
+    }
+}
+
+/// A reference optimum: its cost, named parts, θ and whatever else the task reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Reference {
+    /// Its total cost.
+    pub total: f64,
+    /// Its cost parts, named as in [`Experiment::cost_parts`].
+    pub parts: Vec<CostPart>,
+    /// The minimiser.
+    pub theta: Params,
+    /// Iterations the optimiser used.
+    pub iterations: usize,
+    /// Further figures, e.g. how far from rest the motion ends.
+    pub extra: Vec<CostPart>,
+}
+
+/// Why an experiment could not be set up or run, as the CLI reports it.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ExperimentError {
+    /// No task of that name is registered.
+    #[error("unknown task `{name}` (registered: {known})")]
+    UnknownTask {
+        /// The name given.
+        name: String,
+        /// The registered names, comma-separated.
+        known: String,
+    },
+    /// A configuration key the task does not have.
+    #[error("{task}: unknown setting `{key}` (valid keys: {valid})")]
+    UnknownKey {
+        /// The task.
+        task: &'static str,
+        /// The key given.
+        key: String,
+        /// The valid keys, comma-separated.
+        valid: String,
+    },
+    /// A configuration value that does not fit its key.
+    #[error("{task}: bad value for `{key}`: {message} (valid keys: {valid})")]
+    BadValue {
+        /// The task.
+        task: &'static str,
+        /// The key.
+        key: String,
+        /// What is wrong.
+        message: String,
+        /// The valid keys, comma-separated.
+        valid: String,
+    },
+    /// A configuration that is not a JSON object or does not parse.
+    #[error("{task}: {message}")]
+    BadConfig {
+        /// The task.
+        task: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// A learner that needs a directed explorer, on a task that has none.
+    #[error("task `{task}` has no directed explorer, so learner `{learner}` cannot run on it")]
+    NoDirected {
+        /// The task.
+        task: &'static str,
+        /// The learner.
+        learner: &'static str,
+    },
+    /// `optimum` on a task without a reference optimum.
+    #[error("task `{0}` has no reference optimum")]
+    NoOptimum(&'static str),
+    /// A run setting out of range.
+    #[error(transparent)]
+    Invalid(#[from] direx_core::Invalid),
+    /// An error of the learner or its parts.
+    #[error(transparent)]
+    Core(#[from] direx_core::Error),
+}
+
+/// The result type of the experiment path.
+pub type Result<T, E = ExperimentError> = std::result::Result<T, E>;

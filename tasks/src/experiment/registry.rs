@@ -1,0 +1,212 @@
+//! The registry that names the tasks, and how a task's configuration is resolved from its
+//! defaults, a JSON file and `key=value` settings.
+
+use super::{Experiment, ExperimentError, Result};
+use direx_core::validate::{Check, Valid};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use std::marker::PhantomData;
+
+/// A task as the registry sees it: a name, a one-line summary, a JSON configuration with
+/// defaults, and a way to build the [`Experiment`] from it.
+pub trait TaskEntry: Send + Sync {
+    /// The name `direx run <name>` takes.
+    fn name(&self) -> &'static str;
+
+    /// One line for `direx tasks`.
+    fn summary(&self) -> &'static str;
+
+    /// The default configuration, a JSON object whose keys are the valid settings.
+    fn default_config(&self) -> serde_json::Value;
+
+    /// `config` read as the task's configuration and written back (defaults filled in),
+    /// or what is wrong with it.
+    fn normalise(
+        &self,
+        config: &serde_json::Value,
+    ) -> std::result::Result<serde_json::Value, String>;
+
+    /// The experiment for a configuration (validated first).
+    fn build(&self, config: serde_json::Value) -> Result<Box<dyn Experiment>>;
+}
+
+/// A task with a serde configuration: implement this (and [`Experiment`]) and register
+/// [`Entry<Self>`](Entry) with [`Registry::with`].
+pub trait TaskDef: Experiment + Sized + 'static {
+    /// The registry name.
+    const NAME: &'static str;
+    /// One line for `direx tasks`.
+    const SUMMARY: &'static str;
+    /// The configuration: serde with defaults for absent keys and unknown keys rejected
+    /// (`#[serde(default, deny_unknown_fields)]`), validated by [`Check`].
+    type Config: Serialize + DeserializeOwned + Default + Check;
+
+    /// The task for a validated configuration.
+    fn from_config(config: Valid<Self::Config>) -> direx_core::Result<Self>;
+}
+
+/// The registry entry of a [`TaskDef`].
+pub struct Entry<T>(PhantomData<fn() -> T>);
+
+impl<T> Default for Entry<T> {
+    fn default() -> Self {
+        Entry(PhantomData)
+    }
+}
+
+impl<T: TaskDef> TaskEntry for Entry<T>
+where
+    <T::Config as Check>::Error: std::fmt::Display,
+{
+    fn name(&self) -> &'static str {
+        T::NAME
+    }
+
+    fn summary(&self) -> &'static str {
+        T::SUMMARY
+    }
+
+    fn default_config(&self) -> serde_json::Value {
+        serde_json::to_value(T::Config::default()).unwrap_or(serde_json::Value::Null)
+    }
+
+    fn normalise(
+        &self,
+        config: &serde_json::Value,
+    ) -> std::result::Result<serde_json::Value, String> {
+        let parsed: T::Config =
+            serde_json::from_value(config.clone()).map_err(|e| e.to_string())?;
+        serde_json::to_value(parsed).map_err(|e| e.to_string())
+    }
+
+    fn build(&self, config: serde_json::Value) -> Result<Box<dyn Experiment>> {
+        let parsed: T::Config =
+            serde_json::from_value(config).map_err(|e| ExperimentError::BadConfig {
+                task: T::NAME,
+                message: e.to_string(),
+            })?;
+        let valid = parsed.check().map_err(|e| ExperimentError::BadConfig {
+            task: T::NAME,
+            message: e.to_string(),
+        })?;
+        Ok(Box::new(T::from_config(valid)?))
+    }
+}
+
+/// The tasks `direx` knows, by name.
+#[derive(Default)]
+pub struct Registry {
+    entries: Vec<Box<dyn TaskEntry>>,
+}
+
+impl Registry {
+    /// The paper's experiments and the demo. Adding a task is one line here.
+    pub fn builtin() -> Self {
+        Registry::default()
+            .with::<crate::viapoint::ViaPointExperiment>()
+            .with::<crate::demo::DemoExperiment>()
+    }
+
+    /// This registry with task `T` added.
+    #[must_use]
+    pub fn with<T: TaskDef>(mut self) -> Self
+    where
+        <T::Config as Check>::Error: std::fmt::Display,
+    {
+        self.register(Box::new(Entry::<T>::default()));
+        self
+    }
+
+    /// Adds `entry`, replacing a task of the same name.
+    pub fn register(&mut self, entry: Box<dyn TaskEntry>) {
+        self.entries.retain(|e| e.name() != entry.name());
+        self.entries.push(entry);
+    }
+
+    /// The task called `name`.
+    pub fn get(&self, name: &str) -> Result<&dyn TaskEntry> {
+        self.entries
+            .iter()
+            .find(|e| e.name() == name)
+            .map(|e| e.as_ref())
+            .ok_or_else(|| ExperimentError::UnknownTask {
+                name: name.to_owned(),
+                known: self.names().join(", "),
+            })
+    }
+
+    /// Every task's name, in registration order.
+    pub fn names(&self) -> Vec<&'static str> {
+        self.entries.iter().map(|e| e.name()).collect()
+    }
+
+    /// Every task, in registration order.
+    pub fn entries(&self) -> impl Iterator<Item = &dyn TaskEntry> {
+        self.entries.iter().map(|e| e.as_ref())
+    }
+}
+
+/// A task's configuration: its defaults, then the keys of `file` (a JSON object), then each
+/// `key=value` of `sets` in order. A value is read as JSON when it parses (numbers, `true`,
+/// `[0.5, 0.5]`, `null`) and as a string otherwise (`ilc_map=refit`). An unknown key, or a
+/// value its key cannot take, is an error naming the key and the valid keys.
+pub fn resolve_config(
+    entry: &dyn TaskEntry,
+    file: Option<serde_json::Value>,
+    sets: &[String],
+) -> Result<serde_json::Value> {
+    let task = entry.name();
+    let mut config = entry.default_config();
+    let Some(object) = config.as_object_mut() else {
+        return Err(ExperimentError::BadConfig {
+            task,
+            message: "the task's configuration is not a JSON object".into(),
+        });
+    };
+    let keys: Vec<String> = object.keys().cloned().collect();
+    let valid = keys.join(", ");
+    let unknown = |key: &str| ExperimentError::UnknownKey {
+        task,
+        key: key.to_owned(),
+        valid: valid.clone(),
+    };
+    let mut given: Vec<(String, serde_json::Value)> = Vec::new();
+    if let Some(file) = file {
+        let serde_json::Value::Object(map) = file else {
+            return Err(ExperimentError::BadConfig {
+                task,
+                message: "--config: the file must hold a JSON object".into(),
+            });
+        };
+        given.extend(map);
+    }
+    for set in sets {
+        let Some((key, value)) = set.split_once('=') else {
+            return Err(ExperimentError::BadConfig {
+                task,
+                message: format!("--set expects key=value, got `{set}` (valid keys: {valid})"),
+            });
+        };
+        let key = key.trim();
+        let value = serde_json::from_str(value.trim())
+            .unwrap_or_else(|_| serde_json::Value::String(value.trim().to_owned()));
+        given.push((key.to_owned(), value));
+    }
+    for (key, value) in given {
+        if !keys.contains(&key) {
+            return Err(unknown(&key));
+        }
+        object.insert(key.clone(), value);
+        entry
+            .normalise(&serde_json::Value::Object(object.clone()))
+            .map_err(|message| ExperimentError::BadValue {
+                task,
+                key,
+                message,
+                valid: valid.clone(),
+            })?;
+    }
+    entry
+        .normalise(&config)
+        .map_err(|message| ExperimentError::BadConfig { task, message })
+}

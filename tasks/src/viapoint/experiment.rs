@@ -1,0 +1,251 @@
+//! The via-point task on the experiment path: its presets, its directed explorer, its
+//! reference optimum and its figure.
+
+use super::{Finish, IlcMap, OptimumOptions, ViaPoint, ViaPointConfig};
+use crate::experiment::{
+    Color, Experiment, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
+    Reference, Scene, TaskDef,
+};
+use direx_core::validate::Valid;
+use direx_core::{CostPart, Explorer, Params, Policy, Task};
+use direx_explorers::{Ilc, IlcConfig};
+use std::sync::Arc;
+
+/// The via-point task as an [`Experiment`] (registered as `viapoint`).
+#[derive(Debug, Clone)]
+pub struct ViaPointExperiment {
+    task: Arc<ViaPoint>,
+}
+
+impl ViaPointExperiment {
+    /// The experiment for checked settings.
+    pub fn new(config: Valid<ViaPointConfig>) -> direx_core::Result<Self> {
+        Ok(Self {
+            task: Arc::new(ViaPoint::new(config)?),
+        })
+    }
+
+    /// The task itself.
+    pub fn task(&self) -> &Arc<ViaPoint> {
+        &self.task
+    }
+}
+
+impl TaskDef for ViaPointExperiment {
+    const NAME: &'static str = "viapoint";
+    const SUMMARY: &'static str = "10-DOF planar arm through a via-point (paper §4.1, Fig. 1); ILC: norm-optimal or the paper's refit";
+    type Config = ViaPointConfig;
+
+    fn from_config(config: Valid<ViaPointConfig>) -> direx_core::Result<Self> {
+        Self::new(config)
+    }
+}
+
+impl Experiment for ViaPointExperiment {
+    fn name(&self) -> &'static str {
+        Self::NAME
+    }
+
+    fn title(&self) -> String {
+        let c = self.task.config();
+        match c.ilc_map {
+            IlcMap::NormOptimal => format!("via-point task (K_u = {})", c.k_u),
+            IlcMap::Refit => format!("via-point task (K_u = {}, refit ILC map)", c.k_u),
+        }
+    }
+
+    fn config_json(&self) -> serde_json::Value {
+        serde_json::to_value(self.task.config()).unwrap_or(serde_json::Value::Null)
+    }
+
+    fn policy(&self) -> Arc<dyn Policy> {
+        self.task.policy().clone()
+    }
+
+    fn theta_1(&self) -> Params {
+        self.task.theta_1().clone()
+    }
+
+    fn task(&self) -> Arc<dyn Task> {
+        self.task.clone()
+    }
+
+    /// Trajectory ILC of eq. (15) on the tip path, with the prediction shift the task's
+    /// ILC map needs ([`ViaPoint::ilc_shift`]).
+    fn directed(
+        &self,
+        settings: &LearnerSettings,
+    ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
+        let config = IlcConfig {
+            shift: self.task.ilc_shift(),
+            ..IlcConfig::new(settings.kappa, settings.eta)
+        };
+        Some(
+            config
+                .check()
+                .and_then(|c| Ilc::new(c, self.task.clone()))
+                .map(|ilc| Box::new(ilc) as Box<dyn Explorer>)
+                .map_err(Into::into),
+        )
+    }
+
+    fn default_learners(&self) -> Vec<LearnerKind> {
+        vec![LearnerKind::IlcPi2, LearnerKind::Pi2]
+    }
+
+    /// The settings of `kind` with this task's K_u and ILC map. How they were chosen
+    /// (15 series × 100 trials, `direx run viapoint` with `--sigma`, `--h`, `--n-best`,
+    /// `--eta` sweeps; the results are in the README):
+    ///
+    /// - PI² alone was tuned for its own best mean policy cost at trial 100 over
+    ///   σ ∈ {2, 5, 10, 20, 40, 80}, N_b ∈ {3, 5, 8, 10}, h ∈ {3, 10, 30} (seed 1).
+    /// - ILC+PI² with the norm-optimal map keeps the paper's gains κ = 1, η = 0.4 and was
+    ///   swept on seeds 1–3 over σ ∈ {0.5, 2, 5, 10, 20}, N_b ∈ {3, 5} and η ∈ {0.2, 0.3,
+    ///   0.4} (K_u > 0) or {0.4, 0.7, 1} (K_u = 0); N_b = 3, σ = 2 was best or near best for
+    ///   both K_u.
+    /// - With the paper's refit map it was swept over σ ∈ {2, 5, 10, 20, 40}, N_b ∈ {3, 5,
+    ///   10}, h ∈ {10, 30} and decay ∈ {1, 0.99}; with K_u > 0 it uses η = 0.15, the gain
+    ///   whose first ILC step costs least over η ∈ {0.05 … 0.4} (the paper's 0.4 makes the
+    ///   first step cost more than θ₁, because a refit step trades a lower via-point term
+    ///   for larger weights).
+    /// - The other learners use σ = 20, N_b = 10, h = 10 untuned (decay 0.98 for the batch
+    ///   learners).
+    fn preset(&self, kind: LearnerKind) -> LearnerSettings {
+        let base = LearnerSettings::default();
+        let parameter_cost = self.task.config().k_u > 0.0;
+        let refit = self.task.config().ilc_map == IlcMap::Refit;
+        match kind {
+            LearnerKind::IlcPi2 if refit && parameter_cost => LearnerSettings {
+                n_best: 3,
+                sigma: 10.0,
+                eta: 0.15,
+                ..base
+            },
+            LearnerKind::IlcPi2 => LearnerSettings {
+                n_best: 3,
+                sigma: 2.0,
+                ..base
+            },
+            LearnerKind::Pi2 if parameter_cost => LearnerSettings { n_best: 5, ..base },
+            LearnerKind::Pi2 => LearnerSettings {
+                n_best: 5,
+                sigma: 40.0,
+                h: 30.0,
+                ..base
+            },
+            LearnerKind::Pi2Batch | LearnerKind::PiBb => LearnerSettings {
+                decay: 0.98,
+                ..base
+            },
+            _ => base,
+        }
+    }
+
+    fn cost_parts(&self) -> &'static [&'static str] {
+        &["acceleration", "parameter", "via_point"]
+    }
+
+    /// Levenberg–Marquardt from θ₁ on the task's own model ([`ViaPoint::reference_optimum`]),
+    /// with the finish requirement when `optimum_finish` is set.
+    fn optimum(&self) -> Option<direx_core::Result<Reference>> {
+        let options = OptimumOptions {
+            finish: self
+                .task
+                .config()
+                .optimum_finish
+                .map(|weight| Finish { weight }),
+            ..Default::default()
+        };
+        let theta_1 = self.task.theta_1();
+        Some(
+            self.task
+                .reference_optimum(theta_1, &options)
+                .map(|o| Reference {
+                    total: o.cost.total,
+                    parts: parts(&[
+                        ("acceleration", o.cost.acceleration),
+                        ("parameter", o.cost.parameter),
+                        ("via_point", o.cost.via_point),
+                    ]),
+                    extra: parts(&[
+                        ("end_miss", o.end_miss),
+                        ("end_speed", o.end_speed),
+                        ("distance_from_theta_1", (&o.theta - theta_1).norm()),
+                    ]),
+                    theta: o.theta,
+                    iterations: o.iterations,
+                }),
+        )
+    }
+
+    /// The arm every 50 ms with its tip path and the via-point, for θ₁ and for the learned
+    /// θ of up to three learners (series 0): the paper's Fig. 1, left and middle.
+    fn scene(&self, learned: &[(String, Params)]) -> direx_core::Result<Option<Scene>> {
+        let mut panels = vec![self.arm_panel(self.task.theta_1(), "initial (θ₁)".into())?];
+        for (learner, theta) in learned.iter().take(3) {
+            panels.push(self.arm_panel(theta, format!("learned ({learner}, series 0)"))?);
+        }
+        Ok(Some(Scene {
+            file: "arm".into(),
+            panels,
+        }))
+    }
+}
+
+fn parts(named: &[(&str, f64)]) -> Vec<CostPart> {
+    named
+        .iter()
+        .map(|(name, value)| CostPart {
+            name: (*name).into(),
+            value: *value,
+        })
+        .collect()
+}
+
+impl ViaPointExperiment {
+    fn arm_panel(&self, theta: &Params, title: String) -> direx_core::Result<Panel> {
+        let task = &self.task;
+        let plan = task.policy().plan(theta)?;
+        let arm = task.arm();
+        let mut poses: Vec<Vec<f64>> = vec![task.dmp().start().to_vec()];
+        poses.extend(
+            (4..plan.len())
+                .step_by(5)
+                .map(|k| plan.position.row(k).iter().copied().collect()),
+        );
+        let count = poses.len();
+        let mut lines: Vec<Polyline> = poses
+            .iter()
+            .enumerate()
+            .map(|(i, q)| {
+                let shade = 0.25 + 0.75 * i as f64 / count as f64;
+                let points = arm.joints(q).iter().map(|p| [p[0], p[1]]).collect();
+                Polyline::new(points, Color::Gray(shade), 1)
+            })
+            .collect();
+        let tip: Vec<[f64; 2]> = (0..plan.len())
+            .map(|k| {
+                let p = arm.tip_of(plan.position.row(k).iter().copied());
+                [p[0], p[1]]
+            })
+            .collect();
+        lines.push(Polyline::new(tip, Color::Palette(0), 2).legend("tip path"));
+        let v = task.config().via;
+        Ok(Panel {
+            title,
+            x_label: "x [m]".into(),
+            y_label: "y [m]".into(),
+            x_range: Some([-0.4, 1.1]),
+            y_range: Some([-0.3, 1.0]),
+            lines,
+            markers: vec![Marker {
+                at: v,
+                shape: MarkerShape::Cross,
+                color: Color::Palette(1),
+                size: 7,
+                legend: Some("via-point".into()),
+            }],
+            labels: vec![],
+        })
+    }
+}

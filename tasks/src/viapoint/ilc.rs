@@ -1,0 +1,394 @@
+//! The via-point task's ILC model: how eq. (15)'s corrected tip path becomes θ, by the
+//! norm-optimal step or by the paper's IK and refit ([`IlcMap`]).
+
+use super::affine::Affine;
+use super::{IlcMap, JOINT_PATH, ViaPoint, ViaPointConfig, ViaPointError};
+use direx_core::{IlcModel, Params, Signal, Trial};
+use direx_policies::PhaseModel;
+use nalgebra::{DMatrix, DVector, Vector2};
+
+/// The constant parts of [`IlcMap::NormOptimal`]: with p the position response at t_vp
+/// and M_i = R_i + S_i joint i's block, `direction[i]` = M_i⁻¹ p, `gain[i]` = pᵀ M_i⁻¹ p
+/// and `forget[i]` = M_i⁻¹ S_i.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct NormOptimalParts {
+    direction: Vec<DVector<f64>>,
+    gain: Vec<f64>,
+    response: DVector<f64>,
+    forget: Vec<DMatrix<f64>>,
+}
+
+impl NormOptimalParts {
+    pub(super) fn new(
+        config: &ViaPointConfig,
+        affine: &Affine,
+        joint_weights: &[f64],
+        via_index: usize,
+    ) -> Result<Self, ViaPointError> {
+        let k = config.kernels;
+        let n = affine.position.nrows() as f64;
+        let a = &affine.acceleration;
+        let p = affine.position.row(via_index).transpose();
+        let wsum: f64 = joint_weights.iter().sum();
+        let mut direction = Vec::with_capacity(joint_weights.len());
+        let mut gain = Vec::with_capacity(joint_weights.len());
+        let mut forget = Vec::with_capacity(joint_weights.len());
+        for w in joint_weights {
+            let mut m = a.transpose() * a * config.k_a;
+            for j in 0..k {
+                m[(j, j)] += config.k_u * n;
+            }
+            m *= w / wsum;
+            let chol = m.cholesky().ok_or_else(|| {
+                ViaPointError::InvalidSetting(
+                    "norm-optimal ILC needs a positive definite metric: k_a > 0 or k_u > 0".into(),
+                )
+            })?;
+            let d = chol.solve(&p);
+            gain.push(p.dot(&d));
+            direction.push(d);
+            forget.push(chol.inverse() * (config.k_u * n * w / wsum));
+        }
+        Ok(Self {
+            direction,
+            gain,
+            response: p,
+            forget,
+        })
+    }
+}
+
+impl ViaPoint {
+    /// θ_j + Δθ of [`IlcMap::NormOptimal`] for the corrected path `u` of a trial with
+    /// joint path `q_path` and parameters `theta`.
+    fn norm_optimal(
+        &self,
+        u: &Signal,
+        q_path: &Signal,
+        theta: &Params,
+    ) -> direx_core::Result<Params> {
+        let c = &self.config;
+        let Some(parts) = &self.ilc_parts else {
+            return Err(ViaPointError::InvalidSetting(
+                "the norm-optimal ILC step needs ilc_map = norm-optimal".into(),
+            )
+            .into());
+        };
+        let v = self.via_index;
+        if v >= u.len() {
+            return Err(ViaPointError::DimensionMismatch {
+                what: "ILC signal rows (they must reach t_vp)",
+                expected: v + 1,
+                found: u.len(),
+            }
+            .into());
+        }
+        if theta.len() != c.dof * c.kernels {
+            return Err(ViaPointError::DimensionMismatch {
+                what: "trial theta",
+                expected: c.dof * c.kernels,
+                found: theta.len(),
+            }
+            .into());
+        }
+        let q: Vec<f64> = q_path.values.row(v).iter().copied().collect();
+        let x = self.arm.tip(&q);
+        let delta = Vector2::new(u.values[(v, 0)] - x[0], u.values[(v, 1)] - x[1]);
+        if !(delta.iter().all(|d| d.is_finite()) && theta.iter().all(|t| t.is_finite())) {
+            return Err(ViaPointError::InvalidSetting(
+                "norm-optimal ILC: the corrected path, joint path or theta is not finite at t_vp"
+                    .into(),
+            )
+            .into());
+        }
+        let jac = self.arm.jacobian(&q);
+        // G M⁻¹ Gᵀ = Σ_i g_i J_i J_iᵀ (2 × 2), J_i the Jacobian's column i.
+        let mut s = nalgebra::Matrix2::zeros();
+        for (i, g) in parts.gain.iter().enumerate() {
+            let ji = Vector2::new(jac[(0, i)], jac[(1, i)]);
+            s += ji * ji.transpose() * *g;
+        }
+        let k = c.kernels;
+        // z = (R + S)⁻¹ S θ, and δ + G z.
+        let z: Vec<DVector<f64>> = parts
+            .forget
+            .iter()
+            .enumerate()
+            .map(|(i, f)| f * theta.rows(i * k, k))
+            .collect();
+        let mut delta = delta;
+        for (i, zi) in z.iter().enumerate() {
+            let pz = parts.response.dot(zi);
+            delta += Vector2::new(jac[(0, i)], jac[(1, i)]) * pz;
+        }
+        let lambda = s.cholesky().map(|ch| ch.solve(&delta)).ok_or_else(|| {
+            ViaPointError::InvalidSetting(format!(
+                "norm-optimal ILC: the tip cannot move at t_vp in posture {q:?}"
+            ))
+        })?;
+        let mut next = theta.clone();
+        for (i, d) in parts.direction.iter().enumerate() {
+            let scale = jac[(0, i)] * lambda[0] + jac[(1, i)] * lambda[1];
+            for j in 0..k {
+                next[i * k + j] += d[j] * scale - z[i][j];
+            }
+        }
+        Ok(next)
+    }
+}
+
+impl IlcModel for ViaPoint {
+    /// θ for the corrected tip path `u`, by [`ViaPointConfig::ilc_map`]: the norm-optimal
+    /// step from the trial's θ, or damped pseudo-inverse IK of `u` from the trial's joint
+    /// path, then the least-squares refit (eq. 8) with τ, g and y₀ kept (the start posture
+    /// at t = 0 is prepended so the fit sees where the motion begins).
+    fn to_params(&self, u: &Signal, trial: &Trial) -> direx_core::Result<Params> {
+        let q_path = trial
+            .signal(JOINT_PATH)
+            .ok_or(direx_core::Error::MissingSignal {
+                name: JOINT_PATH,
+                id: trial.id,
+            })?;
+        let c = &self.config;
+        if u.len() != q_path.len() || u.dim() != 2 || q_path.dim() != c.dof {
+            return Err(ViaPointError::DimensionMismatch {
+                what: "ILC signal rows",
+                expected: q_path.len(),
+                found: u.len(),
+            }
+            .into());
+        }
+        if c.ilc_map == IlcMap::NormOptimal {
+            return self.norm_optimal(u, q_path, &trial.theta);
+        }
+        let n = u.len();
+        let mut t = Vec::with_capacity(n + 1);
+        t.push(0.0);
+        t.extend_from_slice(&q_path.stamps);
+        let mut y = DMatrix::zeros(n + 1, c.dof);
+        y.row_mut(0).copy_from_slice(self.dmp().start());
+        for s in 0..n {
+            let mut q = DVector::from_iterator(c.dof, q_path.values.row(s).iter().copied());
+            let target = Vector2::new(u.values[(s, 0)], u.values[(s, 1)]);
+            self.arm
+                .solve_ik(&mut q, target, c.ik_iterations, c.ik_damping);
+            y.row_mut(s + 1).copy_from_slice(q.as_slice());
+        }
+        Ok(self.dmp().refit(&t, &y, PhaseModel::Euler { dt: c.dt })?)
+    }
+
+    /// 0 for [`IlcMap::NormOptimal`] (its correction is read at t_vp itself); any shift
+    /// for [`IlcMap::Refit`].
+    fn required_shift(&self) -> Option<usize> {
+        (self.config.ilc_map == IlcMap::NormOptimal).then_some(0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use direx_core::Policy;
+
+    #[test]
+    fn goal_is_a_semicircle() {
+        let task = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
+        let tip = task.arm().tip(&ViaPoint::goal_of(10));
+        assert!(
+            tip[0].abs() < 1e-12 && (tip[1] - 0.6392).abs() < 1e-3,
+            "{tip}"
+        );
+    }
+
+    #[test]
+    fn cost_of_theta_1_matches_the_independent_cross_check() {
+        // Issue figures from an independent implementation: 7.3544e6 in all (acceleration
+        // 234.8, parameter 1.3810e6, via-point 5.9732e6); with K_u = 0, 5.9734e6.
+        let task = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
+        let c = task.cost(task.theta_1()).unwrap();
+        let near = |a: f64, b: f64| (a - b).abs() <= 0.01 * b;
+        assert!(near(c.total, 7.3544e6), "{c:?}");
+        assert!(
+            near(c.acceleration, 234.8)
+                && near(c.parameter, 1.3810e6)
+                && near(c.via_point, 5.9732e6),
+            "{c:?}"
+        );
+        let free = ViaPoint::new(
+            ViaPointConfig {
+                k_u: 0.0,
+                ..Default::default()
+            }
+            .check()
+            .unwrap(),
+        )
+        .unwrap();
+        assert!(near(free.cost(free.theta_1()).unwrap().total, 5.9734e6));
+    }
+
+    /// The tip path and joint path of θ, as a trial records them.
+    fn paths(task: &ViaPoint, theta: &Params) -> (Signal, Signal) {
+        let plan = task.policy().plan(theta).unwrap();
+        let tip = DMatrix::from_fn(plan.len(), 2, |s, a| {
+            task.arm().tip_of(plan.position.row(s).iter().copied())[a]
+        });
+        (
+            Signal::new(plan.time.clone(), tip),
+            Signal::new(plan.time.clone(), plan.position.clone()),
+        )
+    }
+
+    /// R + S's quadratic form plus the S-term's linear part: what the step minimises.
+    fn objective(task: &ViaPoint, theta: &Params, step: &DVector<f64>) -> f64 {
+        let c = task.config();
+        let (k, n) = (c.kernels, task.affine().position.nrows() as f64);
+        let a = &task.affine().acceleration;
+        let wsum: f64 = task.joint_weights.iter().sum();
+        task.joint_weights
+            .iter()
+            .enumerate()
+            .map(|(i, w)| {
+                let d = step.rows(i * k, k);
+                let next = theta.rows(i * k, k) + d;
+                w / wsum * (c.k_a * (a * d).norm_squared() + c.k_u * n * next.norm_squared())
+            })
+            .sum()
+    }
+
+    /// Checks the norm-optimal step from `theta` for the tip correction `delta` at t_vp: the
+    /// linearised tip moves by exactly `delta`, and the step is the least-cost one that
+    /// does (the objective's gradient has no component in the null space of G, the KKT
+    /// condition, and moving within that null space costs more). Returns the step.
+    fn check_norm_optimal(task: &ViaPoint, theta: &Params, delta: [f64; 2]) -> DVector<f64> {
+        let k_u = task.config().k_u;
+        let (tip, q_path) = paths(task, theta);
+        let v = task.via_index();
+        let mut u = tip.clone();
+        u.values[(v, 0)] += delta[0];
+        u.values[(v, 1)] += delta[1];
+        let step = task.norm_optimal(&u, &q_path, theta).unwrap() - theta;
+        let q: Vec<f64> = q_path.values.row(v).iter().copied().collect();
+        let jac = task.arm().jacobian(&q);
+        let p = task.affine().position.row(v).transpose();
+        let g = DMatrix::from_fn(2, 50, |a, i| jac[(a, i / 5)] * p[i % 5]);
+        let predicted = &g * &step;
+        for (got, want) in predicted.iter().zip(delta) {
+            assert!((got - want).abs() < 1e-9, "K_u = {k_u}: {predicted}");
+        }
+        let null = DMatrix::<f64>::identity(50, 50)
+            - g.transpose() * (&g * g.transpose()).try_inverse().unwrap() * &g;
+        let h = 1e-3;
+        let gradient = DVector::from_fn(50, |i, _| {
+            let mut e = DVector::zeros(50);
+            e[i] = h;
+            (objective(task, theta, &(&step + &e)) - objective(task, theta, &(&step - &e)))
+                / (2.0 * h)
+        });
+        let tangential = (&null * &gradient).norm();
+        assert!(
+            tangential < 1e-6 * gradient.norm().max(1.0),
+            "K_u = {k_u}: {tangential} of {}",
+            gradient.norm()
+        );
+        let best = objective(task, theta, &step);
+        for seed in 0..5 {
+            let raw = DVector::from_fn(50, |i, _| ((i * 7 + seed * 13) as f64).sin());
+            let other = &step + &null * raw * 1e-2;
+            assert!(objective(task, theta, &other) > best, "K_u = {k_u}");
+        }
+        step
+    }
+
+    fn task_with(k_u: f64) -> ViaPoint {
+        ViaPoint::new(
+            ViaPointConfig {
+                k_u,
+                ..Default::default()
+            }
+            .check()
+            .unwrap(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn norm_optimal_step_moves_the_tip_by_the_correction_at_least_cost() {
+        for k_u in [0.0, 0.5] {
+            let task = task_with(k_u);
+            let theta = task.theta_1().clone();
+            let delta = [2e-4, -1e-4];
+            let step = check_norm_optimal(&task, &theta, delta);
+            // Without the parameter term the step is small, and the real rollout's tip
+            // moves by the correction too, to first order.
+            if k_u == 0.0 {
+                let v = task.via_index();
+                let (tip, _) = paths(&task, &theta);
+                let (moved, _) = paths(&task, &(&theta + step));
+                for (a, want) in delta.iter().enumerate() {
+                    let got = moved.values[(v, a)] - tip.values[(v, a)];
+                    assert!((got - want).abs() < 1e-2 * 2e-4, "{got}");
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        #[test]
+        fn norm_optimal_step_is_optimal_anywhere(
+            k_u in proptest::sample::select(vec![0.0, 0.1, 0.5]),
+            dx in -0.05f64..0.05,
+            dy in -0.05f64..0.05,
+            offsets in proptest::collection::vec(-100.0f64..100.0, 50),
+        ) {
+            let task = task_with(k_u);
+            let theta = task.theta_1() + DVector::from_vec(offsets);
+            check_norm_optimal(&task, &theta, [dx, dy]);
+        }
+    }
+
+    #[test]
+    fn norm_optimal_rejects_short_or_non_finite_signals() {
+        let task = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
+        let theta = task.theta_1().clone();
+        let (tip, q_path) = paths(&task, &theta);
+        let short = |s: &Signal| Signal::new(s.stamps[..10].to_vec(), s.values.rows(0, 10).into());
+        let e = task
+            .norm_optimal(&short(&tip), &short(&q_path), &theta)
+            .unwrap_err();
+        assert!(e.to_string().contains("must reach t_vp"), "{e}");
+        let mut bad = tip.clone();
+        bad.values[(task.via_index(), 1)] = f64::NAN;
+        let e = task.norm_optimal(&bad, &q_path, &theta).unwrap_err();
+        assert!(e.to_string().contains("not finite"), "{e}");
+        let e = task
+            .norm_optimal(&tip, &q_path, &DVector::zeros(3))
+            .unwrap_err();
+        assert!(e.to_string().contains("trial theta"), "{e}");
+    }
+
+    #[test]
+    fn norm_optimal_ilc_needs_a_metric() {
+        let e = ViaPointConfig {
+            k_a: 0.0,
+            k_u: 0.0,
+            ..Default::default()
+        }
+        .check()
+        .unwrap_err();
+        assert!(e.to_string().contains("k_a > 0 or k_u > 0"), "{e}");
+        // The paper's map needs none.
+        assert!(
+            ViaPoint::new(
+                ViaPointConfig {
+                    k_a: 0.0,
+                    k_u: 0.0,
+                    ilc_map: IlcMap::Refit,
+                    ..Default::default()
+                }
+                .check()
+                .unwrap()
+            )
+            .is_ok()
+        );
+    }
+}
