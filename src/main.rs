@@ -6,7 +6,8 @@ use direx::io::{InputError, Staged, read_demo_csv, write_atomic, write_plan_csv}
 use direx_core::{Observer, Params, TrialEvent};
 use direx_policies::{Dmp, FitOptions, Sampling, fit};
 use direx_tasks::experiment::{
-    Experiment, LearnerKind, Overrides, Registry, RunSpec, TrialLog, evaluate, resolve_config, run,
+    Experiment, LearnerKind, Overrides, Registry, RunSpec, TrialLog, resolve_config, run,
+    score_line,
 };
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
@@ -432,26 +433,6 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
     report(&out)
 }
 
-/// One stdin line scored, or why it cannot be.
-fn eval_line(experiment: &dyn Experiment, line: &str) -> Result<serde_json::Value, String> {
-    let values: Vec<f64> =
-        serde_json::from_str(line).map_err(|e| format!("not a JSON array of numbers: {e}"))?;
-    let theta = Params::from_vec(values);
-    let n = experiment.policy().n_params();
-    if theta.len() != n {
-        return Err(format!("theta has {} entries, expected {n}", theta.len()));
-    }
-    let outcome = evaluate(experiment, &theta).map_err(|e| e.to_string())?;
-    let mut reply = serde_json::Map::new();
-    reply.insert("total".into(), serde_json::json!(outcome.total()));
-    for name in experiment.cost_parts() {
-        if let Some(v) = outcome.part(name) {
-            reply.insert((*name).into(), serde_json::json!(v));
-        }
-    }
-    Ok(serde_json::Value::Object(reply))
-}
-
 fn eval_task(registry: &Registry, a: &EvalArgs) -> Result<(), String> {
     let experiment = experiment(registry, &a.config, &[("k_u", a.config.ku)])?;
     let stdin = std::io::stdin();
@@ -487,7 +468,7 @@ fn eval_task(registry: &Registry, a: &EvalArgs) -> Result<(), String> {
         if text.trim().is_empty() {
             continue;
         }
-        let reply = eval_line(experiment.as_ref(), text.trim())
+        let reply = score_line(experiment.as_ref(), text.trim())
             .unwrap_or_else(|e| serde_json::json!({ "line": number, "error": e }));
         if write_line(&mut out, &reply)? {
             return Ok(());

@@ -153,3 +153,134 @@ fn demo_learns() {
     assert_eq!(means.len(), 60);
     assert!(means[59] < 0.9 * means[0], "{} -> {}", means[0], means[59]);
 }
+
+#[test]
+fn tasks_are_listed_and_reached_by_name() {
+    let (code, out, err) = direx(&["tasks"]);
+    assert_eq!(code, 0, "{err}");
+    let names: Vec<&str> = out
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert_eq!(names, ["viapoint", "demo"], "{out}");
+    let (code, _, err) = direx(&["run", "pendulum-x"]);
+    assert_eq!(code, 2);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("unknown task `pendulum-x` (registered: viapoint, demo)"),
+        "{err}"
+    );
+    let (code, _, err) = direx(&["run", "demo", "--learner", "ilc-pi2"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("task `demo` has no directed explorer"),
+        "{err}"
+    );
+}
+
+#[test]
+fn settings_resolve_from_defaults_file_and_set() {
+    let (code, out, err) = direx(&["run", "viapoint", "--print-config"]);
+    assert_eq!(code, 0, "{err}");
+    let defaults: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(defaults["k_u"], 0.5);
+    assert_eq!(defaults["ilc_map"], "norm-optimal");
+
+    let file = scratch("cfg.json");
+    std::fs::write(&file, r#"{"k_u": 0.25, "ilc_map": "refit"}"#).unwrap();
+    let (code, out, err) = direx(&[
+        "run",
+        "viapoint",
+        "--config",
+        file.to_str().unwrap(),
+        "--set",
+        "k_u=0",
+        "--set",
+        "via=[0.4,0.5]",
+        "--print-config",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let c: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(c["k_u"], 0.0, "--set applies after --config");
+    assert_eq!(c["ilc_map"], "refit");
+    assert_eq!(c["via"], serde_json::json!([0.4, 0.5]));
+    // --ku is an alias of --set k_u=…
+    let (_, out, _) = direx(&["run", "viapoint", "--ku", "0", "--print-config"]);
+    let c: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(c["k_u"], 0.0);
+
+    let never = scratch("never");
+    for (args, want) in [
+        (
+            vec!["--set", "k_uu=1"],
+            "unknown setting `k_uu` (valid keys: dof,",
+        ),
+        (vec!["--set", "dof=ten"], "bad value for `dof`"),
+        (vec!["--set", "k_u"], "--set expects key=value"),
+        (vec!["--sigma", "-1"], "standard deviation -1"),
+    ] {
+        let mut all = vec!["run", "viapoint", "--series", "1", "--iterations", "2"];
+        all.extend(args);
+        all.extend(["--out", never.to_str().unwrap()]);
+        let (code, _, err) = direx(&all);
+        assert_eq!(code, 2, "{all:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(want), "{all:?}: {err}");
+    }
+    let bad = scratch("bad-cfg.json");
+    std::fs::write(&bad, r#"{"k_u": 1, "oops": 2}"#).unwrap();
+    let (code, _, err) = direx(&["run", "viapoint", "--config", bad.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(err.contains("unknown setting `oops`"), "{err}");
+}
+
+#[test]
+fn the_trial_log_has_one_line_per_trial() {
+    let dir = scratch("logged");
+    let log = scratch("trials.jsonl");
+    let (code, out, err) = direx(&[
+        "run",
+        "viapoint",
+        "--series",
+        "2",
+        "--iterations",
+        "5",
+        "--log",
+        log.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("trials.jsonl"), "{out}");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 2 * 2 * 5);
+    assert_eq!(lines[0]["learner"], "ilc-pi2");
+    assert_eq!(lines[0]["exploration"], "directed");
+    for key in ["series", "trial", "iteration", "total", "policy_total"] {
+        assert!(lines[0][key].is_number(), "{key}: {}", lines[0]);
+    }
+    for key in ["acceleration", "parameter", "via_point"] {
+        assert!(lines[0]["parts"][key].is_number(), "{key}");
+    }
+    assert_eq!(lines[19]["learner"], "pi2");
+    assert_eq!(lines[19]["exploration"], "random");
+    // Nothing is left behind but the outputs themselves.
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "arm.png",
+            "convergence.png",
+            "convergence.svg",
+            "results.json"
+        ]
+    );
+}

@@ -23,7 +23,7 @@ mod scene;
 pub use learners::{LearnerKind, LearnerSettings, Overrides, assemble};
 pub use log::TrialLog;
 pub use registry::{Entry, Registry, TaskDef, TaskEntry, resolve_config};
-pub use run::{RESULTS_SCHEMA, Results, RunRecord, RunSpec, evaluate, run};
+pub use run::{RESULTS_SCHEMA, Results, RunRecord, RunSpec, evaluate, run, score_line};
 pub use scene::{Color, Label, Marker, MarkerShape, Panel, Polyline, Scene};
 
 use direx_core::{CostPart, Explorer, Params, Policy, Task};

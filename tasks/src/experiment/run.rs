@@ -221,3 +221,27 @@ pub fn evaluate(experiment: &dyn Experiment, theta: &Params) -> Result<Outcome> 
         })?;
     Ok(outcome)
 }
+
+/// One line of `direx eval <task>`: a JSON array θ scored by [`evaluate`], as the JSON
+/// object `{"total": C, "<part>": value, …}` with the task's named cost parts; or what is
+/// wrong with the line (not JSON numbers, wrong length, a failing rollout).
+pub fn score_line(
+    experiment: &dyn Experiment,
+    line: &str,
+) -> std::result::Result<serde_json::Value, String> {
+    let values: Vec<f64> =
+        serde_json::from_str(line).map_err(|e| format!("not a JSON array of numbers: {e}"))?;
+    let n = experiment.policy().n_params();
+    if values.len() != n {
+        return Err(format!("theta has {} entries, expected {n}", values.len()));
+    }
+    let outcome = evaluate(experiment, &Params::from_vec(values)).map_err(|e| e.to_string())?;
+    let mut reply = serde_json::Map::new();
+    reply.insert("total".into(), serde_json::json!(outcome.total()));
+    for name in experiment.cost_parts() {
+        if let Some(v) = outcome.part(name) {
+            reply.insert((*name).into(), serde_json::json!(v));
+        }
+    }
+    Ok(serde_json::Value::Object(reply))
+}
