@@ -1,4 +1,4 @@
-//! DMP fit, rollout and single-step costs (issue targets: rollout 10×5 × 1000 steps ≤ 50 µs,
+//! DMP fit, rollout and single-step costs (targets: rollout 10×5 × 1000 steps ≤ 50 µs,
 //! one 10×50 step ≤ 1 µs, fit 10×50 ≤ 2 ms on a 2-core machine).
 
 use criterion::{Criterion, criterion_group, criterion_main};

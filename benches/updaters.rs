@@ -1,5 +1,5 @@
 //! One update of each updater for 50 parameters (10 DOF × 5 kernels), N_b = 10 trials of
-//! N = 50 steps (issue target for PI²: ≤ 20 µs).
+//! N = 50 steps (target for PI²: ≤ 20 µs).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use direx_core::*;

@@ -1,7 +1,7 @@
 //! One via-point rollout: DMP integration (10 DOF × 5 kernels, 500 Euler steps), kinematics
-//! and the cost of eqs. (19)–(20) (issue target ≤ 20 µs); one norm-optimal ILC step; and
+//! and the cost of eqs. (19)–(20) (target ≤ 20 µs); one norm-optimal ILC step; and
 //! the Monte Carlo run of `direx run viapoint --series 15 --iterations 300` with one and
-//! with two threads (issue target: two at least 1.8× faster; compare the two medians).
+//! with two threads (target: two at least 1.8× faster; compare the two medians).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use direx_core::{IlcModel, Policy, Purpose, Signal, StreamId, Task, signal};

@@ -1,4 +1,4 @@
-//! Properties of the DMP, its speed profile and its fits (issue: DMP policies).
+//! Properties of the DMP, its speed profile and its fits.
 
 use direx_core::{Params, Policy};
 use direx_policies::*;

@@ -154,6 +154,16 @@ pub enum ExperimentError {
     /// `optimum` on a task without a reference optimum.
     #[error("task `{0}` has no reference optimum")]
     NoOptimum(&'static str),
+    /// The mean or standard deviation of the policy cost over series overflowed.
+    #[error(
+        "{learner}: the mean or std of the policy cost is not finite at trial {trial} (costs too large to average)"
+    )]
+    NotFinite {
+        /// The learner.
+        learner: String,
+        /// The trial (1-based).
+        trial: usize,
+    },
     /// A run setting out of range.
     #[error(transparent)]
     Invalid(#[from] direx_core::Invalid),

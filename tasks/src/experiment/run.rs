@@ -139,7 +139,7 @@ pub fn run(
     let started = std::time::Instant::now();
     let all = monte_carlo(jobs, spec.iterations, threads, &build, observer)?;
     let wall_s = started.elapsed().as_secs_f64();
-    let runs = spec
+    let runs: Vec<RunRecord> = spec
         .learners
         .iter()
         .zip(&settings)
@@ -172,6 +172,16 @@ pub fn run(
             }
         })
         .collect();
+    for r in &runs {
+        if let Some(k) =
+            (0..r.mean.len()).find(|&k| !(r.mean[k].is_finite() && r.std[k].is_finite()))
+        {
+            return Err(ExperimentError::NotFinite {
+                learner: r.learner.clone(),
+                trial: k + 1,
+            });
+        }
+    }
     Ok(Results {
         schema: RESULTS_SCHEMA,
         task: experiment.name().into(),

@@ -142,7 +142,7 @@ impl Check for ViaPointConfig {
             positive("optimum_finish", w)?;
         }
         if self.ilc_map == IlcMap::NormOptimal && self.k_a == 0.0 && self.k_u == 0.0 {
-            return Err(ViaPointError::InvalidSetting(
+            return Err(ViaPointError::Setup(
                 "norm-optimal ILC needs a positive definite metric: k_a > 0 or k_u > 0".into(),
             ));
         }

@@ -40,7 +40,7 @@ impl NormOptimalParts {
             }
             m *= w / wsum;
             let chol = m.cholesky().ok_or_else(|| {
-                ViaPointError::InvalidSetting(
+                ViaPointError::Setup(
                     "norm-optimal ILC needs a positive definite metric: k_a > 0 or k_u > 0".into(),
                 )
             })?;
@@ -69,7 +69,7 @@ impl ViaPoint {
     ) -> direx_core::Result<Params> {
         let c = &self.config;
         let Some(parts) = &self.ilc_parts else {
-            return Err(ViaPointError::InvalidSetting(
+            return Err(ViaPointError::Setup(
                 "the norm-optimal ILC step needs ilc_map = norm-optimal".into(),
             )
             .into());
@@ -95,7 +95,7 @@ impl ViaPoint {
         let x = self.arm.tip(&q);
         let delta = Vector2::new(u.values[(v, 0)] - x[0], u.values[(v, 1)] - x[1]);
         if !(delta.iter().all(|d| d.is_finite()) && theta.iter().all(|t| t.is_finite())) {
-            return Err(ViaPointError::InvalidSetting(
+            return Err(ViaPointError::Setup(
                 "norm-optimal ILC: the corrected path, joint path or theta is not finite at t_vp"
                     .into(),
             )
@@ -122,7 +122,7 @@ impl ViaPoint {
             delta += Vector2::new(jac[(0, i)], jac[(1, i)]) * pz;
         }
         let lambda = s.cholesky().map(|ch| ch.solve(&delta)).ok_or_else(|| {
-            ViaPointError::InvalidSetting(format!(
+            ViaPointError::Setup(format!(
                 "norm-optimal ILC: the tip cannot move at t_vp in posture {q:?}"
             ))
         })?;
@@ -201,7 +201,7 @@ mod tests {
 
     #[test]
     fn cost_of_theta_1_matches_the_independent_cross_check() {
-        // Issue figures from an independent implementation: 7.3544e6 in all (acceleration
+        // An independent implementation of the same definition gives 7.3544e6 in all (acceleration
         // 234.8, parameter 1.3810e6, via-point 5.9732e6); with K_u = 0, 5.9734e6.
         let task = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
         let c = task.cost(task.theta_1()).unwrap();

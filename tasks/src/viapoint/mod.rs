@@ -95,9 +95,10 @@ pub struct ViaPoint {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum ViaPointError {
-    /// A setting is out of range.
+    /// The settings or the state do not allow the computation (e.g. a singular metric),
+    /// with what is wrong.
     #[error("via-point task: {0}")]
-    InvalidSetting(String),
+    Setup(String),
     /// A setting or vector failed one of the shared checks.
     #[error("via-point task: {0}")]
     Invalid(#[from] direx_core::Invalid),

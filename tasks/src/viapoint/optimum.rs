@@ -17,6 +17,7 @@
 
 use super::affine::Affine;
 use super::{ViaPoint, ViaPointCost, ViaPointError};
+use direx_core::validate::{at_least, finite, non_negative, positive, same_len};
 use direx_core::{Params, Policy};
 use nalgebra::{DMatrix, DVector, Vector2};
 use serde::{Deserialize, Serialize};
@@ -144,35 +145,17 @@ impl ViaPoint {
         options: &OptimumOptions,
     ) -> direx_core::Result<Optimum> {
         let n_params = self.theta_1().len();
-        if start.len() != n_params {
-            return Err(ViaPointError::DimensionMismatch {
-                what: "start theta",
-                expected: n_params,
-                found: start.len(),
+        let check = || -> Result<(), direx_core::Invalid> {
+            same_len("start theta", n_params, start.len())?;
+            finite("start theta", start.as_slice())?;
+            at_least("max_iterations", options.max_iterations, 1)?;
+            non_negative("tolerance", options.tolerance)?;
+            if let Some(f) = options.finish {
+                positive("finish weight", f.weight)?;
             }
-            .into());
-        }
-        if let Some(i) = start.iter().position(|v| !v.is_finite()) {
-            return Err(ViaPointError::InvalidSetting(format!(
-                "start theta entry {i} is not finite"
-            ))
-            .into());
-        }
-        if options.max_iterations == 0 || options.tolerance.is_nan() || options.tolerance < 0.0 {
-            return Err(ViaPointError::InvalidSetting(
-                "max_iterations must be >= 1 and tolerance >= 0".into(),
-            )
-            .into());
-        }
-        if let Some(f) = options.finish
-            && !(f.weight.is_finite() && f.weight > 0.0)
-        {
-            return Err(ViaPointError::InvalidSetting(format!(
-                "finish weight must be finite and > 0, got {}",
-                f.weight
-            ))
-            .into());
-        }
+            Ok(())
+        };
+        check().map_err(ViaPointError::from)?;
         let mut theta = start.clone();
         let (mut r, mut jac) = residuals(self, options.finish, theta.as_slice());
         let mut cost = r.norm_squared();
@@ -279,8 +262,9 @@ mod tests {
     }
 
     #[test]
-    fn finds_the_best_known_costs_of_the_issue() {
-        // The issue's cross-check: ≈ 2.0492e6 with K_u = 0.5, ≈ 505.9 with K_u = 0.
+    fn finds_the_best_known_costs() {
+        // The best costs known from long independent optimisation: ≈ 2.0492e6 with
+        // K_u = 0.5, ≈ 505.9 with K_u = 0.
         for (k_u, best) in [(0.5, 2.0492e6), (0.0, 505.9)] {
             let t = task(k_u);
             let o = t
@@ -329,7 +313,10 @@ mod tests {
         let e = t
             .reference_optimum(&nan, &OptimumOptions::default())
             .unwrap_err();
-        assert!(e.to_string().contains("entry 4"), "{e}");
+        assert!(
+            e.to_string().contains("start theta[4] is not finite"),
+            "{e}"
+        );
         let bad = OptimumOptions {
             finish: Some(Finish { weight: -1.0 }),
             ..Default::default()
