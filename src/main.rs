@@ -3,10 +3,10 @@
 
 use clap::{Args, Parser, Subcommand};
 use direx::io::{InputError, Staged, read_demo_csv, write_atomic, write_plan_csv};
-use direx_core::{Observer, Params, TrialEvent};
+use direx_core::{Observer, TrialEvent};
 use direx_policies::{Dmp, FitOptions, Sampling, fit};
 use direx_tasks::experiment::{
-    Experiment, LearnerKind, Overrides, Registry, RunSpec, TrialLog, resolve_config, run,
+    Experiment, Learned, LearnerKind, Overrides, Registry, RunSpec, TrialLog, resolve_config, run,
     score_line,
 };
 use std::io::{BufRead, Write};
@@ -360,17 +360,9 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     bar.finish_and_clear();
     let title = format!("{}: {} series", experiment.title(), results.series);
-    let learned: Vec<(String, Params)> = results
-        .runs
-        .iter()
-        .map(|r| {
-            (
-                r.learner.clone(),
-                Params::from_column_slice(&r.final_theta[0]),
-            )
-        })
-        .collect();
-    let scene = experiment.scene(&learned).map_err(|e| e.to_string())?;
+    let scene = experiment
+        .scene(&Learned::of(&results))
+        .map_err(|e| e.to_string())?;
     staged.write("results.json", |w| {
         writeln!(
             w,

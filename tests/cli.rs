@@ -162,7 +162,7 @@ fn tasks_are_listed_and_reached_by_name() {
         .lines()
         .filter_map(|l| l.split_whitespace().next())
         .collect();
-    assert_eq!(names, ["viapoint", "demo"], "{out}");
+    assert_eq!(names, ["viapoint", "pendulum", "demo"], "{out}");
     let (code, _, err) = direx(&["run", "pendulum-x"]);
     assert_eq!(code, 2);
     assert_eq!(err.lines().count(), 1, "{err}");

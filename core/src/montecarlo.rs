@@ -27,6 +27,9 @@ pub struct SeriesResult {
     pub switch_iteration: Option<usize>,
     /// θ after the last trial.
     pub final_theta: Params,
+    /// θ of the lowest-cost trial the directed explorer produced, if it produced any (what
+    /// directed exploration alone reached).
+    pub directed_theta: Option<Params>,
 }
 
 /// One recorded trial of a Monte Carlo job, as [`Observer::trial`] sees it.
@@ -139,6 +142,13 @@ pub fn run_series(
         policy_parts,
         switch_iteration: learner.history().switch_iteration(),
         final_theta: learner.theta().clone(),
+        directed_theta: learner
+            .history()
+            .trials()
+            .iter()
+            .filter(|t| t.exploration == Exploration::Directed)
+            .min_by(|a, b| a.total.total_cmp(&b.total))
+            .map(|t| t.theta.clone()),
     })
 }
 

@@ -20,6 +20,7 @@
 pub mod arm;
 pub mod demo;
 pub mod experiment;
+pub mod pendulum;
 pub mod viapoint;
 
 pub use arm::PlanarArm;

@@ -79,10 +79,47 @@ pub trait Experiment: Send + Sync {
         None
     }
 
-    /// The figure of the task itself (e.g. the arm's motion) for θ₁ and the learned θ of
-    /// each learner (`learned`: learner name and its series-0 θ), or `None` for none.
-    fn scene(&self, _learned: &[(String, Params)]) -> direx_core::Result<Option<Scene>> {
+    /// The figure of the task itself (e.g. the arm's motion) for θ₁ and what each learner
+    /// learned in series 0, or `None` for none.
+    fn scene(&self, _learned: &[Learned]) -> direx_core::Result<Option<Scene>> {
         Ok(None)
+    }
+
+    /// Scores one non-array `eval` input line (e.g. raw command samples), when the task
+    /// accepts such input; `None` (the default) accepts θ arrays only.
+    fn evaluate_input(
+        &self,
+        _input: &serde_json::Value,
+    ) -> Option<std::result::Result<direx_core::Outcome, String>> {
+        None
+    }
+}
+
+/// What a learner learned in one series, for a task's figure.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Learned {
+    /// The learner's name.
+    pub learner: String,
+    /// θ after the last trial.
+    pub theta: Params,
+    /// θ of the best directed trial (what ILC alone reached), if any.
+    pub directed: Option<Params>,
+}
+
+impl Learned {
+    /// Series 0 of every learner of `results`.
+    pub fn of(results: &Results) -> Vec<Learned> {
+        results
+            .runs
+            .iter()
+            .map(|r| Learned {
+                learner: r.learner.clone(),
+                theta: Params::from_column_slice(&r.final_theta[0]),
+                directed: r.directed_theta[0]
+                    .as_ref()
+                    .map(|t| Params::from_column_slice(t)),
+            })
+            .collect()
     }
 }
 

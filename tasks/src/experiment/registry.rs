@@ -104,6 +104,7 @@ impl Registry {
     pub fn builtin() -> Self {
         Registry::default()
             .with::<crate::viapoint::ViaPointExperiment>()
+            .with::<crate::pendulum::PendulumExperiment>()
             .with::<crate::demo::DemoExperiment>()
     }
 

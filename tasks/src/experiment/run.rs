@@ -64,6 +64,8 @@ pub struct RunRecord {
     pub switch_iteration: Vec<Option<usize>>,
     /// Per series: θ after the last trial.
     pub final_theta: Vec<Vec<f64>>,
+    /// Per series: θ of the lowest-cost directed trial, or null for none.
+    pub directed_theta: Vec<Option<Vec<f64>>>,
 }
 
 /// Everything a run produced, as `results.json` holds it (see `docs/results.md`).
@@ -169,6 +171,10 @@ pub fn run(
                     .iter()
                     .map(|s| s.final_theta.as_slice().to_vec())
                     .collect(),
+                directed_theta: series
+                    .iter()
+                    .map(|s| s.directed_theta.as_ref().map(|t| t.as_slice().to_vec()))
+                    .collect(),
             }
         })
         .collect();
@@ -239,13 +245,20 @@ pub fn score_line(
     experiment: &dyn Experiment,
     line: &str,
 ) -> std::result::Result<serde_json::Value, String> {
-    let values: Vec<f64> =
-        serde_json::from_str(line).map_err(|e| format!("not a JSON array of numbers: {e}"))?;
-    let n = experiment.policy().n_params();
-    if values.len() != n {
-        return Err(format!("theta has {} entries, expected {n}", values.len()));
-    }
-    let outcome = evaluate(experiment, &Params::from_vec(values)).map_err(|e| e.to_string())?;
+    let value: serde_json::Value =
+        serde_json::from_str(line).map_err(|e| format!("not JSON: {e}"))?;
+    let outcome = match experiment.evaluate_input(&value) {
+        Some(scored) if !value.is_array() => scored?,
+        _ => {
+            let values: Vec<f64> = serde_json::from_value(value)
+                .map_err(|e| format!("not a JSON array of numbers: {e}"))?;
+            let n = experiment.policy().n_params();
+            if values.len() != n {
+                return Err(format!("theta has {} entries, expected {n}", values.len()));
+            }
+            evaluate(experiment, &Params::from_vec(values)).map_err(|e| e.to_string())?
+        }
+    };
     let mut reply = serde_json::Map::new();
     reply.insert("total".into(), serde_json::json!(outcome.total()));
     for name in experiment.cost_parts() {

@@ -3,7 +3,7 @@
 
 use super::{Finish, IlcMap, OptimumOptions, ViaPoint, ViaPointConfig};
 use crate::experiment::{
-    Color, Experiment, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
+    Color, Experiment, Learned, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
     Reference, Scene, TaskDef,
 };
 use direx_core::validate::Valid;
@@ -180,10 +180,10 @@ impl Experiment for ViaPointExperiment {
 
     /// The arm every 50 ms with its tip path and the via-point, for θ₁ and for the learned
     /// θ of up to three learners (series 0): the paper's Fig. 1, left and middle.
-    fn scene(&self, learned: &[(String, Params)]) -> direx_core::Result<Option<Scene>> {
+    fn scene(&self, learned: &[Learned]) -> direx_core::Result<Option<Scene>> {
         let mut panels = vec![self.arm_panel(self.task.theta_1(), "initial (θ₁)".into())?];
-        for (learner, theta) in learned.iter().take(3) {
-            panels.push(self.arm_panel(theta, format!("learned ({learner}, series 0)"))?);
+        for l in learned.iter().take(3) {
+            panels.push(self.arm_panel(&l.theta, format!("learned ({}, series 0)", l.learner))?);
         }
         Ok(Some(Scene {
             file: "arm".into(),

@@ -1,0 +1,46 @@
+//! One pendulum rollout (3000 RK4 steps of the wrist + spherical pendulum, the cost and the
+//! signals; target ≤ 300 µs) and the default Monte Carlo run (10 series × 300 trials of
+//! ILC+PI² and PI² alone on two threads; target ≤ 5 s).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use direx_core::{Policy, Purpose, StreamId, Task};
+use direx_tasks::experiment::{RunSpec, run};
+use direx_tasks::pendulum::{Pendulum, PendulumConfig, PendulumExperiment};
+use std::hint::black_box;
+
+fn rollout(c: &mut Criterion) {
+    let task = Pendulum::new(PendulumConfig::default().check().unwrap()).unwrap();
+    let theta = task.theta_1().clone();
+    let plan = task.policy().plan(&theta).unwrap();
+    let mut rng = StreamId {
+        seed: 0,
+        series: 0,
+        iteration: 0,
+        slot: 0,
+    }
+    .rng(Purpose::Task);
+    c.bench_function("pendulum rollout (3000 RK4 steps + cost + signals)", |b| {
+        b.iter(|| task.run(black_box(&plan), &theta, &mut rng).unwrap())
+    });
+    let command = task.policy().command(&theta);
+    c.bench_function("pendulum simulation only", |b| {
+        b.iter(|| task.simulate(black_box(&command)))
+    });
+}
+
+fn monte_carlo(c: &mut Criterion) {
+    let mut group = c.benchmark_group("run pendulum 10 x 300");
+    group.sample_size(10);
+    let experiment = PendulumExperiment::new(PendulumConfig::default().check().unwrap()).unwrap();
+    let spec = RunSpec {
+        threads: 2,
+        ..RunSpec::defaults_for(&experiment)
+    };
+    group.bench_function("threads 2", |b| {
+        b.iter(|| run(&experiment, black_box(&spec), &()).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group!(pendulum_benches, rollout, monte_carlo);
+criterion_main!(pendulum_benches);

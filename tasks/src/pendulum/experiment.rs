@@ -1,0 +1,195 @@
+//! The pendulum task on the experiment path: presets, the directed explorer, the eval
+//! input of raw command samples, and the figure of the paths (the paper's Fig. 4).
+
+use super::{Pendulum, PendulumConfig, PendulumIlcMap};
+use crate::experiment::{
+    Color, Experiment, Learned, LearnerKind, LearnerSettings, Panel, Polyline, Scene, TaskDef,
+};
+use direx_core::validate::Valid;
+use direx_core::{Explorer, Outcome, Params, Policy, Task};
+use direx_explorers::{EndRule, Ilc, IlcConfig};
+use std::sync::Arc;
+
+/// The pendulum task as an [`Experiment`] (registered as `pendulum`).
+#[derive(Debug, Clone)]
+pub struct PendulumExperiment {
+    task: Arc<Pendulum>,
+}
+
+impl PendulumExperiment {
+    /// The experiment for checked settings.
+    pub fn new(config: Valid<PendulumConfig>) -> direx_core::Result<Self> {
+        Ok(Self {
+            task: Arc::new(Pendulum::new(config)?),
+        })
+    }
+
+    /// The task itself.
+    pub fn task(&self) -> &Arc<Pendulum> {
+        &self.task
+    }
+}
+
+impl TaskDef for PendulumExperiment {
+    const NAME: &'static str = "pendulum";
+    const SUMMARY: &'static str = "pendulum on a compliant wrist traces a square (paper §4.2, Figs. 3-4); ILC: norm-optimal on a nominal model or the paper's";
+    type Config = PendulumConfig;
+
+    fn from_config(config: Valid<PendulumConfig>) -> direx_core::Result<Self> {
+        Self::new(config)
+    }
+}
+
+impl Experiment for PendulumExperiment {
+    fn name(&self) -> &'static str {
+        Self::NAME
+    }
+
+    fn title(&self) -> String {
+        match self.task.config().ilc_map {
+            PendulumIlcMap::NormOptimal => "pendulum task".into(),
+            PendulumIlcMap::Paper => "pendulum task (paper's ILC)".into(),
+        }
+    }
+
+    fn config_json(&self) -> serde_json::Value {
+        serde_json::to_value(self.task.config()).unwrap_or(serde_json::Value::Null)
+    }
+
+    fn policy(&self) -> Arc<dyn Policy> {
+        self.task.policy().clone()
+    }
+
+    fn theta_1(&self) -> Params {
+        self.task.theta_1().clone()
+    }
+
+    fn task(&self) -> Arc<dyn Task> {
+        self.task.clone()
+    }
+
+    /// Trajectory ILC of eq. (15): on the command with the lead `ilc_lead` (the paper's
+    /// map), or on the bob's path with no shift (the norm-optimal map); past the end the
+    /// last error is held.
+    fn directed(
+        &self,
+        settings: &LearnerSettings,
+    ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
+        let config = IlcConfig {
+            shift: self.task.required_shift_for_map(),
+            end: EndRule::Hold,
+            ..IlcConfig::new(settings.kappa, settings.eta)
+        };
+        Some(
+            config
+                .check()
+                .and_then(|c| Ilc::new(c, self.task.clone()))
+                .map(|ilc| Box::new(ilc) as Box<dyn Explorer>)
+                .map_err(Into::into),
+        )
+    }
+
+    fn default_learners(&self) -> Vec<LearnerKind> {
+        vec![LearnerKind::IlcPi2, LearnerKind::Pi2]
+    }
+
+    fn default_run(&self) -> (usize, usize) {
+        (10, 300)
+    }
+
+    /// How the presets were chosen (`direx run pendulum --learner … --sigma … --n-best …
+    /// --h …`, 10 series × 300 trials, seed 1; the results are in the README):
+    ///
+    /// - ILC+PI² with the norm-optimal map: η = 1 (the full correction the model predicts),
+    ///   κ = 1; swept over σ ∈ {0.3, 0.6, 1, 2} mm, N_b ∈ {3, 5, 10}, h ∈ {10, 30} for the
+    ///   best mean at trial 300: σ = 0.6 mm, N_b = 3, h = 10.
+    /// - ILC+PI² with the paper's map keeps the paper's κ = 1, ν = 0.5 (and its lead of one
+    ///   sample) with the same random phase.
+    /// - PI² alone was tuned for its own best mean at trial 300 over σ ∈ {2, 5, 10, 20} mm
+    ///   and N_b ∈ {3, 5, 10} (h = 10): σ = 10 mm, N_b = 5.
+    /// - The other learners use σ = 2 mm, N_b = 10, h = 10 untuned.
+    fn preset(&self, kind: LearnerKind) -> LearnerSettings {
+        let base = LearnerSettings {
+            sigma: 0.002,
+            ..LearnerSettings::default()
+        };
+        let paper = self.task.config().ilc_map == PendulumIlcMap::Paper;
+        match kind {
+            LearnerKind::IlcPi2 => LearnerSettings {
+                n_best: 3,
+                sigma: 0.0006,
+                eta: if paper { 0.5 } else { 1.0 },
+                ..base
+            },
+            LearnerKind::Pi2 => LearnerSettings {
+                n_best: 5,
+                sigma: 0.01,
+                ..base
+            },
+            _ => base,
+        }
+    }
+
+    fn cost_parts(&self) -> &'static [&'static str] {
+        &["square", "hold", "max_error"]
+    }
+
+    /// `{"p_r": [[x, y], …]}`: the command samples given directly, one per t_k.
+    fn evaluate_input(&self, input: &serde_json::Value) -> Option<Result<Outcome, String>> {
+        let object = input.as_object()?;
+        Some((|| {
+            let rows = object
+                .get("p_r")
+                .ok_or("expected a θ array or an object with key `p_r`")?;
+            let command: Vec<[f64; 2]> = serde_json::from_value(rows.clone())
+                .map_err(|e| format!("p_r must be rows [x, y] of numbers: {e}"))?;
+            self.task.outcome(&command).map_err(|e| e.to_string())
+        })())
+    }
+
+    /// The paths in the plane: desired (dashed), commanded, wrist and bob, for θ₁, after
+    /// ILC (the best directed trial of the first learner that has one) and at the end (the
+    /// first learner's final θ), series 0: the paper's Fig. 4.
+    fn scene(&self, learned: &[Learned]) -> direx_core::Result<Option<Scene>> {
+        let mut panels = vec![self.paths(self.task.theta_1(), "initial (θ₁)".into())?];
+        if let Some((l, directed)) = learned
+            .iter()
+            .find_map(|l| l.directed.as_ref().map(|d| (l, d)))
+        {
+            panels.push(self.paths(directed, format!("after ILC ({})", l.learner))?);
+        }
+        if let Some(l) = learned.first() {
+            panels.push(self.paths(&l.theta, format!("final ({})", l.learner))?);
+        }
+        Ok(Some(Scene {
+            file: "paths".into(),
+            panels,
+        }))
+    }
+}
+
+impl PendulumExperiment {
+    fn paths(&self, theta: &Params, title: String) -> direx_core::Result<Panel> {
+        let command = self.task.policy().command(theta);
+        let response = self.task.simulate(&command);
+        let line = |p: &[[f64; 2]]| p.to_vec();
+        let cost = self.task.outcome(&command)?.total();
+        Ok(Panel {
+            title: format!("{title}: C = {cost:.2}"),
+            x_label: "x [m]".into(),
+            y_label: "y [m]".into(),
+            x_range: Some([-0.12, 0.45]),
+            y_range: Some([-0.12, 0.45]),
+            lines: vec![
+                Polyline::new(line(self.task.desired()), Color::Gray(1.0), 1)
+                    .dashed()
+                    .legend("desired p_d"),
+                Polyline::new(line(&command), Color::Palette(0), 1).legend("command p_r"),
+                Polyline::new(line(&response.wrist), Color::Palette(2), 1).legend("wrist"),
+                Polyline::new(line(&response.bob), Color::Palette(1), 2).legend("pendulum p_p"),
+            ],
+            markers: vec![],
+            labels: vec![],
+        })
+    }
+}

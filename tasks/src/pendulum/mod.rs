@@ -1,0 +1,676 @@
+//! The pendulum task of the paper's §4.2: a pendulum hangs from the wrist of a compliant
+//! robot, and the robot must find the command that makes the pendulum trace a square.
+//!
+//! # Definition (all defaults are [`PendulumConfig`] fields)
+//! - Wrist: a Cartesian point mass in the horizontal plane under impedance control,
+//!   m_r p̈ = K (p_r − p) − D ṗ + F_xy, m_r = 2 kg, K = 500 N/m, D = 2 · 0.7 · √(K m_r);
+//!   F_xy is the rod's force on the wrist.
+//! - Pendulum: a point mass m = 0.2 kg on a massless rod l = 0.4 m, spherical (two angles
+//!   a, b), g = 9.81, no friction; the coupled Lagrange equations of q = (x, y, a, b) with
+//!   the 4 × 4 mass matrix solved at every stage (see `sim`), classical RK4 at 1 kHz. The
+//!   bob's horizontal projection is p_p.
+//! - Reference p_d: the square (0,0) → (0.3,0) → (0.3,0.3) → (0,0.3) → (0,0) at 0.6 m/s
+//!   (2 s), then still at (0,0) for 1 s. The system starts at rest, hanging, p = p_r(0).
+//! - Command and error: p_r as 300 samples at t_k = 0.01 k, linearly interpolated at the RK4
+//!   stage times and held after 2.99 s; p_p(k) read at t_k; e(k) = p_d(k) − p_p(k); the
+//!   cost is C = Σ_k ‖e(k)‖, one cost step per sample. Parts reported: `square` (t < 2 s),
+//!   `hold` (t ≥ 2 s) and `max_error` (the largest ‖e(k)‖).
+//! - Policy: per axis p_r(t_k) = p_r(0) + Σ_i w_i (φ_i(t_k) − φ_i(0)), with φ_i normalised
+//!   Gaussians in time (40 per axis, centres evenly spaced over the command's span, width
+//!   one spacing as the standard deviation). Subtracting φ_i(0) keeps the start p_r(0)
+//!   fixed exactly for every θ. θ = the 80 weights, x-axis first. θ₁ is the least-squares
+//!   fit of p_r = p_d ("initially the robot reference was the desired pendulum path").
+//!
+//! # ILC ([`PendulumIlcMap`])
+//! The paper's rule, p_r(k, j+1) = κ p_r(k, j) + ν e(k + 1, j) with κ = 1, ν = 0.5, diverges
+//! on this plant: the pendulum mode is barely damped and the update amplifies everything
+//! above the mode's frequency. It stays reachable as [`PendulumIlcMap::Paper`], with the lead
+//! (`ilc_lead` samples) and an optional zero-phase low-pass Q-filter on the correction
+//! (`ilc_q_cutoff`), the corrected command fitted back to θ by least squares. The default,
+//! [`PendulumIlcMap::NormOptimal`], is a norm-optimal ILC on a *nominal* model: the LTI
+//! linearisation of wrist + pendulum about the hanging rest, with the nominal parameters of
+//! [`PendulumConfig::model`] (never the simulator itself, whose parameters may differ),
+//! lifted over the 300 samples and composed with the kernel basis. Each step moves θ by the
+//! least-squares change that the model predicts corrects η e, regularised by
+//! `ilc_regularisation`. The README reports both, measured, and the robustness to a plant
+//! whose every parameter is off by ±20 % from the model's.
+
+mod experiment;
+mod model;
+pub mod sim;
+
+pub use experiment::PendulumExperiment;
+
+pub use sim::{Physical, Response};
+
+use direx_core::validate::{Check, Valid, at_least, non_negative, positive, require};
+use direx_core::{
+    IlcModel, LinearBasis, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial, signal,
+};
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+use sim::Dynamics;
+use std::sync::Arc;
+
+/// The commanded wrist path p_r of a trial, samples × 2.
+pub const COMMAND: &str = "pendulum.command";
+/// The measured bob path p_p of a trial, samples × 2.
+pub const BOB: &str = "pendulum.bob";
+/// The measured wrist path p of a trial, samples × 2.
+pub const WRIST: &str = "pendulum.wrist";
+
+/// How the pendulum's ILC turns the tracking error into the next θ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PendulumIlcMap {
+    /// The paper's: p_r ← κ p_r + η e(k + lead) on the command samples (optionally
+    /// low-pass filtered), then θ by the least-squares fit with the start kept.
+    Paper,
+    /// Norm-optimal on the nominal linear model: Δθ minimises ‖η e − G Φ Δθ‖² + λ‖Δθ‖²,
+    /// G the lifted nominal plant (command samples → bob samples), Φ the kernel basis.
+    #[default]
+    NormOptimal,
+}
+
+/// The pendulum task's settings: every number that defines the benchmark.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PendulumConfig {
+    /// The simulated plant.
+    pub plant: Physical,
+    /// The nominal model the model-based ILC uses (the plant's nominal values by default).
+    pub model: Physical,
+    /// The square's side, m.
+    pub side: f64,
+    /// The speed along the square, m/s.
+    pub speed: f64,
+    /// How long the pendulum must stay still at the end, s.
+    pub hold: f64,
+    /// Command samples.
+    pub samples: usize,
+    /// Time between command samples, s.
+    pub sample_dt: f64,
+    /// RK4 steps per command sample (10: 1 kHz).
+    pub steps_per_sample: usize,
+    /// Kernels per axis.
+    pub kernels: usize,
+    /// Kernel standard deviation in units of the centre spacing.
+    pub kernel_width: f64,
+    /// How ILC's correction becomes θ.
+    pub ilc_map: PendulumIlcMap,
+    /// The paper's map: the lead in samples of e(k + lead).
+    pub ilc_lead: usize,
+    /// The paper's map: cut-off of a zero-phase first-order low-pass on the correction, Hz
+    /// (`null`: none).
+    pub ilc_q_cutoff: Option<f64>,
+    /// The norm-optimal map: λ relative to the mean diagonal of (GΦ)ᵀW(GΦ).
+    pub ilc_regularisation: f64,
+    /// The norm-optimal map: weight each sample's squared error by 1/(‖e(k)‖ + ε) with this
+    /// ε in metres, so that the step lowers Σ‖e‖ (the cost) rather than Σ‖e‖² (iteratively
+    /// reweighted least squares); `null` weighs every sample alike.
+    pub ilc_l1_epsilon: Option<f64>,
+}
+
+impl Default for PendulumConfig {
+    fn default() -> Self {
+        Self {
+            plant: Physical::default(),
+            model: Physical::default(),
+            side: 0.3,
+            speed: 0.6,
+            hold: 1.0,
+            samples: 300,
+            sample_dt: 0.01,
+            steps_per_sample: 10,
+            kernels: 40,
+            kernel_width: 1.0,
+            ilc_map: PendulumIlcMap::NormOptimal,
+            ilc_lead: 1,
+            ilc_q_cutoff: None,
+            ilc_regularisation: 1.0,
+            ilc_l1_epsilon: Some(0.01),
+        }
+    }
+}
+
+/// Errors of the pendulum task.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum PendulumError {
+    /// A setting or vector failed one of the shared checks.
+    #[error("pendulum task: {0}")]
+    Invalid(#[from] direx_core::Invalid),
+    /// A computation the settings do not allow (e.g. a singular fit).
+    #[error("pendulum task: {0}")]
+    Setup(String),
+}
+
+impl From<PendulumError> for direx_core::Error {
+    fn from(e: PendulumError) -> Self {
+        direx_core::Error::component(direx_core::Component::Task, e)
+    }
+}
+
+fn check_physical(p: &Physical) -> Result<(), direx_core::Invalid> {
+    positive("m_r", p.m_r)?;
+    non_negative("k", p.k)?;
+    non_negative("zeta", p.zeta)?;
+    positive("m", p.m)?;
+    positive("l", p.l)?;
+    non_negative("g", p.g)?;
+    Ok(())
+}
+
+impl PendulumConfig {
+    /// Validates every setting into the form [`Pendulum::new`] takes.
+    pub fn check(self) -> Result<Valid<Self>, PendulumError> {
+        Check::check(self)
+    }
+}
+
+impl Check for PendulumConfig {
+    type Error = PendulumError;
+
+    fn validate(&self) -> Result<(), PendulumError> {
+        check_physical(&self.plant)?;
+        check_physical(&self.model)?;
+        positive("model k", self.model.k)?;
+        positive("side", self.side)?;
+        positive("speed", self.speed)?;
+        non_negative("hold", self.hold)?;
+        at_least("samples", self.samples, 2)?;
+        require(
+            "samples",
+            "<= 100000",
+            self.samples as f64,
+            self.samples <= 100_000,
+        )?;
+        positive("sample_dt", self.sample_dt)?;
+        at_least("steps_per_sample", self.steps_per_sample, 1)?;
+        at_least("kernels", self.kernels, 2)?;
+        require(
+            "kernels",
+            "<= samples",
+            self.kernels as f64,
+            self.kernels <= self.samples,
+        )?;
+        positive("kernel_width", self.kernel_width)?;
+        if let Some(f) = self.ilc_q_cutoff {
+            positive("ilc_q_cutoff", f)?;
+        }
+        positive("ilc_regularisation", self.ilc_regularisation)?;
+        if let Some(eps) = self.ilc_l1_epsilon {
+            positive("ilc_l1_epsilon", eps)?;
+        }
+        require(
+            "ilc_lead",
+            "< samples",
+            self.ilc_lead as f64,
+            self.ilc_lead < self.samples,
+        )?;
+        Ok(())
+    }
+}
+
+/// The desired bob path p_d at time t: the square at `speed`, then still at the start.
+pub fn reference(side: f64, speed: f64, t: f64) -> [f64; 2] {
+    let s = (speed * t).clamp(0.0, 4.0 * side);
+    let leg = (s / side).floor().min(3.0);
+    let f = s - leg * side;
+    match leg as usize {
+        0 => [f, 0.0],
+        1 => [side, f],
+        2 => [side - f, side],
+        _ => [0.0, side - f],
+    }
+}
+
+/// The kernel basis of the command: normalised Gaussians in time, minus their value at 0.
+#[derive(Debug, Clone)]
+pub struct PendulumPolicy {
+    times: Vec<f64>,
+    centers: Vec<f64>,
+    width: f64,
+    /// Φ, samples × kernels: φ_i(t_k) − φ_i(0).
+    basis: DMatrix<f64>,
+    /// φ(0).
+    at_zero: Vec<f64>,
+    /// p_r(0).
+    start: [f64; 2],
+}
+
+impl PendulumPolicy {
+    fn new(times: Vec<f64>, kernels: usize, width: f64, start: [f64; 2]) -> Self {
+        let span = times[times.len() - 1] - times[0];
+        let spacing = span / (kernels - 1) as f64;
+        let centers: Vec<f64> = (0..kernels)
+            .map(|i| times[0] + i as f64 * spacing)
+            .collect();
+        let sigma = width * spacing;
+        let mut policy = Self {
+            times,
+            centers,
+            width: 0.5 / (sigma * sigma),
+            basis: DMatrix::zeros(0, 0),
+            at_zero: vec![],
+            start,
+        };
+        let mut g0 = vec![0.0; kernels];
+        policy.normalised(policy.times[0], &mut g0);
+        let n = policy.times.len();
+        let mut basis = DMatrix::zeros(n, kernels);
+        let mut g = vec![0.0; kernels];
+        for k in 0..n {
+            policy.normalised(policy.times[k], &mut g);
+            for i in 0..kernels {
+                basis[(k, i)] = g[i] - g0[i];
+            }
+        }
+        policy.basis = basis;
+        policy.at_zero = g0;
+        policy
+    }
+
+    fn normalised(&self, t: f64, out: &mut [f64]) {
+        let mut sum = 0.0;
+        for (o, c) in out.iter_mut().zip(&self.centers) {
+            *o = (-self.width * (t - c) * (t - c)).exp();
+            sum += *o;
+        }
+        let inv = if sum > 0.0 { 1.0 / sum } else { 0.0 };
+        for o in out.iter_mut() {
+            *o *= inv;
+        }
+    }
+
+    /// Kernels per axis.
+    pub fn kernels(&self) -> usize {
+        self.centers.len()
+    }
+
+    /// Φ, samples × kernels.
+    pub fn basis_matrix(&self) -> &DMatrix<f64> {
+        &self.basis
+    }
+
+    /// The command samples p_r(t_k) for θ (x weights, then y weights).
+    pub fn command(&self, theta: &Params) -> Vec<[f64; 2]> {
+        let k = self.kernels();
+        let wx = theta.rows(0, k);
+        let wy = theta.rows(k, k);
+        let px = &self.basis * wx;
+        let py = &self.basis * wy;
+        (0..self.times.len())
+            .map(|s| [self.start[0] + px[s], self.start[1] + py[s]])
+            .collect()
+    }
+}
+
+impl LinearBasis for PendulumPolicy {
+    fn blocks(&self) -> usize {
+        2
+    }
+
+    fn per_block(&self) -> usize {
+        self.kernels()
+    }
+
+    /// The normalised activations φ(t) at time t (the plan's phase stamps are times).
+    fn activations_into(&self, phase: f64, out: &mut [f64]) {
+        self.normalised(phase, out);
+    }
+}
+
+impl Policy for PendulumPolicy {
+    fn n_params(&self) -> usize {
+        2 * self.kernels()
+    }
+
+    /// The command samples as a 2-DOF plan stamped with their times (also as the phase).
+    fn plan(&self, theta: &Params) -> direx_core::Result<Plan> {
+        direx_core::validate::same_len("theta", self.n_params(), theta.len())?;
+        direx_core::validate::finite("theta", theta.as_slice())?;
+        let command = self.command(theta);
+        let n = command.len();
+        Ok(Plan {
+            time: self.times.clone(),
+            phase: self.times.clone(),
+            position: DMatrix::from_fn(n, 2, |k, a| command[k][a]),
+            velocity: DMatrix::zeros(n, 2),
+            acceleration: DMatrix::zeros(n, 2),
+        })
+    }
+
+    fn basis(&self) -> Option<&dyn LinearBasis> {
+        Some(self)
+    }
+}
+
+/// The pendulum task: simulation, cost, and the ILC model.
+#[derive(Debug, Clone)]
+pub struct Pendulum {
+    config: PendulumConfig,
+    dynamics: Dynamics,
+    policy: Arc<PendulumPolicy>,
+    desired: Vec<[f64; 2]>,
+    theta_1: Params,
+    /// Φ⁺: least squares from a command offset to θ (per axis).
+    fit: DMatrix<f64>,
+    /// A = G Φ: the nominal model's response of the bob samples to the kernel weights.
+    lifted_basis: DMatrix<f64>,
+}
+
+impl Pendulum {
+    /// Builds the task from checked settings: the reference, the policy and θ₁, and the ILC
+    /// maps' matrices (the nominal model's lifted response).
+    pub fn new(config: Valid<PendulumConfig>) -> direx_core::Result<Self> {
+        let config = config.into_inner();
+        let n = config.samples;
+        let times: Vec<f64> = (0..n).map(|k| k as f64 * config.sample_dt).collect();
+        let desired: Vec<[f64; 2]> = times
+            .iter()
+            .map(|&t| reference(config.side, config.speed, t))
+            .collect();
+        let policy = PendulumPolicy::new(times, config.kernels, config.kernel_width, desired[0]);
+        let phi = policy.basis_matrix().clone();
+        let svd = phi.clone().svd(true, true);
+        let tolerance = 1e-10 * svd.singular_values.max();
+        let fit = svd
+            .pseudo_inverse(tolerance)
+            .map_err(|e| PendulumError::Setup(format!("kernel fit: {e}")))?;
+        let fit_axis = |values: Vec<f64>| &fit * nalgebra::DVector::from_vec(values);
+        let k = config.kernels;
+        let mut theta_1 = Params::zeros(2 * k);
+        for a in 0..2 {
+            let w = fit_axis(desired.iter().map(|p| p[a] - desired[0][a]).collect());
+            theta_1.rows_mut(a * k, k).copy_from(&w);
+        }
+        let lifted = model::lifted(&config.model, n, config.sample_dt, config.steps_per_sample);
+        let lifted_basis = &lifted * &phi;
+        Ok(Self {
+            dynamics: Dynamics::new(&config.plant),
+            config,
+            policy: Arc::new(policy),
+            desired,
+            theta_1,
+            fit,
+            lifted_basis,
+        })
+    }
+
+    /// The ILC prediction shift the configured map is written for.
+    pub fn required_shift_for_map(&self) -> usize {
+        match self.config.ilc_map {
+            PendulumIlcMap::Paper => self.config.ilc_lead,
+            PendulumIlcMap::NormOptimal => 0,
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &PendulumConfig {
+        &self.config
+    }
+
+    /// The policy (θ = the kernel weights of both axes).
+    pub fn policy(&self) -> &Arc<PendulumPolicy> {
+        &self.policy
+    }
+
+    /// θ₁: the fit of p_r = p_d.
+    pub fn theta_1(&self) -> &Params {
+        &self.theta_1
+    }
+
+    /// The desired bob path p_d(t_k).
+    pub fn desired(&self) -> &[[f64; 2]] {
+        &self.desired
+    }
+
+    /// Simulates the plant for raw command samples (one per t_k).
+    pub fn simulate(&self, command: &[[f64; 2]]) -> Response {
+        sim::simulate(
+            &self.dynamics,
+            command,
+            self.config.sample_dt / self.config.steps_per_sample as f64,
+            self.config.steps_per_sample,
+        )
+    }
+
+    /// The outcome of raw command samples: per-sample ‖e(k)‖, the parts, and the signals.
+    pub fn outcome(&self, command: &[[f64; 2]]) -> direx_core::Result<Outcome> {
+        direx_core::validate::same_len("p_r rows", self.config.samples, command.len())?;
+        let flat: Vec<f64> = command.iter().flatten().copied().collect();
+        direx_core::validate::finite("p_r", &flat)?;
+        let r = self.simulate(command);
+        let n = command.len();
+        let mut error = DMatrix::zeros(n, 2);
+        let mut costs = Vec::with_capacity(n);
+        let (mut square, mut hold, mut worst) = (0.0, 0.0, 0.0f64);
+        let square_end = 4.0 * self.config.side / self.config.speed;
+        for k in 0..n {
+            let e = [
+                self.desired[k][0] - r.bob[k][0],
+                self.desired[k][1] - r.bob[k][1],
+            ];
+            error[(k, 0)] = e[0];
+            error[(k, 1)] = e[1];
+            let c = e[0].hypot(e[1]);
+            costs.push(c);
+            worst = worst.max(c);
+            if (k as f64) * self.config.sample_dt < square_end - 1e-9 {
+                square += c;
+            } else {
+                hold += c;
+            }
+        }
+        let stamps: Vec<f64> = (0..n).map(|k| k as f64 * self.config.sample_dt).collect();
+        let path = |p: &[[f64; 2]]| DMatrix::from_fn(n, 2, |k, a| p[k][a]);
+        Ok(Outcome::new(costs, 0.0)
+            .with_phase(stamps.clone())
+            .with_part("square", square)
+            .with_part("hold", hold)
+            .with_part("max_error", worst)
+            .with_signal(signal::ILC_ERROR, Signal::new(stamps.clone(), error))
+            .with_signal(COMMAND, Signal::new(stamps.clone(), path(command)))
+            .with_signal(BOB, Signal::new(stamps.clone(), path(&r.bob)))
+            .with_signal(WRIST, Signal::new(stamps, path(&r.wrist))))
+    }
+
+    /// The least-squares θ whose command is nearest `command` (the start is kept).
+    pub fn fit(&self, command: &DMatrix<f64>) -> Params {
+        let k = self.config.kernels;
+        let mut theta = Params::zeros(2 * k);
+        for a in 0..2 {
+            let offsets = nalgebra::DVector::from_fn(command.nrows(), |s, _| {
+                command[(s, a)] - self.desired[0][a]
+            });
+            theta.rows_mut(a * k, k).copy_from(&(&self.fit * offsets));
+        }
+        theta
+    }
+
+    /// Zero-phase first-order low-pass (forward, then backward) of each column.
+    fn zero_phase(&self, signal: &mut DMatrix<f64>, cutoff: f64) {
+        let dt = self.config.sample_dt;
+        let rc = 1.0 / (2.0 * std::f64::consts::PI * cutoff);
+        let alpha = dt / (rc + dt);
+        let n = signal.nrows();
+        for c in 0..signal.ncols() {
+            for k in 1..n {
+                signal[(k, c)] = signal[(k - 1, c)] + alpha * (signal[(k, c)] - signal[(k - 1, c)]);
+            }
+            for k in (0..n - 1).rev() {
+                signal[(k, c)] = signal[(k + 1, c)] + alpha * (signal[(k, c)] - signal[(k + 1, c)]);
+            }
+        }
+    }
+}
+
+impl Pendulum {
+    /// θ + Δθ with Δθ_axis = (AᵀWA + λI)⁻¹ AᵀW δ_axis: the weighted least-squares change
+    /// of the kernel weights that the nominal model predicts moves the bob by δ, with W the
+    /// per-sample weights 1/(‖e(k)‖ + ε) (or I) from the trial's error `e`.
+    fn norm_optimal_step(
+        &self,
+        theta: &Params,
+        delta: &DMatrix<f64>,
+        e: &DMatrix<f64>,
+    ) -> direx_core::Result<Params> {
+        let a = &self.lifted_basis;
+        let (n, k) = (a.nrows(), a.ncols());
+        if delta.nrows() != n || e.nrows() != n || theta.len() != 2 * k {
+            return Err(PendulumError::Setup(format!(
+                "norm-optimal ILC: signals of {} and {} rows and θ of {} for {n} samples and {k} kernels",
+                delta.nrows(),
+                e.nrows(),
+                theta.len()
+            ))
+            .into());
+        }
+        let w: Vec<f64> = (0..n)
+            .map(|s| match self.config.ilc_l1_epsilon {
+                Some(eps) => 1.0 / (e[(s, 0)].hypot(e[(s, 1)]) + eps),
+                None => 1.0,
+            })
+            .collect();
+        let aw = DMatrix::from_fn(n, k, |r, c| a[(r, c)] * w[r]);
+        let mut normal = a.transpose() * &aw;
+        let lambda = self.config.ilc_regularisation * normal.trace() / k as f64;
+        for i in 0..k {
+            normal[(i, i)] += lambda;
+        }
+        let chol = normal.cholesky().ok_or_else(|| {
+            PendulumError::Setup("norm-optimal ILC: the weighted normal matrix is singular".into())
+        })?;
+        let mut next = theta.clone();
+        for axis in 0..2 {
+            let step = chol.solve(&(aw.transpose() * delta.column(axis)));
+            let mut block = next.rows_mut(axis * k, k);
+            block += step;
+        }
+        direx_core::validate::finite("norm-optimal θ", next.as_slice())?;
+        Ok(next)
+    }
+}
+
+impl Task for Pendulum {
+    fn run(
+        &self,
+        _plan: &Plan,
+        theta: &Params,
+        _rng: &mut StreamRng,
+    ) -> direx_core::Result<Outcome> {
+        direx_core::validate::same_len("theta", self.policy.n_params(), theta.len())?;
+        self.outcome(&self.policy.command(theta))
+    }
+}
+
+impl IlcModel for Pendulum {
+    /// The command p_r for the paper's map; the bob's path p_p for the norm-optimal one
+    /// (whose correction η e is a desired change of the output).
+    fn control(&self, trial: &Trial) -> direx_core::Result<Signal> {
+        let name = match self.config.ilc_map {
+            PendulumIlcMap::Paper => COMMAND,
+            PendulumIlcMap::NormOptimal => BOB,
+        };
+        trial
+            .signal(name)
+            .cloned()
+            .ok_or(direx_core::Error::MissingSignal { name, id: trial.id })
+    }
+
+    fn to_params(&self, u: &Signal, trial: &Trial) -> direx_core::Result<Params> {
+        let current = self.control(trial)?;
+        if u.len() != current.len() || u.dim() != 2 {
+            return Err(PendulumError::Setup(format!(
+                "ILC signal is {}×{}, expected {}×2",
+                u.len(),
+                u.dim(),
+                current.len()
+            ))
+            .into());
+        }
+        let mut delta = &u.values - &current.values;
+        match self.config.ilc_map {
+            PendulumIlcMap::Paper => {
+                if let Some(cutoff) = self.config.ilc_q_cutoff {
+                    self.zero_phase(&mut delta, cutoff);
+                }
+                let command = trial
+                    .signal(COMMAND)
+                    .ok_or(direx_core::Error::MissingSignal {
+                        name: COMMAND,
+                        id: trial.id,
+                    })?;
+                // The scaled command κ p_r is part of u; the start is kept by the fit.
+                Ok(self.fit(&(&command.values + &delta)))
+            }
+            PendulumIlcMap::NormOptimal => {
+                let error =
+                    trial
+                        .signal(signal::ILC_ERROR)
+                        .ok_or(direx_core::Error::MissingSignal {
+                            name: signal::ILC_ERROR,
+                            id: trial.id,
+                        })?;
+                self.norm_optimal_step(&trial.theta, &delta, &error.values)
+            }
+        }
+    }
+
+    fn required_shift(&self) -> Option<usize> {
+        Some(self.required_shift_for_map())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn task() -> Pendulum {
+        Pendulum::new(PendulumConfig::default().check().unwrap()).unwrap()
+    }
+
+    fn cost(task: &Pendulum, command: &[[f64; 2]]) -> f64 {
+        task.outcome(command).unwrap().total()
+    }
+
+    /// The independent implementation's figures: C at p_r = p_d, then two steps of the
+    /// paper's rule p_r(k) += 0.5 e(k + 1) on the raw samples (start kept, the last error
+    /// held past the end).
+    #[test]
+    fn cross_check_against_an_independent_implementation() {
+        let t = task();
+        let mut command = t.desired().to_vec();
+        let mut costs = vec![cost(&t, &command)];
+        for _ in 0..2 {
+            let o = t.outcome(&command).unwrap();
+            let e = &o.signals[signal::ILC_ERROR].values;
+            let n = command.len();
+            for (k, c) in command.iter_mut().enumerate().skip(1) {
+                let next = (k + 1).min(n - 1);
+                c[0] += 0.5 * e[(next, 0)];
+                c[1] += 0.5 * e[(next, 1)];
+            }
+            costs.push(cost(&t, &command));
+        }
+        for (got, want) in costs.iter().zip([58.9466, 86.266, 98.121]) {
+            assert!((got / want - 1.0).abs() < 5e-3, "{costs:?}");
+        }
+    }
+
+    #[test]
+    fn every_theta_keeps_the_start_and_theta_1_fits_the_square() {
+        let t = task();
+        let theta = Params::from_fn(80, |i, _| (i as f64 * 0.37).sin() * 0.05);
+        let c = t.policy().command(&theta);
+        assert_eq!(c[0], t.desired()[0]);
+        let fitted = t.policy().command(t.theta_1());
+        let worst = fitted
+            .iter()
+            .zip(t.desired())
+            .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
+            .fold(0.0, f64::max);
+        assert!(worst < 0.03, "{worst}");
+    }
+}

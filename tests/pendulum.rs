@@ -1,0 +1,153 @@
+//! The pendulum task end to end: the directed phase on the nominal and on a mismatched
+//! plant, the paper's rule caught by the schedule, ILC+PI² against PI² alone, and `eval`.
+
+use direx_tasks::experiment::{Experiment, LearnerKind, Overrides, RunSpec, run};
+use direx_tasks::pendulum::{PendulumConfig, PendulumExperiment, PendulumIlcMap, Physical};
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+fn experiment(config: PendulumConfig) -> PendulumExperiment {
+    PendulumExperiment::new(config.check().unwrap()).unwrap()
+}
+
+fn costs(
+    e: &PendulumExperiment,
+    learner: LearnerKind,
+    series: usize,
+    trials: usize,
+) -> Vec<Vec<f64>> {
+    let spec = RunSpec {
+        learners: vec![learner],
+        series,
+        iterations: trials,
+        seed: 3,
+        threads: 2,
+        overrides: Overrides::default(),
+    };
+    run(e, &spec, &()).unwrap().runs.remove(0).costs
+}
+
+/// The best of the first 30 trials is at least 80 % below the first.
+fn ilc_phase_cuts_the_cost(e: &PendulumExperiment, what: &str) {
+    let c = &costs(e, LearnerKind::IlcPi2, 1, 30)[0];
+    let best = c.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(best <= 0.2 * c[0], "{what}: {} -> {best}", c[0]);
+}
+
+#[test]
+fn norm_optimal_ilc_cuts_the_cost_by_80_percent_within_30_trials() {
+    ilc_phase_cuts_the_cost(&experiment(PendulumConfig::default()), "nominal plant");
+}
+
+#[test]
+fn norm_optimal_ilc_works_with_every_plant_parameter_20_percent_off_the_model() {
+    // The model keeps the nominal parameters; the simulated plant has m_r, K, ζ, m and l
+    // all 20 % up, all 20 % down, or alternately up and down.
+    let nominal = Physical::default();
+    for scale in [
+        [1.2; 5],
+        [0.8; 5],
+        [1.2, 0.8, 1.2, 0.8, 1.2],
+        [0.8, 1.2, 0.8, 1.2, 0.8],
+    ] {
+        let config = PendulumConfig {
+            plant: nominal.scaled(scale),
+            ..PendulumConfig::default()
+        };
+        ilc_phase_cuts_the_cost(&experiment(config), &format!("plant scaled by {scale:?}"));
+    }
+}
+
+#[test]
+fn the_papers_rule_diverges_and_the_schedule_catches_it() {
+    let e = experiment(PendulumConfig {
+        ilc_map: PendulumIlcMap::Paper,
+        ..PendulumConfig::default()
+    });
+    let spec = RunSpec {
+        learners: vec![LearnerKind::IlcPi2],
+        series: 1,
+        iterations: 6,
+        seed: 3,
+        threads: 1,
+        overrides: Overrides::default(),
+    };
+    let r = run(&e, &spec, &()).unwrap();
+    let c = &r.runs[0].costs[0];
+    assert!(c[1] > 1.3 * c[0], "the paper's gains raise the cost: {c:?}");
+    // The first directed trial that does not lower the best cost (trial 2) ends the
+    // directed phase: trial 3 is random.
+    assert_eq!(r.runs[0].switch_iteration[0], Some(3));
+    assert!(
+        r.runs[0].mean[5] <= c[0] * 1.01,
+        "the policy stays at θ₁'s cost"
+    );
+}
+
+#[test]
+fn ilc_pi2_is_below_pi2_alone_from_trial_10() {
+    let e = experiment(PendulumConfig::default());
+    let spec = RunSpec {
+        learners: vec![LearnerKind::IlcPi2, LearnerKind::Pi2],
+        series: 2,
+        iterations: 40,
+        seed: 1,
+        threads: 2,
+        overrides: Overrides::default(),
+    };
+    let r = run(&e, &spec, &()).unwrap();
+    let (ilc, pi2) = (&r.runs[0].mean, &r.runs[1].mean);
+    for k in 9..40 {
+        assert!(
+            ilc[k] < 0.5 * pi2[k],
+            "trial {}: {} vs {}",
+            k + 1,
+            ilc[k],
+            pi2[k]
+        );
+    }
+}
+
+#[test]
+fn eval_scores_theta_and_raw_commands_and_names_bad_lines() {
+    let e = experiment(PendulumConfig::default());
+    let theta = serde_json::to_string(e.theta_1().as_slice()).unwrap();
+    let desired: Vec<[f64; 2]> = e.task().desired().to_vec();
+    let raw = serde_json::json!({ "p_r": desired }).to_string();
+    let input = format!("{theta}\n{raw}\n{{\"p_r\": [[0, 0]]}}\nnot json\n{theta}\n");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_direx"))
+        .args(["eval", "pendulum"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 5);
+    for key in ["total", "square", "hold", "max_error"] {
+        assert!(lines[0][key].is_number(), "{key}: {}", lines[0]);
+    }
+    // p_r = p_d given directly: the cross-checked 58.9466.
+    let direct = lines[1]["total"].as_f64().unwrap();
+    assert!((direct - 58.9466).abs() < 1e-3, "{direct}");
+    assert_eq!(lines[2]["line"], 3);
+    assert!(
+        lines[2]["error"].as_str().unwrap().contains("p_r rows"),
+        "{}",
+        lines[2]
+    );
+    assert_eq!(lines[3]["line"], 4);
+    assert_eq!(lines[4]["total"], lines[0]["total"]);
+}
