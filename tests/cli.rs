@@ -167,7 +167,7 @@ fn tasks_are_listed_and_reached_by_name() {
     assert_eq!(code, 2);
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(
-        err.contains("unknown task `pendulum-x` (registered: viapoint, demo)"),
+        err.contains("unknown task `pendulum-x` (registered: viapoint, pendulum, demo)"),
         "{err}"
     );
     let (code, _, err) = direx(&["run", "demo", "--learner", "ilc-pi2"]);
