@@ -10,6 +10,8 @@
 //!   that names the tasks.
 //! - [`viapoint`]: the 10-DOF planar via-point task of §4.1 (Theodorou et al. 2010), with
 //!   its ILC models and its model-based reference optimum.
+//! - [`pendulum`]: the pendulum hanging from a compliant wrist of §4.2, which must trace a
+//!   square, with the paper's ILC and a norm-optimal ILC on a nominal model.
 //! - [`demo`]: the smallest learning run, a 2-DOF joint-space via-point; also the template
 //!   for a task of one's own.
 //!

@@ -178,8 +178,8 @@ impl PendulumExperiment {
             title: format!("{title}: C = {cost:.2}"),
             x_label: "x [m]".into(),
             y_label: "y [m]".into(),
-            x_range: Some([-0.12, 0.45]),
-            y_range: Some([-0.12, 0.45]),
+            x_range: None,
+            y_range: None,
             lines: vec![
                 Polyline::new(line(self.task.desired()), Color::Gray(1.0), 1)
                     .dashed()
