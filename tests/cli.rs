@@ -1,18 +1,11 @@
 //! The `direx` binary end to end: fit → rollout round trip, and one-line errors with exit 2.
 
 use std::path::PathBuf;
-use std::process::Command;
+
+mod common;
 
 fn direx(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_direx"))
-        .args(args)
-        .output()
-        .expect("run direx");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    common::direx(args, "")
 }
 
 fn scratch(name: &str) -> PathBuf {

@@ -7,10 +7,10 @@ use direx_core::{
     Explorer, IlcModel, LinearBasis, Observer, Outcome, Params, Plan, Policy, Signal, StreamRng,
     Task, Trial, signal,
 };
-use direx_explorers::{Ilc, IlcConfig};
+use direx_explorers::IlcConfig;
 use direx_tasks::experiment::{
     Experiment, LearnerKind, LearnerSettings, Overrides, Registry, RunSpec, TaskDef, TrialLog,
-    resolve_config, run, score_line,
+    resolve_config, run, score_line, trajectory_ilc,
 };
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -168,13 +168,7 @@ impl Experiment for Quadratic {
             shift: 0,
             ..IlcConfig::new(s.kappa, s.eta)
         };
-        Some(
-            config
-                .check()
-                .and_then(|c| Ilc::new(c, self.plant.clone()))
-                .map(|ilc| Box::new(ilc) as Box<dyn Explorer>)
-                .map_err(Into::into),
-        )
+        Some(trajectory_ilc(config, self.plant.clone()))
     }
     fn default_learners(&self) -> Vec<LearnerKind> {
         vec![LearnerKind::IlcPi2, LearnerKind::Pi2]

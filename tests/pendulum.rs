@@ -3,8 +3,8 @@
 
 use direx_tasks::experiment::{Experiment, LearnerKind, Overrides, RunSpec, run};
 use direx_tasks::pendulum::{PendulumConfig, PendulumExperiment, PendulumIlcMap, Physical};
-use std::io::Write;
-use std::process::{Command, Stdio};
+mod common;
+use common::direx;
 
 fn experiment(config: PendulumConfig) -> PendulumExperiment {
     PendulumExperiment::new(config.check().unwrap()).unwrap()
@@ -115,23 +115,9 @@ fn eval_scores_theta_and_raw_commands_and_names_bad_lines() {
     let desired: Vec<[f64; 2]> = e.task().desired().to_vec();
     let raw = serde_json::json!({ "p_r": desired }).to_string();
     let input = format!("{theta}\n{raw}\n{{\"p_r\": [[0, 0]]}}\nnot json\n{theta}\n");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_direx"))
-        .args(["eval", "pendulum"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(out.status.success());
-    let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
-        .unwrap()
+    let (code, out, err) = direx(&["eval", "pendulum"], &input);
+    assert_eq!(code, 0, "{err}");
+    let lines: Vec<serde_json::Value> = out
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();

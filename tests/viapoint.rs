@@ -3,8 +3,8 @@
 
 use direx_tasks::experiment::{LearnerKind, Overrides, Results, RunSpec};
 use direx_tasks::{IlcMap, OptimumOptions, ViaPoint, ViaPointConfig, ViaPointExperiment};
-use std::io::Write;
-use std::process::{Command, Stdio};
+mod common;
+use common::direx;
 
 fn config(k_u: f64, ilc_map: IlcMap) -> ViaPointConfig {
     ViaPointConfig {
@@ -163,28 +163,6 @@ fn norm_optimal_ilc_rejects_the_wrong_prediction_shift() {
     assert!(Ilc::new(zero.check().unwrap(), task).is_ok());
     let refit = Arc::new(ViaPoint::new(config(0.5, IlcMap::Refit).check().unwrap()).unwrap());
     assert!(Ilc::new(gains(), refit).is_ok());
-}
-
-fn direx(args: &[&str], stdin: &str) -> (i32, String, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_direx"))
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(stdin.as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
 }
 
 #[test]

@@ -6,7 +6,6 @@
 //! [`Error::Component`] at the trait boundary, so the source error stays inspectable.
 
 use crate::trial::{OutcomeProblem, ProposalId};
-use crate::validate::Invalid;
 use std::fmt;
 
 /// Which pluggable part of a learner an error came from.
@@ -142,28 +141,4 @@ impl Error {
     }
 }
 
-impl From<Invalid> for Error {
-    fn from(e: Invalid) -> Self {
-        match e {
-            Invalid::Setting {
-                name,
-                requirement,
-                value,
-            } => Error::InvalidSetting {
-                name,
-                requirement,
-                value,
-            },
-            Invalid::NotFinite { what, index, value } => Error::NotFinite { what, index, value },
-            Invalid::Length {
-                what,
-                expected,
-                found,
-            } => Error::DimensionMismatch {
-                what,
-                expected,
-                found,
-            },
-        }
-    }
-}
+crate::impl_from_invalid!(Error, InvalidSetting, NotFinite, DimensionMismatch);

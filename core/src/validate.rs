@@ -49,6 +49,43 @@ pub enum Invalid {
     },
 }
 
+/// Implements `From<`[`Invalid`]`>` for a crate's error enum, given the names of its
+/// variants for a bad setting (`{ name, requirement, value }`), a non-finite entry
+/// (`{ what, index, value }`) and a wrong length (`{ what, expected, found }`), so every
+/// crate reports the shared checks in its own type without repeating the mapping.
+#[macro_export]
+macro_rules! impl_from_invalid {
+    ($error:ty, $setting:ident, $not_finite:ident, $length:ident) => {
+        impl From<$crate::Invalid> for $error {
+            fn from(e: $crate::Invalid) -> Self {
+                match e {
+                    $crate::Invalid::Setting {
+                        name,
+                        requirement,
+                        value,
+                    } => Self::$setting {
+                        name,
+                        requirement,
+                        value,
+                    },
+                    $crate::Invalid::NotFinite { what, index, value } => {
+                        Self::$not_finite { what, index, value }
+                    }
+                    $crate::Invalid::Length {
+                        what,
+                        expected,
+                        found,
+                    } => Self::$length {
+                        what,
+                        expected,
+                        found,
+                    },
+                }
+            }
+        }
+    };
+}
+
 /// `Ok(value)` when `value` is finite and > 0.
 pub fn positive(name: &'static str, value: f64) -> Result<f64, Invalid> {
     require(

@@ -64,33 +64,7 @@ impl From<ExplorerError> for direx_core::Error {
     }
 }
 
-impl From<direx_core::Invalid> for ExplorerError {
-    fn from(e: direx_core::Invalid) -> Self {
-        match e {
-            direx_core::Invalid::Setting {
-                name,
-                requirement,
-                value,
-            } => ExplorerError::InvalidSetting {
-                name,
-                requirement,
-                value,
-            },
-            direx_core::Invalid::NotFinite { what, index, value } => {
-                ExplorerError::NotFinite { what, index, value }
-            }
-            direx_core::Invalid::Length {
-                what,
-                expected,
-                found,
-            } => ExplorerError::Length {
-                what,
-                expected,
-                found,
-            },
-        }
-    }
-}
+direx_core::impl_from_invalid!(ExplorerError, InvalidSetting, NotFinite, Length);
 
 /// The result type of `direx-explorers`.
 pub type Result<T, E = ExplorerError> = std::result::Result<T, E>;

@@ -91,32 +91,6 @@ impl From<PolicyError> for direx_core::Error {
 /// The result type of `direx-policies`.
 pub type Result<T, E = PolicyError> = std::result::Result<T, E>;
 
-impl From<direx_core::Invalid> for PolicyError {
-    fn from(e: direx_core::Invalid) -> Self {
-        match e {
-            direx_core::Invalid::Setting {
-                name,
-                requirement,
-                value,
-            } => PolicyError::InvalidSetting {
-                name,
-                requirement,
-                value,
-            },
-            direx_core::Invalid::NotFinite { what, index, value } => {
-                PolicyError::NotFinite { what, index, value }
-            }
-            direx_core::Invalid::Length {
-                what,
-                expected,
-                found,
-            } => PolicyError::DimensionMismatch {
-                what,
-                expected,
-                found,
-            },
-        }
-    }
-}
+direx_core::impl_from_invalid!(PolicyError, InvalidSetting, NotFinite, DimensionMismatch);
 
 pub(crate) use direx_core::validate::{finite, positive, same_len as same};

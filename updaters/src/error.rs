@@ -57,33 +57,7 @@ impl From<UpdaterError> for direx_core::Error {
     }
 }
 
-impl From<direx_core::Invalid> for UpdaterError {
-    fn from(e: direx_core::Invalid) -> Self {
-        match e {
-            direx_core::Invalid::Setting {
-                name,
-                requirement,
-                value,
-            } => UpdaterError::InvalidSetting {
-                name,
-                requirement,
-                value,
-            },
-            direx_core::Invalid::NotFinite { what, index, value } => {
-                UpdaterError::NotFinite { what, index, value }
-            }
-            direx_core::Invalid::Length {
-                what,
-                expected,
-                found,
-            } => UpdaterError::DimensionMismatch {
-                what,
-                expected,
-                found,
-            },
-        }
-    }
-}
+direx_core::impl_from_invalid!(UpdaterError, InvalidSetting, NotFinite, DimensionMismatch);
 
 /// The result type of `direx-updaters`.
 pub type Result<T, E = UpdaterError> = std::result::Result<T, E>;

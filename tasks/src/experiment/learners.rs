@@ -1,8 +1,8 @@
 //! The learners a run can assemble, their settings, and Algorithm 1's assembly.
 
 use super::{Experiment, ExperimentError, Result};
-use direx_core::{Learner, Params, Policy, Task};
-use direx_explorers::{GaussianConfig, Scheduled, SwitchRule};
+use direx_core::{Explorer, IlcModel, Learner, Params, Policy, Task};
+use direx_explorers::{GaussianConfig, Ilc, IlcConfig, Scheduled, SwitchRule};
 use direx_updaters::{
     CovarianceUpdate, Pi2BatchConfig, Pi2Config, PiBbConfig, PowerConfig, RwrConfig, Temperature,
 };
@@ -143,6 +143,16 @@ impl LearnerSettings {
             ..self
         }
     }
+}
+
+/// The trajectory ILC of eq. (15) for `config` on a task's ILC model, boxed as a directed
+/// explorer: what [`Experiment::directed`] returns for tasks that correct a trajectory.
+pub fn trajectory_ilc(
+    config: IlcConfig,
+    model: Arc<dyn IlcModel>,
+) -> direx_core::Result<Box<dyn Explorer>> {
+    let ilc = Ilc::new(config.check()?, model)?;
+    Ok(Box::new(ilc))
 }
 
 /// The parts every learner of one run shares: the policy, the task and θ₁.

@@ -20,7 +20,7 @@ mod registry;
 mod run;
 mod scene;
 
-pub use learners::{LearnerKind, LearnerSettings, Overrides, assemble};
+pub use learners::{LearnerKind, LearnerSettings, Overrides, assemble, trajectory_ilc};
 pub use log::TrialLog;
 pub use registry::{Entry, Registry, TaskDef, TaskEntry, resolve_config};
 pub use run::{RESULTS_SCHEMA, Results, RunRecord, RunSpec, evaluate, run, score_line};

@@ -4,10 +4,11 @@
 use super::{Pendulum, PendulumConfig, PendulumIlcMap};
 use crate::experiment::{
     Color, Experiment, Learned, LearnerKind, LearnerSettings, Panel, Polyline, Scene, TaskDef,
+    trajectory_ilc,
 };
 use direx_core::validate::Valid;
 use direx_core::{Explorer, Outcome, Params, Policy, Task};
-use direx_explorers::{EndRule, Ilc, IlcConfig};
+use direx_explorers::{EndRule, IlcConfig};
 use std::sync::Arc;
 
 /// The pendulum task as an [`Experiment`] (registered as `pendulum`).
@@ -80,13 +81,7 @@ impl Experiment for PendulumExperiment {
             end: EndRule::Hold,
             ..IlcConfig::new(settings.kappa, settings.eta)
         };
-        Some(
-            config
-                .check()
-                .and_then(|c| Ilc::new(c, self.task.clone()))
-                .map(|ilc| Box::new(ilc) as Box<dyn Explorer>)
-                .map_err(Into::into),
-        )
+        Some(trajectory_ilc(config, self.task.clone()))
     }
 
     fn default_learners(&self) -> Vec<LearnerKind> {

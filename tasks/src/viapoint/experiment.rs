@@ -4,11 +4,11 @@
 use super::{Finish, IlcMap, OptimumOptions, ViaPoint, ViaPointConfig};
 use crate::experiment::{
     Color, Experiment, Learned, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
-    Reference, Scene, TaskDef,
+    Reference, Scene, TaskDef, trajectory_ilc,
 };
 use direx_core::validate::Valid;
 use direx_core::{CostPart, Explorer, Params, Policy, Task};
-use direx_explorers::{Ilc, IlcConfig};
+use direx_explorers::IlcConfig;
 use std::sync::Arc;
 
 /// The via-point task as an [`Experiment`] (registered as `viapoint`).
@@ -80,13 +80,7 @@ impl Experiment for ViaPointExperiment {
             shift: self.task.ilc_shift(),
             ..IlcConfig::new(settings.kappa, settings.eta)
         };
-        Some(
-            config
-                .check()
-                .and_then(|c| Ilc::new(c, self.task.clone()))
-                .map(|ilc| Box::new(ilc) as Box<dyn Explorer>)
-                .map_err(Into::into),
-        )
+        Some(trajectory_ilc(config, self.task.clone()))
     }
 
     fn default_learners(&self) -> Vec<LearnerKind> {
