@@ -49,6 +49,7 @@ impl Experiment for PendulumExperiment {
     fn title(&self) -> String {
         match self.task.config().ilc_map {
             PendulumIlcMap::NormOptimal => "pendulum task".into(),
+            PendulumIlcMap::NormOptimalTv => "pendulum task (time-varying ILC)".into(),
             PendulumIlcMap::Paper => "pendulum task (paper's ILC)".into(),
         }
     }

@@ -32,10 +32,14 @@
 //! [`PendulumConfig::model`] (never the simulator itself, whose parameters may differ),
 //! lifted over the 300 samples and composed with the kernel basis. Each step moves θ by the
 //! least-squares change that the model predicts corrects η e, regularised by
-//! `ilc_regularisation`. The README reports both, measured, and the robustness to a plant
-//! whose every parameter is off by ±20 % from the model's.
+//! `ilc_regularisation`. [`PendulumIlcMap::NormOptimalTv`] takes the same step with the
+//! model's equations (nominal parameters) linearised along the measured trial instead,
+//! which follows the swinging pendulum far better but costs a Jacobian per step. The README
+//! reports all three, measured, and the robustness to a plant whose every parameter is off
+//! by ±20 % from the model's.
 
 mod experiment;
+mod ltv;
 mod model;
 pub mod sim;
 
@@ -70,6 +74,10 @@ pub enum PendulumIlcMap {
     /// G the lifted nominal plant (command samples → bob samples), Φ the kernel basis.
     #[default]
     NormOptimal,
+    /// Norm-optimal on the nominal model linearised along the measured trial: the same
+    /// step with the time-varying J = ∂p_p/∂θ of the model's equations (nominal
+    /// parameters) at the states estimated from the measured wrist and bob paths.
+    NormOptimalTv,
 }
 
 /// The pendulum task's settings: every number that defines the benchmark.
@@ -358,6 +366,8 @@ pub struct Pendulum {
     fit: DMatrix<f64>,
     /// A = G Φ: the nominal model's response of the bob samples to the kernel weights.
     lifted_basis: DMatrix<f64>,
+    /// The nominal model's dynamics, for the time-varying linearisation.
+    model_dynamics: Dynamics,
 }
 
 impl Pendulum {
@@ -387,6 +397,7 @@ impl Pendulum {
         }
         let lifted = model::lifted(&config.model, n, config.sample_dt, config.steps_per_sample);
         let lifted_basis = &lifted * &phi;
+        let config_model = config.model;
         Ok(Self {
             dynamics: Dynamics::new(&config.plant),
             config,
@@ -395,6 +406,7 @@ impl Pendulum {
             theta_1,
             fit,
             lifted_basis,
+            model_dynamics: Dynamics::new(&config_model),
         })
     }
 
@@ -402,7 +414,7 @@ impl Pendulum {
     pub fn required_shift_for_map(&self) -> usize {
         match self.config.ilc_map {
             PendulumIlcMap::Paper => self.config.ilc_lead,
-            PendulumIlcMap::NormOptimal => 0,
+            PendulumIlcMap::NormOptimal | PendulumIlcMap::NormOptimalTv => 0,
         }
     }
 
@@ -553,6 +565,79 @@ impl Pendulum {
     }
 }
 
+impl Pendulum {
+    /// The weighted least-squares step of [`PendulumIlcMap::NormOptimalTv`]:
+    /// Δθ = (JᵀWJ + λI)⁻¹ JᵀW δ with J the model's time-varying response along the trial.
+    fn norm_optimal_tv_step(
+        &self,
+        theta: &Params,
+        delta: &DMatrix<f64>,
+        e: &DMatrix<f64>,
+        wrist: &DMatrix<f64>,
+        bob: &DMatrix<f64>,
+        command: &DMatrix<f64>,
+    ) -> direx_core::Result<Params> {
+        let n = self.config.samples;
+        let k = self.config.kernels;
+        for (name, m) in [
+            ("δ", delta),
+            ("e", e),
+            ("wrist", wrist),
+            ("bob", bob),
+            ("p_r", command),
+        ] {
+            if m.nrows() != n || m.ncols() != 2 {
+                return Err(PendulumError::Setup(format!(
+                    "time-varying ILC: {name} is {}×{}, expected {n}×2",
+                    m.nrows(),
+                    m.ncols()
+                ))
+                .into());
+            }
+        }
+        let jac = ltv::jacobian(
+            &self.model_dynamics,
+            self.config.model.l,
+            wrist,
+            bob,
+            command,
+            self.policy.basis_matrix(),
+            self.config.sample_dt,
+        );
+        let w: Vec<f64> = (0..n)
+            .map(|s| match self.config.ilc_l1_epsilon {
+                Some(eps) => 1.0 / (e[(s, 0)].hypot(e[(s, 1)]) + eps),
+                None => 1.0,
+            })
+            .collect();
+        let jw = DMatrix::from_fn(2 * n, 2 * k, |r, c| jac[(r, c)] * w[r % n]);
+        let mut normal = jac.transpose() * &jw;
+        let lambda = self.config.ilc_regularisation * normal.trace() / (2 * k) as f64;
+        for i in 0..2 * k {
+            normal[(i, i)] += lambda;
+        }
+        let stacked = nalgebra::DVector::from_iterator(
+            2 * n,
+            delta
+                .column(0)
+                .iter()
+                .chain(delta.column(1).iter())
+                .copied(),
+        );
+        let step = normal
+            .cholesky()
+            .ok_or_else(|| {
+                PendulumError::Setup(
+                    "time-varying ILC: the weighted normal matrix is singular".into(),
+                )
+            })?
+            .solve(&(jw.transpose() * stacked));
+        let next = theta + step;
+        direx_core::validate::finite("norm-optimal θ", next.as_slice())?;
+        Ok(next)
+    }
+}
+
 impl Task for Pendulum {
     fn run(
         &self,
@@ -571,7 +656,7 @@ impl IlcModel for Pendulum {
     fn control(&self, trial: &Trial) -> direx_core::Result<Signal> {
         let name = match self.config.ilc_map {
             PendulumIlcMap::Paper => COMMAND,
-            PendulumIlcMap::NormOptimal => BOB,
+            PendulumIlcMap::NormOptimal | PendulumIlcMap::NormOptimalTv => BOB,
         };
         trial
             .signal(name)
@@ -614,6 +699,21 @@ impl IlcModel for Pendulum {
                             id: trial.id,
                         })?;
                 self.norm_optimal_step(&trial.theta, &delta, &error.values)
+            }
+            PendulumIlcMap::NormOptimalTv => {
+                let signal_of = |name: &'static str| {
+                    trial
+                        .signal(name)
+                        .map(|s| s.values.clone())
+                        .ok_or(direx_core::Error::MissingSignal { name, id: trial.id })
+                };
+                let (error, wrist, bob, command) = (
+                    signal_of(signal::ILC_ERROR)?,
+                    signal_of(WRIST)?,
+                    signal_of(BOB)?,
+                    signal_of(COMMAND)?,
+                );
+                self.norm_optimal_tv_step(&trial.theta, &delta, &error, &wrist, &bob, &command)
             }
         }
     }
@@ -672,5 +772,50 @@ mod tests {
             .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
             .fold(0.0, f64::max);
         assert!(worst < 0.03, "{worst}");
+    }
+}
+
+#[cfg(test)]
+mod ltv_tests {
+    use super::*;
+
+    /// With the model equal to the plant, the time-varying linearisation along a trial
+    /// predicts how the bob moves when θ changes a little (states estimated from the
+    /// measured paths, so only to a few per cent).
+    #[test]
+    fn the_time_varying_jacobian_predicts_the_plant() {
+        let t = Pendulum::new(PendulumConfig::default().check().unwrap()).unwrap();
+        let theta = t.theta_1().clone();
+        let o = t.outcome(&t.policy.command(&theta)).unwrap();
+        let values = |name: &str| o.signals[name].values.clone();
+        let jac = ltv::jacobian(
+            &t.model_dynamics,
+            t.config.model.l,
+            &values(WRIST),
+            &values(BOB),
+            &values(COMMAND),
+            t.policy.basis_matrix(),
+            t.config.sample_dt,
+        );
+        let step = Params::from_fn(80, |i, _| 1e-4 * ((i as f64) * 0.9).sin());
+        let moved = t.simulate(&t.policy.command(&(&theta + &step)));
+        let base = t.simulate(&t.policy.command(&theta));
+        let predicted = &jac * &step;
+        let actual = nalgebra::DVector::from_fn(600, |r, _| {
+            let (k, a) = (r % 300, r / 300);
+            moved.bob[k][a] - base.bob[k][a]
+        });
+        let error = (&predicted - &actual).norm() / actual.norm();
+        assert!(error < 0.05, "relative error {error}");
+        // The nominal LTI model, by contrast, is off by far more along this swinging trial.
+        let lti = nalgebra::DVector::from_fn(600, |r, _| {
+            let (k, a) = (r % 300, r / 300);
+            (t.lifted_basis.row(k) * step.rows(a * 40, 40))[(0, 0)]
+        });
+        let lti_error = (&lti - &actual).norm() / actual.norm();
+        assert!(
+            lti_error > 5.0 * error,
+            "LTI {lti_error} vs time-varying {error}"
+        );
     }
 }

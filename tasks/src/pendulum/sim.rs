@@ -186,7 +186,7 @@ impl Dynamics {
     }
 
     #[inline]
-    fn derivative(&self, s: &State, pr: [f64; 2]) -> State {
+    pub(crate) fn derivative(&self, s: &State, pr: [f64; 2]) -> State {
         let a = self.accel(s, pr);
         [s[4], s[5], s[6], s[7], a[0], a[1], a[2], a[3]]
     }

@@ -1,0 +1,131 @@
+//! The time-varying linearisation of the nominal model along a measured trial: what the
+//! norm-optimal ILC's [`PendulumIlcMap::NormOptimalTv`](super::PendulumIlcMap) uses.
+//!
+//! From the trial's measured wrist p(t_k) and bob p_p(t_k) the pendulum's angles follow from
+//! p_p − p = (l sin a, l cos a sin b) with the *model's* l, and the velocities from central
+//! differences. The model's dynamics (nominal parameters, never the plant's) are linearised
+//! at each sample by finite differences, δṡ = A_k δs + B_k δu, and integrated over each
+//! sample interval (one RK4 step, the command change interpolated linearly) for every kernel
+//! weight at once; the bob's output map C_k gives J = ∂p_p/∂θ, samples × 2 by θ.
+
+use super::sim::{Dynamics, State};
+use nalgebra::{DMatrix, SMatrix};
+
+type Mat8 = SMatrix<f64, 8, 8>;
+type Mat8x2 = SMatrix<f64, 8, 2>;
+
+/// The states (x, y, a, b, ẋ, ẏ, ȧ, ḃ) at the samples, estimated from the measured wrist
+/// and bob paths with rod length `l`.
+fn states(wrist: &DMatrix<f64>, bob: &DMatrix<f64>, l: f64, dt: f64) -> Vec<State> {
+    let n = wrist.nrows();
+    let pos: Vec<[f64; 4]> = (0..n)
+        .map(|k| {
+            let sa = ((bob[(k, 0)] - wrist[(k, 0)]) / l).clamp(-0.999, 0.999);
+            let ca = (1.0 - sa * sa).sqrt();
+            let sb = ((bob[(k, 1)] - wrist[(k, 1)]) / (l * ca)).clamp(-0.999, 0.999);
+            [wrist[(k, 0)], wrist[(k, 1)], sa.asin(), sb.asin()]
+        })
+        .collect();
+    (0..n)
+        .map(|k| {
+            let (lo, hi) = (k.saturating_sub(1), (k + 1).min(n - 1));
+            let span = (hi - lo) as f64 * dt;
+            let mut s = [0.0; 8];
+            for i in 0..4 {
+                s[i] = pos[k][i];
+                s[4 + i] = if span > 0.0 {
+                    (pos[hi][i] - pos[lo][i]) / span
+                } else {
+                    0.0
+                };
+            }
+            s
+        })
+        .collect()
+}
+
+/// A = ∂f/∂s and B = ∂f/∂u of the model's state derivative at (s, u), by central
+/// differences.
+fn linearise(model: &Dynamics, s: &State, u: [f64; 2]) -> (Mat8, Mat8x2) {
+    let mut a = Mat8::zeros();
+    let mut b = Mat8x2::zeros();
+    for j in 0..8 {
+        let h = 1e-6 * s[j].abs().max(1.0);
+        let (mut p, mut m) = (*s, *s);
+        p[j] += h;
+        m[j] -= h;
+        let (fp, fm) = (model.derivative(&p, u), model.derivative(&m, u));
+        for i in 0..8 {
+            a[(i, j)] = (fp[i] - fm[i]) / (2.0 * h);
+        }
+    }
+    for j in 0..2 {
+        let h = 1e-6 * u[j].abs().max(1.0);
+        let (mut p, mut m) = (u, u);
+        p[j] += h;
+        m[j] -= h;
+        let (fp, fm) = (model.derivative(s, p), model.derivative(s, m));
+        for i in 0..8 {
+            b[(i, j)] = (fp[i] - fm[i]) / (2.0 * h);
+        }
+    }
+    (a, b)
+}
+
+/// J (2n × 2K: x-outputs then y-outputs, by x-weights then y-weights): the bob samples'
+/// response to the kernel weights along the measured trial, by the model.
+pub(crate) fn jacobian(
+    model: &Dynamics,
+    l: f64,
+    wrist: &DMatrix<f64>,
+    bob: &DMatrix<f64>,
+    command: &DMatrix<f64>,
+    basis: &DMatrix<f64>,
+    dt: f64,
+) -> DMatrix<f64> {
+    let n = wrist.nrows();
+    let k = basis.ncols();
+    let p = 2 * k;
+    let s = states(wrist, bob, l, dt);
+    // δs for every weight (8 × 2K), δu_j(t_k) = Φ[k, i] on the weight's axis.
+    let mut ds = DMatrix::<f64>::zeros(8, p);
+    let mut jac = DMatrix::zeros(2 * n, p);
+    let du = |row: usize| {
+        let mut d = DMatrix::<f64>::zeros(2, p);
+        for i in 0..k {
+            d[(0, i)] = basis[(row, i)];
+            d[(1, k + i)] = basis[(row, i)];
+        }
+        d
+    };
+    let mut du_now = du(0);
+    for step in 0..n {
+        // Output map: p_p = (x + l sin a, y + l cos a sin b).
+        let (sa, ca) = s[step][2].sin_cos();
+        let (sb, cb) = s[step][3].sin_cos();
+        for c in 0..p {
+            let (x, y, a, b) = (ds[(0, c)], ds[(1, c)], ds[(2, c)], ds[(3, c)]);
+            jac[(step, c)] = x + l * ca * a;
+            jac[(n + step, c)] = y - l * sa * sb * a + l * ca * cb * b;
+        }
+        if step + 1 == n {
+            break;
+        }
+        let u = [command[(step, 0)], command[(step, 1)]];
+        let (a, b) = linearise(model, &s[step], u);
+        let du_next = du(step + 1);
+        let du_mid = (&du_now + &du_next) * 0.5;
+        let (a, b) = (
+            DMatrix::from_fn(8, 8, |i, j| a[(i, j)]),
+            DMatrix::from_fn(8, 2, |i, j| b[(i, j)]),
+        );
+        let f = |x: &DMatrix<f64>, d: &DMatrix<f64>| -> DMatrix<f64> { &a * x + &b * d };
+        let k1 = f(&ds, &du_now);
+        let k2 = f(&(&ds + &k1 * (0.5 * dt)), &du_mid);
+        let k3 = f(&(&ds + &k2 * (0.5 * dt)), &du_mid);
+        let k4 = f(&(&ds + &k3 * dt), &du_next);
+        ds += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0);
+        du_now = du_next;
+    }
+    jac
+}
