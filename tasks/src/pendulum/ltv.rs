@@ -73,7 +73,8 @@ fn linearise(model: &Dynamics, s: &State, u: [f64; 2]) -> (Mat8, Mat8x2) {
 }
 
 /// J (2n × 2K: x-outputs then y-outputs, by x-weights then y-weights): the bob samples'
-/// response to the kernel weights along the measured trial, by the model.
+/// response to the kernel weights along the measured trial, by the model. The weights are
+/// propagated eight at a time through fixed-size matrices.
 pub(crate) fn jacobian(
     model: &Dynamics,
     l: f64,
@@ -83,49 +84,59 @@ pub(crate) fn jacobian(
     basis: &DMatrix<f64>,
     dt: f64,
 ) -> DMatrix<f64> {
+    type Mat8x8 = SMatrix<f64, 8, 8>;
+    type Mat2x8 = SMatrix<f64, 2, 8>;
     let n = wrist.nrows();
     let k = basis.ncols();
     let p = 2 * k;
     let s = states(wrist, bob, l, dt);
-    // δs for every weight (8 × 2K), δu_j(t_k) = Φ[k, i] on the weight's axis.
-    let mut ds = DMatrix::<f64>::zeros(8, p);
+    let lin: Vec<(Mat8, Mat8x2)> = (0..n.saturating_sub(1))
+        .map(|step| linearise(model, &s[step], [command[(step, 0)], command[(step, 1)]]))
+        .collect();
+    let out: Vec<[f64; 4]> = s
+        .iter()
+        .map(|st| {
+            let (sa, ca) = st[2].sin_cos();
+            let (sb, cb) = st[3].sin_cos();
+            [l * ca, -l * sa * sb, l * ca * cb, 0.0]
+        })
+        .collect();
     let mut jac = DMatrix::zeros(2 * n, p);
-    let du = |row: usize| {
-        let mut d = DMatrix::<f64>::zeros(2, p);
-        for i in 0..k {
-            d[(0, i)] = basis[(row, i)];
-            d[(1, k + i)] = basis[(row, i)];
+    // δu of the weights c0..c0+8 at sample `row`: weight c drives axis c / k with Φ[row, c % k].
+    let du = |row: usize, c0: usize| {
+        let mut d = Mat2x8::zeros();
+        for j in 0..8 {
+            let c = c0 + j;
+            if c < p {
+                d[(c / k, j)] = basis[(row, c % k)];
+            }
         }
         d
     };
-    let mut du_now = du(0);
-    for step in 0..n {
-        // Output map: p_p = (x + l sin a, y + l cos a sin b).
-        let (sa, ca) = s[step][2].sin_cos();
-        let (sb, cb) = s[step][3].sin_cos();
-        for c in 0..p {
-            let (x, y, a, b) = (ds[(0, c)], ds[(1, c)], ds[(2, c)], ds[(3, c)]);
-            jac[(step, c)] = x + l * ca * a;
-            jac[(n + step, c)] = y - l * sa * sb * a + l * ca * cb * b;
+    for c0 in (0..p).step_by(8) {
+        let mut ds = Mat8x8::zeros();
+        let mut du_now = du(0, c0);
+        for step in 0..n {
+            let o = out[step];
+            for j in 0..8.min(p - c0) {
+                let c = c0 + j;
+                jac[(step, c)] = ds[(0, j)] + o[0] * ds[(2, j)];
+                jac[(n + step, c)] = ds[(1, j)] + o[1] * ds[(2, j)] + o[2] * ds[(3, j)];
+            }
+            if step + 1 == n {
+                break;
+            }
+            let (a, b) = &lin[step];
+            let du_next = du(step + 1, c0);
+            let du_mid = (du_now + du_next) * 0.5;
+            let f = |x: &Mat8x8, d: &Mat2x8| -> Mat8x8 { a * x + b * d };
+            let k1 = f(&ds, &du_now);
+            let k2 = f(&(ds + k1 * (0.5 * dt)), &du_mid);
+            let k3 = f(&(ds + k2 * (0.5 * dt)), &du_mid);
+            let k4 = f(&(ds + k3 * dt), &du_next);
+            ds += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0);
+            du_now = du_next;
         }
-        if step + 1 == n {
-            break;
-        }
-        let u = [command[(step, 0)], command[(step, 1)]];
-        let (a, b) = linearise(model, &s[step], u);
-        let du_next = du(step + 1);
-        let du_mid = (&du_now + &du_next) * 0.5;
-        let (a, b) = (
-            DMatrix::from_fn(8, 8, |i, j| a[(i, j)]),
-            DMatrix::from_fn(8, 2, |i, j| b[(i, j)]),
-        );
-        let f = |x: &DMatrix<f64>, d: &DMatrix<f64>| -> DMatrix<f64> { &a * x + &b * d };
-        let k1 = f(&ds, &du_now);
-        let k2 = f(&(&ds + &k1 * (0.5 * dt)), &du_mid);
-        let k3 = f(&(&ds + &k2 * (0.5 * dt)), &du_mid);
-        let k4 = f(&(&ds + &k3 * dt), &du_next);
-        ds += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0);
-        du_now = du_next;
     }
     jac
 }
