@@ -270,6 +270,22 @@ impl Staged {
         })
     }
 
+    /// Staging for the one file `path`, in its directory; returns the temporary path to
+    /// write it to.
+    pub fn beside(path: &Path) -> Result<(Self, std::path::PathBuf), String> {
+        let dir = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .ok_or_else(|| format!("{}: not a file name", path.display()))?;
+        let mut staged = Self::new(dir)?;
+        let temp = staged.path(&name);
+        Ok((staged, temp))
+    }
+
     /// The temporary path for the output `name`; write it there, then [`commit`](Self::commit).
     pub fn path(&mut self, name: &str) -> std::path::PathBuf {
         let final_path = self.dir.join(name);
@@ -326,15 +342,7 @@ pub fn write_atomic(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), String> {
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
-        _ => std::path::PathBuf::from("."),
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .ok_or_else(|| format!("{}: not a file name", path.display()))?;
-    let mut staged = Staged::new(&dir)?;
-    staged.write(&name, write)?;
+    let (staged, temp) = Staged::beside(path)?;
+    write_file(&temp, write).map_err(|e| format!("{}: {e}", path.display()))?;
     staged.commit().map(|_| ())
 }

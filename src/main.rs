@@ -327,35 +327,21 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
     let log = match &a.log {
         None => None,
         Some(path) => {
-            let mut staged_log = Staged::new(
-                path.parent()
-                    .filter(|p| !p.as_os_str().is_empty())
-                    .unwrap_or(Path::new(".")),
-            )?;
-            let name = path
-                .file_name()
-                .ok_or_else(|| format!("{}: not a file name", path.display()))?
-                .to_string_lossy()
-                .into_owned();
-            let temp = staged_log.path(&name);
+            let (staged_log, temp) = Staged::beside(path)?;
             let file = std::fs::File::create(&temp)
                 .map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
             let names = spec.learners.iter().map(|k| k.name().to_owned()).collect();
-            Some((
-                TrialLog::new(Box::new(std::io::BufWriter::new(file)), names, spec.series),
-                staged_log,
-                path.clone(),
-            ))
+            let trials = TrialLog::new(Box::new(std::io::BufWriter::new(file)), names, spec.series);
+            Some((trials, staged_log, path))
         }
-    };
-    let (trial_log, staged_log, log_path) = match log {
-        Some((l, s, p)) => (Some(l), Some(s), Some(p)),
-        None => (None, None, None),
     };
     let results = run(
         experiment.as_ref(),
         &spec,
-        &(Progress(bar.clone()), trial_log.as_ref()),
+        &(
+            Progress(bar.clone()),
+            log.as_ref().map(|(trials, ..)| trials),
+        ),
     )
     .map_err(|e| e.to_string())?;
     bar.finish_and_clear();
@@ -377,9 +363,12 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
         scene.as_ref(),
         &title,
     )?);
-    if let (Some(l), Some(s), Some(p)) = (trial_log, staged_log, &log_path) {
-        l.finish().map_err(|e| format!("{}: {e}", p.display()))?;
-        s.commit()?;
+    let log_path = log.as_ref().map(|(_, _, path)| path.display().to_string());
+    if let Some((trials, staged_log, path)) = log {
+        trials
+            .finish()
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        staged_log.commit()?;
     }
     staged.commit()?;
     let mut out = String::new();
@@ -420,7 +409,7 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
         "wrote {} in {}{}",
         written.join(", "),
         out_dir.display(),
-        log_path.map_or(String::new(), |p| format!(", and {}", p.display()))
+        log_path.map_or(String::new(), |p| format!(", and {p}"))
     );
     report(&out)
 }

@@ -84,7 +84,6 @@ pub(crate) fn jacobian(
     basis: &DMatrix<f64>,
     dt: f64,
 ) -> DMatrix<f64> {
-    type Mat8x8 = SMatrix<f64, 8, 8>;
     type Mat2x8 = SMatrix<f64, 2, 8>;
     let n = wrist.nrows();
     let k = basis.ncols();
@@ -114,7 +113,7 @@ pub(crate) fn jacobian(
         d
     };
     for c0 in (0..p).step_by(8) {
-        let mut ds = Mat8x8::zeros();
+        let mut ds = Mat8::zeros();
         let mut du_now = du(0, c0);
         for step in 0..n {
             let o = out[step];
@@ -129,7 +128,7 @@ pub(crate) fn jacobian(
             let (a, b) = &lin[step];
             let du_next = du(step + 1, c0);
             let du_mid = (du_now + du_next) * 0.5;
-            let f = |x: &Mat8x8, d: &Mat2x8| -> Mat8x8 { a * x + b * d };
+            let f = |x: &Mat8, d: &Mat2x8| -> Mat8 { a * x + b * d };
             let k1 = f(&ds, &du_now);
             let k2 = f(&(ds + k1 * (0.5 * dt)), &du_mid);
             let k3 = f(&(ds + k2 * (0.5 * dt)), &du_mid);

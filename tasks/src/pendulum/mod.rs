@@ -238,11 +238,10 @@ pub fn reference(side: f64, speed: f64, t: f64) -> [f64; 2] {
 pub struct PendulumPolicy {
     times: Vec<f64>,
     centers: Vec<f64>,
-    width: f64,
+    /// h = 1/(2σ²) of every kernel exp(−h (t − c)²).
+    h: f64,
     /// Φ, samples × kernels: φ_i(t_k) − φ_i(0).
     basis: DMatrix<f64>,
-    /// φ(0).
-    at_zero: Vec<f64>,
     /// p_r(0).
     start: [f64; 2],
 }
@@ -258,9 +257,8 @@ impl PendulumPolicy {
         let mut policy = Self {
             times,
             centers,
-            width: 0.5 / (sigma * sigma),
+            h: 0.5 / (sigma * sigma),
             basis: DMatrix::zeros(0, 0),
-            at_zero: vec![],
             start,
         };
         let mut g0 = vec![0.0; kernels];
@@ -275,14 +273,13 @@ impl PendulumPolicy {
             }
         }
         policy.basis = basis;
-        policy.at_zero = g0;
         policy
     }
 
     fn normalised(&self, t: f64, out: &mut [f64]) {
         let mut sum = 0.0;
         for (o, c) in out.iter_mut().zip(&self.centers) {
-            *o = (-self.width * (t - c) * (t - c)).exp();
+            *o = (-self.h * (t - c) * (t - c)).exp();
             sum += *o;
         }
         let inv = if sum > 0.0 { 1.0 / sum } else { 0.0 };
@@ -388,26 +385,21 @@ impl Pendulum {
         let fit = svd
             .pseudo_inverse(tolerance)
             .map_err(|e| PendulumError::Setup(format!("kernel fit: {e}")))?;
-        let fit_axis = |values: Vec<f64>| &fit * nalgebra::DVector::from_vec(values);
-        let k = config.kernels;
-        let mut theta_1 = Params::zeros(2 * k);
-        for a in 0..2 {
-            let w = fit_axis(desired.iter().map(|p| p[a] - desired[0][a]).collect());
-            theta_1.rows_mut(a * k, k).copy_from(&w);
-        }
         let lifted = model::lifted(&config.model, n, config.sample_dt, config.steps_per_sample);
         let lifted_basis = &lifted * &phi;
-        let config_model = config.model;
-        Ok(Self {
+        let mut task = Self {
             dynamics: Dynamics::new(&config.plant),
+            model_dynamics: Dynamics::new(&config.model),
             config,
             policy: Arc::new(policy),
             desired,
-            theta_1,
+            theta_1: Params::zeros(0),
             fit,
             lifted_basis,
-            model_dynamics: Dynamics::new(&config_model),
-        })
+        };
+        let desired = DMatrix::from_fn(n, 2, |k, a| task.desired[k][a]);
+        task.theta_1 = task.fit(&desired);
+        Ok(task)
     }
 
     /// The ILC prediction shift the configured map is written for.
@@ -519,6 +511,16 @@ impl Pendulum {
 }
 
 impl Pendulum {
+    /// The norm-optimal steps' per-sample weights: 1/(‖e(k)‖ + ε), or 1 without ε.
+    fn sample_weights(&self, e: &DMatrix<f64>) -> Vec<f64> {
+        (0..e.nrows())
+            .map(|s| match self.config.ilc_l1_epsilon {
+                Some(eps) => 1.0 / (e[(s, 0)].hypot(e[(s, 1)]) + eps),
+                None => 1.0,
+            })
+            .collect()
+    }
+
     /// θ + Δθ with Δθ_axis = (AᵀWA + λI)⁻¹ AᵀW δ_axis: the weighted least-squares change
     /// of the kernel weights that the nominal model predicts moves the bob by δ, with W the
     /// per-sample weights 1/(‖e(k)‖ + ε) (or I) from the trial's error `e`.
@@ -539,12 +541,7 @@ impl Pendulum {
             ))
             .into());
         }
-        let w: Vec<f64> = (0..n)
-            .map(|s| match self.config.ilc_l1_epsilon {
-                Some(eps) => 1.0 / (e[(s, 0)].hypot(e[(s, 1)]) + eps),
-                None => 1.0,
-            })
-            .collect();
+        let w = self.sample_weights(e);
         let aw = DMatrix::from_fn(n, k, |r, c| a[(r, c)] * w[r]);
         let mut normal = a.transpose() * &aw;
         let lambda = self.config.ilc_regularisation * normal.trace() / k as f64;
@@ -604,12 +601,7 @@ impl Pendulum {
             self.policy.basis_matrix(),
             self.config.sample_dt,
         );
-        let w: Vec<f64> = (0..n)
-            .map(|s| match self.config.ilc_l1_epsilon {
-                Some(eps) => 1.0 / (e[(s, 0)].hypot(e[(s, 1)]) + eps),
-                None => 1.0,
-            })
-            .collect();
+        let w = self.sample_weights(e);
         let jw = DMatrix::from_fn(2 * n, 2 * k, |r, c| jac[(r, c)] * w[r % n]);
         let mut normal = jac.transpose() * &jw;
         let lambda = self.config.ilc_regularisation * normal.trace() / (2 * k) as f64;
@@ -639,14 +631,18 @@ impl Pendulum {
 }
 
 impl Task for Pendulum {
+    /// Executes the plan's command samples (the policy has already rendered θ into them).
     fn run(
         &self,
-        _plan: &Plan,
-        theta: &Params,
+        plan: &Plan,
+        _theta: &Params,
         _rng: &mut StreamRng,
     ) -> direx_core::Result<Outcome> {
-        direx_core::validate::same_len("theta", self.policy.n_params(), theta.len())?;
-        self.outcome(&self.policy.command(theta))
+        direx_core::validate::same_len("plan DOF", 2, plan.dof())?;
+        let command: Vec<[f64; 2]> = (0..plan.len())
+            .map(|k| [plan.position[(k, 0)], plan.position[(k, 1)]])
+            .collect();
+        self.outcome(&command)
     }
 }
 
