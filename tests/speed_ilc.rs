@@ -83,7 +83,7 @@ fn speeds_up_where_b_is_negative_and_slows_where_positive() {
         policy: policy.as_ref(),
         iteration: 2,
         slot: 0,
-        covariance: None,
+        sampling_factor: None,
     };
     let mut rng = StreamId {
         seed: 0,

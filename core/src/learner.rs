@@ -88,13 +88,15 @@ pub struct Snapshot {
     pub explorer: serde_json::Value,
     /// The updater's own state.
     pub updater: serde_json::Value,
-    /// The adapted exploration covariance, if the updater adapts one.
-    pub covariance: Option<DMatrix<f64>>,
+    /// The factor A of the adapted exploration covariance Σ = A Aᵀ, if the updater adapts
+    /// one ([`Updater::sampling_factor`]).
+    pub sampling_factor: Option<DMatrix<f64>>,
 }
 
 /// Policy search as in the paper's Algorithm 1, assembled from parts.
 ///
-/// Per iteration i the learner asks its [`Explorer`] for `batch` proposals around θ_i, waits
+/// Per iteration i the learner asks its [`Explorer`] for `batch` proposals around θ_i (the
+/// updater's batch, or one while the explorer directs, [`Explorer::directs`]), waits
 /// until each has been told its [`Outcome`], records the trials in the [`History`], and then
 /// sets θ_{i+1}: while fewer than N_b trials exist θ_{i+1} = θ₁ (Algorithm 1's
 /// `if i < N_b`), afterwards θ_{i+1} comes from the [`Updater`].
@@ -117,7 +119,7 @@ pub struct Learner {
     next_index: u64,
     history: History,
     slots: Vec<Slot>,
-    covariance: Option<DMatrix<f64>>,
+    sampling_factor: Option<DMatrix<f64>>,
 }
 
 impl std::fmt::Debug for Learner {
@@ -167,7 +169,7 @@ impl Learner {
             policy: self.policy.as_ref(),
             iteration: self.iteration,
             slot,
-            covariance: self.covariance.as_ref(),
+            sampling_factor: self.sampling_factor.as_ref(),
         };
         let explored = self.explorer.propose(&ctx, &mut rng)?;
         check_len(
@@ -264,12 +266,15 @@ impl Learner {
             for t in &self.history.trials()[before..] {
                 self.explorer.observe(t, &self.history)?;
             }
-            Ok(theta)
+            let factor = self.updater.sampling_factor()?;
+            let batch = iteration_batch(self.explorer.as_ref(), self.updater.as_ref())?;
+            Ok((theta, factor, batch))
         });
         match result {
-            Ok(theta) => {
+            Ok((theta, factor, batch)) => {
                 self.theta = theta;
-                self.covariance = self.updater.covariance();
+                self.sampling_factor = factor;
+                self.batch = batch;
                 self.slots.clear();
                 self.iteration += 1;
                 Ok(())
@@ -396,7 +401,8 @@ impl Learner {
         self.n_best
     }
 
-    /// Trials per iteration, as the updater asks.
+    /// Trials in the current iteration: the updater's batch, or 1 while the explorer
+    /// directs ([`Explorer::directs`]).
     pub fn batch(&self) -> usize {
         self.batch
     }
@@ -439,7 +445,7 @@ impl Learner {
             pending: self.slots.clone(),
             explorer: self.explorer.save_state(),
             updater: self.updater.save_state(),
-            covariance: self.covariance.clone(),
+            sampling_factor: self.sampling_factor.clone(),
         }
     }
 }
@@ -573,11 +579,13 @@ impl LearnerBuilder {
         let mut explorer = self.explorer.ok_or(Error::Missing("explorer"))?;
         let mut updater = self.updater.ok_or(Error::Missing("updater"))?;
         let n = policy.n_params();
-        let batch = updater.batch();
-        at_least("updater batch", batch, 1)?;
+        at_least("updater batch", updater.batch(), 1)?;
         if let Some(snap) = self.snapshot {
             check_len("snapshot theta_1", n, snap.theta_1.len())?;
             check_len("snapshot theta", n, snap.theta.len())?;
+            explorer.restore_state(&snap.explorer)?;
+            updater.restore_state(&snap.updater)?;
+            let batch = iteration_batch(explorer.as_ref(), updater.as_ref())?;
             let valid_slots = snap.pending.len() <= batch
                 && snap.pending.iter().enumerate().all(|(k, s)| {
                     s.proposal.slot == k
@@ -590,8 +598,6 @@ impl LearnerBuilder {
                     snap.iteration
                 )));
             }
-            explorer.restore_state(&snap.explorer)?;
-            updater.restore_state(&snap.updater)?;
             return Ok(Learner {
                 policy,
                 explorer,
@@ -607,13 +613,15 @@ impl LearnerBuilder {
                 next_index: snap.next_index,
                 history: snap.history,
                 slots: snap.pending,
-                covariance: snap.covariance,
+                sampling_factor: snap.sampling_factor,
             });
         }
         let theta_1 = self.theta_1.ok_or(Error::Missing("theta_1"))?;
         check_len("theta_1", n, theta_1.len())?;
         check_finite("theta_1", theta_1.as_slice())?;
         let n_best = check_n_best(self.n_best)?;
+        let batch = iteration_batch(explorer.as_ref(), updater.as_ref())?;
+        let sampling_factor = updater.sampling_factor()?;
         Ok(Learner {
             policy,
             explorer,
@@ -629,11 +637,20 @@ impl LearnerBuilder {
             next_index: 0,
             history: History::new(),
             slots: Vec::new(),
-            covariance: None,
+            sampling_factor,
         })
     }
 }
 
 fn check_n_best(n_best: usize) -> Result<usize> {
     Ok(at_least("N_b", n_best, 1)?)
+}
+
+/// Trials in the iteration about to start: 1 while the explorer directs, else the
+/// updater's batch (at least 1).
+fn iteration_batch(explorer: &dyn Explorer, updater: &dyn Updater) -> Result<usize> {
+    if explorer.directs() {
+        return Ok(1);
+    }
+    Ok(at_least("updater batch", updater.batch(), 1)?)
 }

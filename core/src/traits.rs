@@ -118,9 +118,10 @@ pub struct ExploreContext<'a> {
     pub iteration: usize,
     /// The trial slot within the iteration (0-based).
     pub slot: usize,
-    /// The exploration covariance Σ adapted by the updater, when it adapts one
-    /// (see [`Updater::covariance`]); random explorers should then sample with it.
-    pub covariance: Option<&'a DMatrix<f64>>,
+    /// A factor A of the exploration covariance Σ = A Aᵀ adapted by the updater, when it
+    /// adapts one (see [`Updater::sampling_factor`]); random explorers should then sample
+    /// ε = A z with z ~ N(0, I).
+    pub sampling_factor: Option<&'a DMatrix<f64>>,
 }
 
 /// An explorer's proposal: θ and how it was produced.
@@ -137,6 +138,14 @@ pub trait Explorer: Send {
     /// Proposes θ for the trial at `ctx.iteration`, `ctx.slot`, drawing any randomness from
     /// `rng`, the stream derived for exactly that position.
     fn propose(&mut self, ctx: &ExploreContext<'_>, rng: &mut StreamRng) -> Result<Explored>;
+
+    /// Whether the next iteration's proposal is directed (ILC): one deterministic step from
+    /// the last trial, so the learner runs that iteration with one trial whatever batch the
+    /// updater asks for (more would repeat the same θ). `false` (the default) for random
+    /// explorers; a schedule answers for the explorer currently in force.
+    fn directs(&self) -> bool {
+        false
+    }
 
     /// Sees each trial once it is recorded (e.g. a schedule watching the cost).
     fn observe(&mut self, _trial: &Trial, _history: &History) -> Result<()> {
@@ -171,7 +180,8 @@ pub struct UpdateContext<'a> {
 
 /// Computes θ_{i+1} from the history (Algorithm 1, "update policy").
 pub trait Updater: Send {
-    /// Trials per iteration: 1 for Algorithm 1, K for batch PI².
+    /// Trials per iteration: 1 for Algorithm 1, K for batch PI², λ for CMA-ES. An iteration
+    /// whose proposal is directed ([`Explorer::directs`]) has one trial whatever this says.
     fn batch(&self) -> usize {
         1
     }
@@ -179,11 +189,36 @@ pub trait Updater: Send {
     /// θ_{i+1}.
     fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<Params>;
 
-    /// The exploration covariance this updater adapts (e.g. PI-BB's covariance adaptation),
-    /// read by the learner after every update and handed to the explorer; `None` (the
-    /// default) leaves the explorer's own Σ in force.
+    /// The exploration covariance Σ this updater adapts (e.g. PI-BB's covariance
+    /// adaptation, CMA-ES's σ²C); `None` (the default) leaves the explorer's own Σ in force.
     fn covariance(&self) -> Option<DMatrix<f64>> {
         None
+    }
+
+    /// A factor A with Σ = A Aᵀ that random explorers sample with (ε = A z), read by the
+    /// learner when it is built and after every update. The default is the lower Cholesky
+    /// factor of [`covariance`](Self::covariance); an updater that keeps a factor of its own
+    /// (CMA-ES's σ B D) returns it and spares the explorer a factorisation per proposal.
+    /// A covariance that is not square and positive definite is an error.
+    fn sampling_factor(&self) -> Result<Option<DMatrix<f64>>> {
+        let Some(sigma) = self.covariance() else {
+            return Ok(None);
+        };
+        let n = sigma.nrows();
+        if sigma.ncols() != n {
+            return Err(Error::DimensionMismatch {
+                what: "updater covariance (columns)",
+                expected: n,
+                found: sigma.ncols(),
+            });
+        }
+        nalgebra::Cholesky::new(sigma)
+            .map(|c| Some(c.l()))
+            .ok_or(Error::InvalidSetting {
+                name: "updater covariance",
+                requirement: "symmetric positive definite",
+                value: f64::NAN,
+            })
     }
 
     /// State that must survive a save/restore, as JSON (`Null` for stateless updaters).

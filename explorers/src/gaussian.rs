@@ -167,26 +167,19 @@ impl Explorer for Gaussian {
             }
             .into());
         }
-        let eps = match ctx.covariance {
+        let eps = match ctx.sampling_factor {
             None => self.sample(ctx.iteration, rng),
-            Some(sigma) => {
-                // The updater adapts Σ (e.g. PI-BB): sample with it, no decay on top.
-                if sigma.nrows() != self.config.n_params || sigma.ncols() != self.config.n_params {
+            Some(a) => {
+                // The updater adapts Σ = A Aᵀ (PI-BB, CMA-ES): sample with it, no decay on top.
+                if a.nrows() != self.config.n_params || a.ncols() != self.config.n_params {
                     return Err(ExplorerError::DimensionMismatch {
                         theta: ctx.theta.len(),
-                        sigma: sigma.nrows(),
+                        sigma: a.nrows(),
                     }
                     .into());
                 }
-                let l = nalgebra::Cholesky::new(sigma.clone())
-                    .ok_or_else(|| {
-                        ExplorerError::NotPositiveDefinite(
-                            "adapted covariance from the updater".into(),
-                        )
-                    })?
-                    .l();
                 let z = DVector::from_fn(self.config.n_params, |_, _| StandardNormal.sample(rng));
-                l * z
+                a * z
             }
         };
         Ok(Explored {

@@ -145,6 +145,10 @@ impl Explorer for Ilc {
     ) -> direx_core::Result<Explored> {
         directed(ctx, self.model.as_ref(), |last| self.corrected(last))
     }
+
+    fn directs(&self) -> bool {
+        true
+    }
 }
 
 /// An ILC proposal: θ_i when there is no trial yet, else the model's θ for the signal
@@ -311,6 +315,10 @@ impl Explorer for SpeedIlc {
         _rng: &mut StreamRng,
     ) -> direx_core::Result<Explored> {
         directed(ctx, self.model.as_ref(), |last| self.corrected(last))
+    }
+
+    fn directs(&self) -> bool {
+        true
     }
 }
 

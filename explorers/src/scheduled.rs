@@ -112,6 +112,14 @@ impl Explorer for Scheduled {
         }
     }
 
+    fn directs(&self) -> bool {
+        if self.state.switched {
+            self.second.directs()
+        } else {
+            self.first.directs()
+        }
+    }
+
     fn observe(&mut self, trial: &Trial, history: &History) -> direx_core::Result<()> {
         if self.state.switched {
             return self.second.observe(trial, history);

@@ -339,20 +339,22 @@ fn gaussian_proposals_follow_the_seed_and_series() {
 
 #[test]
 fn gaussian_follows_an_adapted_covariance() {
-    // An updater that adapts Σ to a tiny value: later proposals must shrink accordingly.
-    struct Shrink;
+    // An updater that adapts Σ to a tiny value at its first update: later proposals must
+    // shrink accordingly.
+    struct Shrink(bool);
     impl Updater for Shrink {
         fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<Params> {
+            self.0 = true;
             Ok(ctx.theta.clone())
         }
         fn covariance(&self) -> Option<DMatrix<f64>> {
-            Some(DMatrix::identity(N, N) * 1e-8)
+            self.0.then(|| DMatrix::identity(N, N) * 1e-8)
         }
     }
     let mut l = Learner::builder()
         .policy(Direct)
         .explorer(GaussianConfig::isotropic(N, 1.0).check().unwrap())
-        .updater(Shrink)
+        .updater(Shrink(false))
         .task(Square)
         .theta_1(DVector::zeros(N))
         .n_best(1)

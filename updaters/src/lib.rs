@@ -9,6 +9,7 @@
 //! | [`PiBb`] | K | the K fresh | weighted mean of whole-trial costs; Σ kept, decayed or adapted |
 //! | [`Power`] | 1 | N_b best | importance-sampled EM step (episodic or per-step) |
 //! | [`RewardWeighted`] | 1 | N_b best | weighted mean of the elites |
+//! | [`CmaEs`] | λ | the λ fresh | Hansen's CMA-ES: weighted mean of the μ best, σ and C adapted, samples from σ B D |
 //!
 //! # Invariants (property-tested in `tests/invariants.rs`)
 //! - All: adding a constant to every cost changes nothing; so does reordering the trials in
@@ -24,6 +25,7 @@
 
 #![warn(missing_docs)]
 
+pub mod cmaes;
 pub mod error;
 pub mod pi2;
 pub mod pibb;
@@ -31,6 +33,7 @@ pub mod power;
 pub mod rwr;
 pub mod weights;
 
+pub use cmaes::{CmaEs, CmaEsConfig, Strategy as CmaStrategy};
 pub use error::UpdaterError;
 pub use pi2::{Pi2, Pi2Batch, Pi2BatchConfig, Pi2Config, Temperature};
 pub use pibb::{CovarianceUpdate, PiBb, PiBbConfig};
