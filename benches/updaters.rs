@@ -1,5 +1,6 @@
 //! One update of each updater for 50 parameters (10 DOF × 5 kernels), N_b = 10 trials of
-//! N = 50 steps (target for PI²: ≤ 20 µs).
+//! N = 50 steps (target for PI²: ≤ 20 µs), and one CMA-ES generation for n = 50, λ = 10
+//! with its share of the lazy eigendecompositions (target ≤ 20 µs).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use direx_core::*;
@@ -106,6 +107,66 @@ fn benches(c: &mut Criterion) {
             b.iter(|| updater.update(black_box(&ctx)).unwrap())
         });
     }
+    cma_generation(c);
+}
+
+/// CMA-ES on the 50-D sphere, λ = 10: only the generation updates are timed (drawing the
+/// samples is the explorer's work). A run restarts from σ₀ every 400 generations, before σ
+/// becomes tiny; each restart is outside the timing, and every generation, including those
+/// that recompute B and D, counts once. Three gaps between eigendecompositions: the
+/// tutorial's default, n/(10 λ (c₁ + c_μ)) generations, and none at all (the generation's
+/// O(n²) part alone).
+fn cma_generation(c: &mut Criterion) {
+    let (n, lambda) = (50usize, 10usize);
+    let hansen = CmaEsConfig {
+        lambda: Some(lambda),
+        ..CmaEsConfig::new(0.5)
+    };
+    let s = hansen.check(n).unwrap().strategy().clone();
+    let slow = (n as f64 / (10.0 * lambda as f64 * (s.c_1 + s.c_mu))).round() as usize;
+    for gap in [s.eigen_gap, slow, usize::MAX] {
+        let config = CmaEsConfig {
+            eigen_gap: Some(gap),
+            ..hansen
+        };
+        let name = if gap == usize::MAX {
+            "CMA-ES generation n=50, lambda=10, no eigendecomposition".to_owned()
+        } else {
+            format!("CMA-ES generation n=50, lambda=10, eigendecomposition every {gap} generations")
+        };
+        cma_bench(c, &name, config, n, lambda);
+    }
+}
+
+fn cma_bench(c: &mut Criterion, name: &str, config: CmaEsConfig, n: usize, lambda: usize) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    c.bench_function(name, |b| {
+        b.iter_custom(|iters| {
+            let mut total = std::time::Duration::ZERO;
+            let mut cma = config.check(n).unwrap();
+            let mut mean = Params::from_element(n, 1.0);
+            for g in 0..iters {
+                if g % 400 == 0 {
+                    cma = config.check(n).unwrap();
+                    mean = Params::from_element(n, 1.0);
+                }
+                let a = cma.sampling_factor().unwrap().unwrap();
+                let thetas: Vec<Params> = (0..lambda)
+                    .map(|_| {
+                        &mean + &a * DVector::from_fn(n, |_, _| StandardNormal.sample(&mut rng))
+                    })
+                    .collect();
+                let costs: Vec<f64> = thetas.iter().map(|t| t.norm_squared()).collect();
+                let refs: Vec<&Params> = thetas.iter().collect();
+                let start = std::time::Instant::now();
+                mean = cma
+                    .generation_update(black_box(&mean), &refs, black_box(&costs))
+                    .unwrap();
+                total += start.elapsed();
+            }
+            total
+        })
+    });
 }
 
 criterion_group!(updater_benches, benches);

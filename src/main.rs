@@ -72,7 +72,7 @@ struct RunArgs {
     /// Master seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// One learner (ilc-pi2, pi2, pi2-batch, pi-bb, power, rwr).
+    /// One learner (ilc-pi2, pi2, pi2-batch, pi-bb, power, rwr, cma-es, ilc-cma-es).
     #[arg(long)]
     learner: Option<String>,
     /// Several learners, comma-separated (default: the task's).
@@ -84,9 +84,12 @@ struct RunArgs {
     /// Output directory for results.json and the figures (default: out/<task>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Override the Gaussian exploration σ of every learner.
+    /// Override the Gaussian exploration σ of every learner (CMA-ES: its initial σ₀).
     #[arg(long)]
     sigma: Option<f64>,
+    /// Override CMA-ES's λ, the trials per generation (default 4 + ⌊3 ln n⌋).
+    #[arg(long)]
+    lambda: Option<usize>,
     /// Override N_b (the best trials an update uses) of every learner.
     #[arg(long)]
     n_best: Option<usize>,
@@ -310,6 +313,7 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
             n_best: a.n_best,
             eta: a.eta,
             decay: a.decay,
+            lambda: a.lambda,
         },
     };
     let out_dir = a

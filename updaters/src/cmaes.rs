@@ -328,8 +328,9 @@ impl CmaEs {
         Ok(mean)
     }
 
-    /// σ B D: θ = m + σ B D z samples N(m, σ² B D² Bᵀ).
-    fn factor(&self) -> DMatrix<f64> {
+    /// The sampling factor A = σ B D: θ = m + A z samples N(m, σ² B D² Bᵀ), B and D from the
+    /// last eigendecomposition.
+    pub fn sampling_factor_matrix(&self) -> DMatrix<f64> {
         let st = &self.state;
         let mut a = if self.config.diagonal {
             DMatrix::from_diagonal(&st.d)
@@ -374,7 +375,7 @@ fn decompose(st: &mut State, diagonal: bool) -> Result<()> {
         });
     }
     let eig = st.c.clone().symmetric_eigen();
-    if eig.eigenvalues.iter().any(|&e| !(e > 0.0)) {
+    if eig.eigenvalues.iter().any(|&e| e.is_nan() || e <= 0.0) {
         return Err(UpdaterError::Singular("CMA-ES covariance C"));
     }
     st.d = eig.eigenvalues.map(f64::sqrt);
@@ -433,7 +434,7 @@ impl Updater for CmaEs {
 
     /// σ B D from the last eigendecomposition.
     fn sampling_factor(&self) -> direx_core::Result<Option<DMatrix<f64>>> {
-        Ok(Some(self.factor()))
+        Ok(Some(self.sampling_factor_matrix()))
     }
 
     fn save_state(&self) -> serde_json::Value {

@@ -4,7 +4,8 @@ use super::{Experiment, ExperimentError, Result};
 use direx_core::{Explorer, IlcModel, Learner, Params, Policy, Task};
 use direx_explorers::{GaussianConfig, Ilc, IlcConfig, Scheduled, SwitchRule};
 use direx_updaters::{
-    CovarianceUpdate, Pi2BatchConfig, Pi2Config, PiBbConfig, PowerConfig, RwrConfig, Temperature,
+    CmaEs, CmaEsConfig, CovarianceUpdate, Pi2BatchConfig, Pi2Config, PiBbConfig, PowerConfig,
+    RwrConfig, Temperature,
 };
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
@@ -28,6 +29,13 @@ pub enum LearnerKind {
     Power,
     /// Reward-weighted regression (N_b best).
     Rwr,
+    /// CMA-ES (Hansen's defaults) from θ₁ with σ₀ = σ and λ from the settings; N_b does
+    /// not apply (every generation updates).
+    CmaEs,
+    /// The paper's schedule with CMA-ES after the switch: the task's directed explorer
+    /// (one trial per iteration) while it lowers the cost, then CMA-ES from the best
+    /// directed trial with σ₀ = σ and C = I.
+    IlcCmaEs,
 }
 
 impl LearnerKind {
@@ -40,22 +48,31 @@ impl LearnerKind {
             LearnerKind::PiBb => "pi-bb",
             LearnerKind::Power => "power",
             LearnerKind::Rwr => "rwr",
+            LearnerKind::CmaEs => "cma-es",
+            LearnerKind::IlcCmaEs => "ilc-cma-es",
         }
     }
 
     /// Whether the learner needs the task's directed explorer.
     pub fn is_directed(self) -> bool {
-        self == LearnerKind::IlcPi2
+        matches!(self, LearnerKind::IlcPi2 | LearnerKind::IlcCmaEs)
+    }
+
+    /// Whether the learner's updater is CMA-ES, which ignores N_b.
+    pub fn is_cma(self) -> bool {
+        matches!(self, LearnerKind::CmaEs | LearnerKind::IlcCmaEs)
     }
 
     /// Every learner.
-    pub const ALL: [LearnerKind; 6] = [
+    pub const ALL: [LearnerKind; 8] = [
         LearnerKind::IlcPi2,
         LearnerKind::Pi2,
         LearnerKind::Pi2Batch,
         LearnerKind::PiBb,
         LearnerKind::Power,
         LearnerKind::Rwr,
+        LearnerKind::CmaEs,
+        LearnerKind::IlcCmaEs,
     ];
 }
 
@@ -98,6 +115,10 @@ pub struct LearnerSettings {
     pub kappa: f64,
     /// ILC learning gain η (eq. 15 or 17).
     pub eta: f64,
+    /// CMA-ES's λ (trials per generation); `None` is Hansen's 4 + ⌊3 ln n⌋. Only the CMA-ES
+    /// learners read it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lambda: Option<usize>,
 }
 
 impl Default for LearnerSettings {
@@ -111,6 +132,7 @@ impl Default for LearnerSettings {
             h: 10.0,
             kappa: 1.0,
             eta: 0.4,
+            lambda: None,
         }
     }
 }
@@ -128,6 +150,8 @@ pub struct Overrides {
     pub eta: Option<f64>,
     /// γ.
     pub decay: Option<f64>,
+    /// CMA-ES's λ.
+    pub lambda: Option<usize>,
 }
 
 impl LearnerSettings {
@@ -140,6 +164,7 @@ impl LearnerSettings {
             n_best: overrides.n_best.unwrap_or(self.n_best),
             eta: overrides.eta.unwrap_or(self.eta),
             decay: overrides.decay.unwrap_or(self.decay),
+            lambda: overrides.lambda.or(self.lambda),
             ..self
         }
     }
@@ -177,7 +202,8 @@ impl Shared {
 /// master seed `seed`. This is the one place where Algorithm 1 is assembled:
 /// [`LearnerKind::IlcPi2`] is `Scheduled(directed, Gaussian)` with the paper's switch
 /// rule (the first directed trial that does not lower the best cost) and PI², the
-/// directed explorer being the task's own ([`Experiment::directed`]).
+/// directed explorer being the task's own ([`Experiment::directed`]);
+/// [`LearnerKind::IlcCmaEs`] is the same schedule with CMA-ES.
 pub fn assemble(
     experiment: &dyn Experiment,
     kind: LearnerKind,
@@ -220,23 +246,25 @@ pub(crate) fn assemble_shared(
         }
         .check()
     };
+    // Algorithm 1's exploration: the task's directed explorer, then Gaussian for good.
+    let scheduled = |gaussian| -> Result<Scheduled> {
+        let directed = experiment
+            .directed(settings)
+            .ok_or(ExperimentError::NoDirected {
+                task: experiment.name(),
+                learner: kind.name(),
+            })??;
+        Ok(Scheduled::boxed(
+            directed,
+            Box::new(gaussian),
+            SwitchRule::FirstNonDecrease,
+        )?)
+    };
     let learner = match kind {
-        LearnerKind::IlcPi2 => {
-            let directed = experiment
-                .directed(settings)
-                .ok_or(ExperimentError::NoDirected {
-                    task: experiment.name(),
-                    learner: kind.name(),
-                })??;
-            builder
-                .explorer(Scheduled::boxed(
-                    directed,
-                    Box::new(gaussian),
-                    SwitchRule::FirstNonDecrease,
-                )?)
-                .updater(pi2()?)
-                .build()
-        }
+        LearnerKind::IlcPi2 => builder
+            .explorer(scheduled(gaussian)?)
+            .updater(pi2()?)
+            .build(),
         LearnerKind::Pi2 => builder.explorer(gaussian).updater(pi2()?).build(),
         LearnerKind::Pi2Batch => builder
             .explorer(gaussian)
@@ -267,8 +295,27 @@ pub(crate) fn assemble_shared(
             .explorer(gaussian)
             .updater(RwrConfig { h: settings.h }.check()?)
             .build(),
+        LearnerKind::CmaEs => builder
+            .n_best(1)
+            .explorer(gaussian)
+            .updater(cma(settings, n)?)
+            .build(),
+        LearnerKind::IlcCmaEs => builder
+            .n_best(1)
+            .explorer(scheduled(gaussian)?)
+            .updater(cma(settings, n)?)
+            .build(),
     };
     Ok(learner?)
+}
+
+/// CMA-ES with σ₀ = `settings.sigma` and `settings.lambda`, Hansen's defaults otherwise.
+fn cma(settings: &LearnerSettings, n: usize) -> Result<CmaEs> {
+    Ok(CmaEsConfig {
+        lambda: settings.lambda,
+        ..CmaEsConfig::new(settings.sigma)
+    }
+    .check(n)?)
 }
 
 impl From<direx_explorers::ExplorerError> for ExperimentError {

@@ -103,6 +103,9 @@ impl Experiment for PendulumExperiment {
     ///   sample) with the same random phase.
     /// - PI² alone was tuned for its own best mean at trial 300 over σ ∈ {2, 5, 10, 20} mm
     ///   and N_b ∈ {3, 5, 10} (h = 10): σ = 10 mm, N_b = 5.
+    /// - CMA-ES keeps Hansen's λ = 17 (n = 80); σ₀ tuned over {2, 5, 10, 20, 40, 80} mm for
+    ///   the mean at trial 300: 40 mm. ILC followed by CMA-ES keeps ILC+PI²'s directed gains;
+    ///   σ₀ tuned over {0.3, 0.6, 1, 2, 4} mm: 0.6 mm.
     /// - The other learners use σ = 2 mm, N_b = 10, h = 10 untuned.
     fn preset(&self, kind: LearnerKind) -> LearnerSettings {
         let base = LearnerSettings {
@@ -121,6 +124,14 @@ impl Experiment for PendulumExperiment {
                 n_best: 5,
                 sigma: 0.01,
                 ..base
+            },
+            LearnerKind::CmaEs => LearnerSettings {
+                sigma: 0.04,
+                ..base
+            },
+            LearnerKind::IlcCmaEs => LearnerSettings {
+                sigma: 0.0006,
+                ..self.preset(LearnerKind::IlcPi2)
             },
             _ => base,
         }

@@ -102,6 +102,10 @@ impl Experiment for ViaPointExperiment {
     ///   whose first ILC step costs least over η ∈ {0.05 … 0.4} (the paper's 0.4 makes the
     ///   first step cost more than θ₁, because a refit step trades a lower via-point term
     ///   for larger weights).
+    /// - CMA-ES keeps Hansen's λ = 15 (n = 50) and had its σ₀ tuned over {20, 40, 80, 160,
+    ///   320} (seed 1): 80 with K_u > 0, 160 with K_u = 0. ILC followed by CMA-ES keeps
+    ///   ILC+PI²'s directed gains and had σ₀ tuned over {0.05, 0.2, 0.5, 1, 2, 5, 10}: 5
+    ///   with K_u > 0, 0.2 with K_u = 0.
     /// - The other learners use σ = 20, N_b = 10, h = 10 untuned (decay 0.98 for the batch
     ///   learners).
     fn preset(&self, kind: LearnerKind) -> LearnerSettings {
@@ -126,6 +130,14 @@ impl Experiment for ViaPointExperiment {
                 sigma: 40.0,
                 h: 30.0,
                 ..base
+            },
+            LearnerKind::CmaEs => LearnerSettings {
+                sigma: if parameter_cost { 80.0 } else { 160.0 },
+                ..base
+            },
+            LearnerKind::IlcCmaEs => LearnerSettings {
+                sigma: if parameter_cost { 5.0 } else { 0.2 },
+                ..self.preset(LearnerKind::IlcPi2)
             },
             LearnerKind::Pi2Batch | LearnerKind::PiBb => LearnerSettings {
                 decay: 0.98,
