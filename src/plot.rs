@@ -38,7 +38,8 @@ fn err<E: std::fmt::Display>(e: E) -> String {
 
 /// Mean policy cost per trial on a log axis with ±1 std bands, one line per learner, and a
 /// dashed line at the median switch iteration of learners that switch (the paper's Fig. 1,
-/// right).
+/// right). A log axis cannot show m − s ≤ 0, so the band's lower edge is drawn no lower than
+/// a tenth of the mean (one decade), and the axis does not stretch for it.
 fn convergence<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     runs: &[RunRecord],
@@ -50,6 +51,7 @@ where
     root.fill(&WHITE).map_err(err)?;
     let iterations = runs.iter().map(|r| r.mean.len()).max().unwrap_or(1);
     let positive = |v: f64| v.max(1e-12);
+    let lower_edge = |m: f64, s: f64| positive((m - s).max(m / 10.0));
     if let Some(r) = runs
         .iter()
         .find(|r| r.mean.iter().chain(&r.std).any(|v| !v.is_finite()))
@@ -65,7 +67,7 @@ where
             r.mean
                 .iter()
                 .zip(&r.std)
-                .map(|(m, s)| positive(m - s).min(*m))
+                .map(|(m, s)| lower_edge(*m, *s).min(*m))
         })
         .fold(f64::INFINITY, f64::min)
         .max(1e-12);
@@ -101,7 +103,7 @@ where
         let lower: Vec<(f64, f64)> = xs
             .clone()
             .zip(r.mean.iter().zip(&r.std))
-            .map(|(x, (m, s))| (x, positive(m - s).max(bottom)))
+            .map(|(x, (m, s))| (x, lower_edge(*m, *s).max(bottom)))
             .collect();
         let band: Vec<(f64, f64)> = upper
             .iter()
