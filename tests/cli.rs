@@ -169,6 +169,45 @@ fn tasks_are_listed_and_reached_by_name() {
         err.contains("task `demo` has no directed explorer"),
         "{err}"
     );
+    let (code, _, err) = direx(&["run", "demo", "--learner", "ilc-cma-es"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("has no directed explorer"), "{err}");
+}
+
+#[test]
+fn cma_es_learners_run_from_the_command_line() {
+    let out_dir = scratch("cma");
+    let (code, out, err) = direx(&[
+        "run",
+        "viapoint",
+        "--compare",
+        "cma-es,ilc-cma-es",
+        "--lambda",
+        "6",
+        "--series",
+        "2",
+        "--iterations",
+        "30",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("cma-es") && out.contains("ilc-cma-es"),
+        "{out}"
+    );
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("results.json")).unwrap())
+            .unwrap();
+    let runs = results["runs"].as_array().unwrap();
+    assert_eq!(runs[0]["learner"], "cma-es");
+    assert_eq!(runs[0]["settings"]["lambda"], 6);
+    // ILC+CMA-ES is far below CMA-ES alone after 30 trials.
+    let last = |r: &serde_json::Value| r["mean"][29].as_f64().unwrap();
+    assert!(last(&runs[1]) < 0.5 * last(&runs[0]), "{runs:?}");
+    let (code, _, err) = direx(&["run", "viapoint", "--learner", "cma-es", "--lambda", "1"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("lambda must be >= 2"), "{err}");
 }
 
 #[test]
