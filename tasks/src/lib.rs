@@ -20,6 +20,7 @@
 #![warn(missing_docs)]
 
 pub mod arm;
+pub mod cup;
 pub mod demo;
 pub mod experiment;
 pub mod pendulum;

@@ -105,6 +105,7 @@ impl Registry {
         Registry::default()
             .with::<crate::viapoint::ViaPointExperiment>()
             .with::<crate::pendulum::PendulumExperiment>()
+            .with::<crate::cup::CupExperiment>()
             .with::<crate::demo::DemoExperiment>()
     }
 

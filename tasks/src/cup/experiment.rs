@@ -1,0 +1,257 @@
+//! The cup task on the experiment path: the speed ILC, presets, and the figure of the speed
+//! along the path (the paper's Fig. 8).
+
+use super::{Cup, CupConfig, CupIlc, LevelIlc, ModelIlc};
+use crate::experiment::{
+    Color, Experiment, Learned, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
+    Scene, TaskDef,
+};
+use direx_core::validate::Valid;
+use direx_core::{Explorer, IlcModel, Params, Policy, Task};
+use direx_explorers::{SpeedIlc, SpeedIlcConfig};
+use std::sync::Arc;
+
+/// The cup task as an [`Experiment`] (registered as `cup`).
+#[derive(Debug, Clone)]
+pub struct CupExperiment {
+    task: Arc<Cup>,
+}
+
+impl CupExperiment {
+    /// The experiment for checked settings.
+    pub fn new(config: Valid<CupConfig>) -> direx_core::Result<Self> {
+        Ok(Self {
+            task: Arc::new(Cup::new(config)?),
+        })
+    }
+
+    /// The task itself.
+    pub fn task(&self) -> &Arc<Cup> {
+        &self.task
+    }
+}
+
+impl TaskDef for CupExperiment {
+    const NAME: &'static str = "cup";
+    const SUMMARY: &'static str = "carry a glass of water along an S-bend as fast as possible without spilling (paper §4.3, Figs. 7-8); speed-profile ILC";
+    type Config = CupConfig;
+
+    fn from_config(config: Valid<CupConfig>) -> direx_core::Result<Self> {
+        Self::new(config)
+    }
+}
+
+impl Experiment for CupExperiment {
+    fn name(&self) -> &'static str {
+        Self::NAME
+    }
+
+    fn title(&self) -> String {
+        match self.task.config().ilc {
+            CupIlc::Model => "cup task".into(),
+            CupIlc::Level => "cup task (peak-level ILC)".into(),
+            CupIlc::Paper => "cup task (paper's speed ILC)".into(),
+        }
+    }
+
+    fn config_json(&self) -> serde_json::Value {
+        serde_json::to_value(self.task.config()).unwrap_or(serde_json::Value::Null)
+    }
+
+    fn policy(&self) -> Arc<dyn Policy> {
+        self.task.policy().clone()
+    }
+
+    fn theta_1(&self) -> Params {
+        self.task.theta_1().clone()
+    }
+
+    fn task(&self) -> Arc<dyn Task> {
+        self.task.clone()
+    }
+
+    /// Speed-profile ILC with the learner's κ and η: [`LevelIlc`] on the measured elevation
+    /// (the default), or the paper's eqs. (16)–(18) on the spill sensor with the task's
+    /// ν_max, ξ_ν, ξ_d and δt (`ilc = paper`).
+    fn directed(
+        &self,
+        settings: &LearnerSettings,
+    ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
+        let c = self.task.config();
+        match c.ilc {
+            CupIlc::Level => {
+                return Some(Ok(Box::new(LevelIlc::new(
+                    self.task.clone(),
+                    settings.kappa,
+                    settings.eta,
+                ))));
+            }
+            CupIlc::Model => {
+                return Some(Ok(Box::new(ModelIlc::new(self.task.clone(), settings.eta))));
+            }
+            CupIlc::Paper => {}
+        }
+        let dmp = self.task.policy().dmp();
+        let config = SpeedIlcConfig {
+            kappa: settings.kappa,
+            eta: settings.eta,
+            xi_nu: c.xi_nu,
+            xi_d: c.xi_d,
+            nu_max: c.nu_max,
+            delta_t: c.delta_t,
+            alpha_x: dmp.gains().alpha_x,
+            tau: dmp.tau(),
+        };
+        let model: Arc<dyn IlcModel> = self.task.clone();
+        Some(
+            config
+                .check()
+                .map(|valid| Box::new(SpeedIlc::new(valid, model)) as Box<dyn Explorer>)
+                .map_err(Into::into),
+        )
+    }
+
+    fn default_learners(&self) -> Vec<LearnerKind> {
+        vec![LearnerKind::IlcPi2, LearnerKind::Pi2]
+    }
+
+    fn default_run(&self) -> (usize, usize) {
+        (8, 100)
+    }
+
+    /// How the presets were chosen (`direx run cup --learner … --sigma … --n-best …`, 8
+    /// series × 100 trials, seed 1; the results are in the README):
+    ///
+    /// - ILC+PI² with the model-based ILC takes its full step (η = 1); the random phase was
+    ///   swept over σ ∈ {0.005, 0.01, 0.02, 0.05} and N_b ∈ {1, 2, 3, 5} for the mean at
+    ///   trials 40 and 100: σ = 0.01, N_b = 3 (N_b hardly matters: the best trial dominates).
+    /// - The paper's speed ILC keeps the paper's κ = 1, η = 0.01; the peak-level ILC uses
+    ///   η = ½ (the ν² law); both with the same random phase.
+    /// - PI² alone was tuned over σ ∈ {0.05, 0.1, 0.2, 0.4} and N_b ∈ {3, 5, 10}: σ = 0.2,
+    ///   N_b = 3.
+    /// - CMA-ES from θ₁: σ₀ over {0.1, 0.3, 0.5, 1}: 0.3 (Hansen's λ = 10 for n = 10).
+    ///   ILC followed by CMA-ES: ILC+PI²'s directed gains, σ₀ over {0.01, 0.03, 0.1}: 0.01.
+    /// - The other learners use σ = 0.2, N_b = 10, h = 10 untuned.
+    fn preset(&self, kind: LearnerKind) -> LearnerSettings {
+        let base = LearnerSettings {
+            sigma: 0.2,
+            kappa: 1.0,
+            eta: 0.01,
+            ..LearnerSettings::default()
+        };
+        let directed = LearnerSettings {
+            n_best: 3,
+            sigma: 0.01,
+            eta: match self.task.config().ilc {
+                CupIlc::Paper => 0.01,
+                CupIlc::Level => 0.5,
+                CupIlc::Model => 1.0,
+            },
+            ..base
+        };
+        match kind {
+            LearnerKind::IlcPi2 => directed,
+            LearnerKind::Pi2 => LearnerSettings { n_best: 3, ..base },
+            LearnerKind::CmaEs => LearnerSettings { sigma: 0.3, ..base },
+            LearnerKind::IlcCmaEs => directed,
+            _ => base,
+        }
+    }
+
+    fn cost_parts(&self) -> &'static [&'static str] {
+        &["duration", "spill_windows", "peak_level"]
+    }
+
+    /// The cup's speed against the normalised arc length s for θ₁ (the demonstration's
+    /// timing), the best directed trial and the final θ of the first learner (series 0),
+    /// with a marker where the liquid came closest to the ring: the paper's Fig. 8.
+    fn scene(&self, learned: &[Learned]) -> direx_core::Result<Option<Scene>> {
+        let mut lines = Vec::new();
+        let mut markers = Vec::new();
+        let mut profile = |theta: &Params, name: String, color: Color| -> direx_core::Result<()> {
+            let (points, peak, run) = self.speed_profile(theta)?;
+            lines.push(Polyline::new(points, color, 2).legend(format!(
+                "{name}: {:.3} s, C = {:.1}",
+                run.duration,
+                run.outcome.total()
+            )));
+            markers.push(Marker {
+                at: peak,
+                shape: MarkerShape::Circle,
+                color,
+                size: 4,
+                legend: None,
+            });
+            Ok(())
+        };
+        profile(
+            self.task.theta_1(),
+            "demonstration (θ₁)".into(),
+            Color::Gray(0.6),
+        )?;
+        if let Some((l, directed)) = learned
+            .iter()
+            .find_map(|l| l.directed.as_ref().map(|d| (l, d)))
+        {
+            profile(
+                directed,
+                format!("after ILC ({})", l.learner),
+                Color::Palette(2),
+            )?;
+        }
+        for (i, l) in learned.iter().take(2).enumerate() {
+            profile(
+                &l.theta,
+                format!("final ({})", l.learner),
+                Color::Palette(i),
+            )?;
+        }
+        Ok(Some(Scene {
+            file: "speed".into(),
+            panels: vec![Panel {
+                title: "speed along the path (dots: liquid closest to the ring)".into(),
+                x_label: "normalised arc length s".into(),
+                y_label: "speed [m/s]".into(),
+                x_range: Some([0.0, 1.0]),
+                y_range: None,
+                lines,
+                markers,
+                labels: vec![],
+            }],
+        }))
+    }
+}
+
+impl CupExperiment {
+    /// The speed |ẏ| against the arc length travelled over the path's length, up to the end
+    /// of the motion, the point of the peak wall elevation, and the scored run.
+    fn speed_profile(
+        &self,
+        theta: &Params,
+    ) -> direx_core::Result<(Vec<[f64; 2]>, [f64; 2], super::CupRun)> {
+        let plan = self.task.policy().rollout(theta)?;
+        let run = self.task.score(&plan)?;
+        let length = super::path(0.0)[1]
+            .iter()
+            .map(|d| d * d)
+            .sum::<f64>()
+            .sqrt();
+        let mut s = 0.0;
+        let mut points = Vec::with_capacity(plan.len());
+        let mut peak = [0.0, 0.0];
+        for r in 0..plan.len() {
+            if r > 0 {
+                let d = plan.position.row(r) - plan.position.row(r - 1);
+                s += d.norm() / length;
+            }
+            let speed = plan.velocity.row(r).norm();
+            if r == run.peak_step {
+                peak = [s, speed];
+            }
+            if plan.time[r] <= run.duration {
+                points.push([s, speed]);
+            }
+        }
+        Ok((points, peak, run))
+    }
+}
