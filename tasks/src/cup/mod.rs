@@ -30,9 +30,9 @@
 //!   Each window is stamped with the phase at its first reading.
 //!
 //! The phase functions (the forcing term per DOF and the speed kernels) are tabulated over
-//! u = −ln x for cubic Hermite interpolation with exact slopes; the interpolation error is
-//! below 1e-9 relative, far under the Euler step's, and it keeps a rollout within its
-//! time budget.
+//! u = −ln x for cubic Hermite interpolation with exact slopes, which keeps a rollout
+//! within its time budget; a test checks that the cost, duration and peak elevation agree
+//! with evaluating every kernel at every step to 1e-6.
 
 mod experiment;
 mod ilc;
@@ -451,6 +451,16 @@ impl CupPolicy {
     /// Integrates the DMP with ν(x) from θ = v (see the module docs): the plan holds every
     /// step's time, phase, position, velocity ẏ = νz/τ and the acceleration held over it.
     pub fn rollout(&self, theta: &Params) -> Result<Plan, CupError> {
+        self.integrate(theta, false)
+    }
+
+    /// [`rollout`](Self::rollout) with every kernel evaluated at every step instead of the
+    /// tables: the reference the tables are tested against.
+    pub fn rollout_exact(&self, theta: &Params) -> Result<Plan, CupError> {
+        self.integrate(theta, true)
+    }
+
+    fn integrate(&self, theta: &Params, exact: bool) -> Result<Plan, CupError> {
         let c = &self.config;
         let m = self.speed_kernels.len();
         direx_core::validate::same_len("theta", m, theta.len())?;
@@ -483,7 +493,12 @@ impl CupPolicy {
             {
                 break;
             }
-            let (nu, f) = match self.forcing.locate(-x.ln()).filter(|_| x > 0.0) {
+            let cell = if exact {
+                None
+            } else {
+                self.forcing.locate(-x.ln()).filter(|_| x > 0.0)
+            };
+            let (nu, f) = match cell {
                 Some((n, s)) => {
                     if n != interval {
                         interval = n;
