@@ -3,7 +3,7 @@
 
 use direx_core::{Params, Plan};
 use direx_tasks::cup::{Cup, CupConfig, CupExperiment, CupIlc, Liquid};
-use direx_tasks::experiment::{Experiment, LearnerKind, Overrides, Results, RunSpec, run};
+use direx_tasks::experiment::{LearnerKind, Overrides, Results, RunSpec, run};
 use nalgebra::DMatrix;
 mod common;
 use common::direx;
