@@ -474,6 +474,7 @@ impl CupPolicy {
         let start = self.dmp.start();
         let (mut y, mut z) = ([start[0], start[1], start[2]], [0.0f64; 3]);
         let mut x = 1.0f64;
+        let mut u = 0.0f64;
         let cap = self.max_steps();
         let mut time = Vec::with_capacity(4096);
         let mut phase = Vec::with_capacity(4096);
@@ -493,10 +494,15 @@ impl CupPolicy {
             {
                 break;
             }
-            let cell = if exact {
+            // u = −ln x, carried along with x (one log per step costs a third of the
+            // rollout) and recomputed every 256 steps so that rounding cannot drift.
+            if k % 256 == 0 {
+                u = -x.ln();
+            }
+            let cell = if exact || x.is_nan() || x <= 0.0 {
                 None
             } else {
-                self.forcing.locate(-x.ln()).filter(|_| x > 0.0)
+                self.forcing.locate(u)
             };
             let (nu, f) = match cell {
                 Some((n, s)) => {
@@ -549,7 +555,11 @@ impl CupPolicy {
                     z_old + b * (g.alpha_z * (g.beta_z * (goal[dof] - y[dof]) - z_old) + f[dof]);
                 y[dof] += b * z_old;
             }
-            x -= b * g.alpha_x * x;
+            let y = b * g.alpha_x;
+            x -= y * x;
+            // −ln(1 − y) by its series: y = α_x ν dt/τ is 0.0015 at ν = 1, and five terms
+            // leave y⁶/6 < 1e-12 for ν ≤ 10; faster steps are re-synchronised as above.
+            u += y * (1.0 + y * (0.5 + y * (1.0 / 3.0 + y * (0.25 + y * 0.2))));
         }
         let Some(_) = end else {
             return Err(CupError::Setup(format!(
