@@ -12,6 +12,9 @@
 //!   its ILC models and its model-based reference optimum.
 //! - [`pendulum`]: the pendulum hanging from a compliant wrist of §4.2, which must trace a
 //!   square, with the paper's ILC and a norm-optimal ILC on a nominal model.
+//! - [`cup`]: carrying a glass of water along an S-bend as fast as possible without spilling
+//!   (§4.3), which learns the DMP's speed profile, with the paper's speed ILC and a
+//!   model-based one on a nominal liquid.
 //! - [`demo`]: the smallest learning run, a 2-DOF joint-space via-point; also the template
 //!   for a task of one's own.
 //!

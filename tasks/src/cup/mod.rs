@@ -29,6 +29,14 @@
 //!   cannot slip a spill between 100 Hz samples); terminal cost 50 × the duration in s.
 //!   Each window is stamped with the phase at its first reading.
 //!
+//! # Speed ILC ([`CupIlc`])
+//! The paper's rule (eqs. 16–18 with b = U − U₀ of eq. 23) speeds the motion up almost
+//! uniformly until it spills; it stays reachable as [`CupIlc::Paper`]. [`LevelIlc`] scales
+//! the whole profile by the measured peak elevation. The default, [`ModelIlc`], corrects the
+//! measured elevation of every window with the sensitivity of a *nominal* model (the policy
+//! and the slosh mode of [`CupConfig::model`], never the simulated [`CupConfig::plant`]) and
+//! steps to the shortest motion the linearised ring constraint allows.
+//!
 //! The phase functions (the forcing term per DOF and the speed kernels) are tabulated over
 //! u = −ln x for cubic Hermite interpolation with exact slopes, which keeps a rollout
 //! within its time budget; a test checks that the cost, duration and peak elevation agree
