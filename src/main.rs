@@ -6,8 +6,9 @@ use direx::io::{InputError, Staged, read_demo_csv, write_atomic, write_plan_csv}
 use direx_core::{Observer, TrialEvent};
 use direx_policies::{Dmp, FitOptions, Sampling, fit};
 use direx_tasks::experiment::{
-    Experiment, Learned, LearnerKind, Overrides, Registry, RunSpec, TrialLog, resolve_config, run,
-    score_line,
+    Experiment, Learned, LearnerKind, Overrides, Partial, Registry, RunDescription, RunSpec, Shard,
+    SweepSpec, SweepTable, TrialLog, expand_grid, merge, parse_grid, resolve_config,
+    run_description, run_shard, score_line,
 };
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
@@ -37,6 +38,13 @@ enum Command {
     /// The model-based reference optimum of a task's cost (the yardstick learners are
     /// measured against); one JSON line.
     Optimum(OptimumArgs),
+    /// Run a grid of learner settings (`--grid sigma=1,2,5 --grid n_best=3,5`) as one run:
+    /// `sweep.csv`, `sweep.json` and `sweep.png` in `--out`; shardable like `run`.
+    Sweep(Box<SweepArgs>),
+    /// Merge the partial results of a sharded run or sweep into what the unsharded one
+    /// writes: `direx merge OUT_DIR PARTS…` (each part a shard's `--out` directory or its
+    /// `partial.json`).
+    Merge(MergeArgs),
     /// Fit or roll out a dynamic movement primitive.
     #[command(subcommand)]
     Dmp(DmpCommand),
@@ -108,6 +116,40 @@ struct RunArgs {
     /// Print the resolved task configuration as JSON and exit.
     #[arg(long)]
     print_config: bool,
+    /// Run only shard i of n (0-based) of the (learner, setting, series) jobs and write
+    /// `partial.json`; `auto` takes the shard from a Slurm job array or a Kubernetes
+    /// Indexed Job. Merge the parts with `direx merge`.
+    #[arg(long, value_name = "i/n|auto")]
+    shard: Option<String>,
+    /// The number of shards for `--shard auto` when the scheduler does not say it (a
+    /// Kubernetes Indexed Job's completions).
+    #[arg(long, value_name = "N")]
+    shards: Option<usize>,
+}
+
+#[derive(Args)]
+struct SweepArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// A setting and its values, `key=v1,v2,…` (repeatable; keys sigma, n_best, h, eta,
+    /// decay, lambda); every combination runs.
+    #[arg(long = "grid", value_name = "KEY=VALUES", required = true)]
+    grid: Vec<String>,
+    /// The trials at which the table shows mean ± std, comma-separated (default: the last).
+    #[arg(long, value_delimiter = ',')]
+    at: Vec<usize>,
+    /// Also count the trials until the mean policy cost is at most this.
+    #[arg(long, value_name = "COST")]
+    threshold: Option<f64>,
+}
+
+#[derive(Args)]
+struct MergeArgs {
+    /// Where the merged results and figures go.
+    out: PathBuf,
+    /// The parts: shard `--out` directories or their `partial.json` files.
+    #[arg(required = true)]
+    parts: Vec<PathBuf>,
 }
 
 #[derive(Args)]
@@ -290,19 +332,17 @@ fn learners(a: &RunArgs, experiment: &dyn Experiment) -> Result<Vec<LearnerKind>
         .collect()
 }
 
-fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
-    let experiment = experiment(registry, &a.config, &[("k_u", a.config.ku)])?;
-    if a.print_config {
-        let text =
-            serde_json::to_string_pretty(&experiment.config_json()).map_err(|e| e.to_string())?;
-        return report(&format!("{text}\n"));
-    }
-    let defaults = RunSpec::defaults_for(experiment.as_ref());
+fn run_spec(
+    a: &RunArgs,
+    experiment: &dyn Experiment,
+    grid: Vec<Overrides>,
+) -> Result<RunSpec, String> {
+    let defaults = RunSpec::defaults_for(experiment);
     let threads = a
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let spec = RunSpec {
-        learners: learners(a, experiment.as_ref())?,
+    Ok(RunSpec {
+        learners: learners(a, experiment)?,
         series: a.series.unwrap_or(defaults.series),
         iterations: a.iterations.unwrap_or(defaults.iterations),
         seed: a.seed,
@@ -315,14 +355,97 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
             decay: a.decay,
             lambda: a.lambda,
         },
-    };
+        grid,
+    })
+}
+
+/// The shard `--shard` names, if any (`auto`: from the scheduler's environment).
+fn shard_of(a: &RunArgs) -> Result<Option<Shard>, String> {
+    match a.shard.as_deref() {
+        None if a.shards.is_some() => Err("--shards needs --shard auto".into()),
+        None => Ok(None),
+        Some("auto") => Shard::from_env(&|name| std::env::var(name).ok(), a.shards)
+            .map(Some)
+            .map_err(|e| e.to_string()),
+        Some(text) => {
+            if a.shards.is_some() {
+                return Err("--shards goes with --shard auto only".into());
+            }
+            Shard::parse(text).map(Some).map_err(|e| e.to_string())
+        }
+    }
+}
+
+fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
+    let experiment = experiment(registry, &a.config, &[("k_u", a.config.ku)])?;
+    if a.print_config {
+        let text =
+            serde_json::to_string_pretty(&experiment.config_json()).map_err(|e| e.to_string())?;
+        return report(&format!("{text}\n"));
+    }
+    let spec = run_spec(a, experiment.as_ref(), Vec::new())?;
+    let description = RunDescription::of(experiment.as_ref(), &spec).map_err(|e| e.to_string())?;
     let out_dir = a
         .out
         .clone()
         .unwrap_or_else(|| Path::new("out").join(experiment.name()));
+    execute(experiment.as_ref(), &description, a, spec.threads, &out_dir)
+}
+
+fn sweep_task(registry: &Registry, s: &SweepArgs) -> Result<(), String> {
+    let a = &s.run;
+    let experiment = experiment(registry, &a.config, &[("k_u", a.config.ku)])?;
+    if a.print_config {
+        let text =
+            serde_json::to_string_pretty(&experiment.config_json()).map_err(|e| e.to_string())?;
+        return report(&format!("{text}\n"));
+    }
+    let axes = parse_grid(&s.grid).map_err(|e| e.to_string())?;
+    let spec = run_spec(a, experiment.as_ref(), expand_grid(&axes))?;
+    let mut description =
+        RunDescription::of(experiment.as_ref(), &spec).map_err(|e| e.to_string())?;
+    let at = if s.at.is_empty() {
+        vec![spec.iterations]
+    } else {
+        s.at.clone()
+    };
+    if let Some(&t) = at.iter().find(|&&t| t == 0 || t > spec.iterations) {
+        return Err(format!(
+            "--at {t}: the trials run from 1 to {}",
+            spec.iterations
+        ));
+    }
+    if let Some(c) = s.threshold
+        && !c.is_finite()
+    {
+        return Err(format!("--threshold must be finite, got {c}"));
+    }
+    description.sweep = Some(SweepSpec {
+        keys: axes.iter().map(|(k, _)| *k).collect(),
+        at,
+        threshold: s.threshold,
+    });
+    let out_dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| Path::new("out").join(format!("{}-sweep", experiment.name())));
+    execute(experiment.as_ref(), &description, a, spec.threads, &out_dir)
+}
+
+/// Runs `description` (all of it, or the shard `--shard` names) and writes its outputs.
+fn execute(
+    experiment: &dyn Experiment,
+    description: &RunDescription,
+    a: &RunArgs,
+    threads: usize,
+    out_dir: &Path,
+) -> Result<(), String> {
+    let shard = shard_of(a)?;
     // Writable before the work, not after it.
-    let mut staged = Staged::new(&out_dir)?;
-    let total = (spec.series * spec.learners.len()) as u64 * spec.iterations as u64;
+    let mut staged = Staged::new(out_dir)?;
+    let all = description.jobs().map_err(|e| e.to_string())?;
+    let jobs = shard.map_or(all, |s| s.jobs(all).len());
+    let total = jobs as u64 * description.iterations as u64;
     let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         indicatif::ProgressBar::new(total)
     } else {
@@ -334,39 +457,58 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
             let (staged_log, temp) = Staged::beside(path)?;
             let file = std::fs::File::create(&temp)
                 .map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
-            let names = spec.learners.iter().map(|k| k.name().to_owned()).collect();
-            let trials = TrialLog::new(Box::new(std::io::BufWriter::new(file)), names, spec.series);
+            let names = description
+                .variants
+                .iter()
+                .map(|v| v.learner.name().to_owned())
+                .collect();
+            let trials = TrialLog::new(
+                Box::new(std::io::BufWriter::new(file)),
+                names,
+                description.series,
+            );
             Some((trials, staged_log, path))
         }
     };
-    let results = run(
-        experiment.as_ref(),
-        &spec,
-        &(
-            Progress(bar.clone()),
-            log.as_ref().map(|(trials, ..)| trials),
-        ),
-    )
-    .map_err(|e| e.to_string())?;
-    bar.finish_and_clear();
-    let title = format!("{}: {} series", experiment.title(), results.series);
-    let scene = experiment
-        .scene(&Learned::of(&results))
-        .map_err(|e| e.to_string())?;
-    staged.write("results.json", |w| {
-        writeln!(
-            w,
-            "{}",
-            serde_json::to_string(&results).map_err(std::io::Error::other)?
-        )
-    })?;
-    let mut written = vec!["results.json".to_owned()];
-    written.extend(direx::plot::write_figures(
-        &mut staged,
-        &results,
-        scene.as_ref(),
-        &title,
-    )?);
+    let observer = (
+        Progress(bar.clone()),
+        log.as_ref().map(|(trials, ..)| trials),
+    );
+    let mut out = String::new();
+    let written = match shard {
+        Some(shard) => {
+            let part = run_shard(experiment, description, shard, threads, &observer)
+                .map_err(|e| e.to_string())?;
+            bar.finish_and_clear();
+            staged.write("partial.json", |w| {
+                writeln!(
+                    w,
+                    "{}",
+                    serde_json::to_string(&part).map_err(std::io::Error::other)?
+                )
+            })?;
+            outln!(
+                out,
+                "{}, shard {shard}: {} of {all} jobs x {} trials, seed {}, {} thread(s), {:.2} s, run {}",
+                experiment.title(),
+                part.jobs.len(),
+                description.iterations,
+                description.seed,
+                part.threads,
+                part.wall_s,
+                part.hash
+            );
+            vec!["partial.json".to_owned()]
+        }
+        None => {
+            let results = run_description(experiment, description, threads, &observer)
+                .map_err(|e| e.to_string())?;
+            bar.finish_and_clear();
+            let written = write_outputs(experiment, description, &results, &mut staged)?;
+            summary(&mut out, experiment, description, &results)?;
+            written
+        }
+    };
     let log_path = log.as_ref().map(|(_, _, path)| path.display().to_string());
     if let Some((trials, staged_log, path)) = log {
         trials
@@ -375,7 +517,64 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
         staged_log.commit()?;
     }
     staged.commit()?;
-    let mut out = String::new();
+    outln!(
+        out,
+        "wrote {} in {}{}",
+        written.join(", "),
+        out_dir.display(),
+        log_path.map_or(String::new(), |p| format!(", and {p}"))
+    );
+    report(&out)
+}
+
+/// Stages `results.json`, the figures, and for a sweep its table and figure.
+fn write_outputs(
+    experiment: &dyn Experiment,
+    description: &RunDescription,
+    results: &direx_tasks::experiment::Results,
+    staged: &mut Staged,
+) -> Result<Vec<String>, String> {
+    let title = format!("{}: {} series", experiment.title(), results.series);
+    let scene = experiment
+        .scene(&Learned::of(results))
+        .map_err(|e| e.to_string())?;
+    staged.write("results.json", |w| {
+        writeln!(
+            w,
+            "{}",
+            serde_json::to_string(results).map_err(std::io::Error::other)?
+        )
+    })?;
+    let mut written = vec!["results.json".to_owned()];
+    written.extend(direx::plot::write_figures(
+        staged,
+        results,
+        scene.as_ref(),
+        &title,
+    )?);
+    if let Some(spec) = &description.sweep {
+        let table = SweepTable::of(results, spec).map_err(|e| e.to_string())?;
+        staged.write("sweep.csv", |w| w.write_all(table.csv().as_bytes()))?;
+        staged.write("sweep.json", |w| {
+            writeln!(
+                w,
+                "{}",
+                serde_json::to_string(&table).map_err(std::io::Error::other)?
+            )
+        })?;
+        written.extend(["sweep.csv".to_owned(), "sweep.json".to_owned()]);
+        written.push(direx::plot::write_scene(staged, &table.scene())?);
+    }
+    Ok(written)
+}
+
+/// The run's summary: mean policy cost per learner at a few trials, or a sweep's table.
+fn summary(
+    out: &mut String,
+    experiment: &dyn Experiment,
+    description: &RunDescription,
+    results: &direx_tasks::experiment::Results,
+) -> Result<(), String> {
     outln!(
         out,
         "{}, {} series x {} trials, seed {}, {} thread(s), {:.2} s",
@@ -386,6 +585,13 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
         results.threads,
         results.wall_s
     );
+    if let Some(spec) = &description.sweep {
+        let table = SweepTable::of(results, spec).map_err(|e| e.to_string())?;
+        for line in table.csv().lines() {
+            outln!(out, "{}", line.replace(',', "  "));
+        }
+        return Ok(());
+    }
     outp!(out, "{:>10}", "learner");
     let mut marks: Vec<usize> = [1, 6, 10, 50, 100, 200, 300, 500, 1000]
         .into_iter()
@@ -408,12 +614,56 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
         let median = s.get(s.len() / 2).map_or("-".to_owned(), |v| v.to_string());
         outln!(out, "  {median:>8}");
     }
+    Ok(())
+}
+
+/// Reads a shard's `partial.json` (or the one in a shard's directory).
+fn read_part(path: &Path) -> Result<Partial, String> {
+    let file = if path.is_dir() {
+        path.join("partial.json")
+    } else {
+        path.to_path_buf()
+    };
+    let name = file.display();
+    let meta = std::fs::metadata(&file).map_err(|e| format!("{name}: cannot read: {e}"))?;
+    if meta.len() > MAX_PART_BYTES {
+        return Err(format!(
+            "{name}: {} bytes, more than the {MAX_PART_BYTES} a part may have",
+            meta.len()
+        ));
+    }
+    let text = std::fs::read_to_string(&file).map_err(|e| format!("{name}: cannot read: {e}"))?;
+    serde_json::from_str(&text).map_err(|e| format!("{name}: not a partial result: {e}"))
+}
+
+/// The largest `partial.json` merge reads.
+const MAX_PART_BYTES: u64 = 4 << 30;
+
+fn merge_task(registry: &Registry, m: &MergeArgs) -> Result<(), String> {
+    let parts: Vec<Partial> = m
+        .parts
+        .iter()
+        .map(|p| read_part(p))
+        .collect::<Result<_, _>>()?;
+    let names: Vec<String> = m.parts.iter().map(|p| p.display().to_string()).collect();
+    let results = merge(&parts, &names).map_err(|e| e.to_string())?;
+    let description = &parts[0].description;
+    let entry = registry.get(&description.task).map_err(|e| e.to_string())?;
+    let config = resolve_config(entry, Some(description.task_config.clone()), &[])
+        .map_err(|e| e.to_string())?;
+    let experiment = entry.build(config).map_err(|e| e.to_string())?;
+    let mut staged = Staged::new(&m.out)?;
+    let written = write_outputs(experiment.as_ref(), description, &results, &mut staged)?;
+    staged.commit()?;
+    let mut out = String::new();
+    summary(&mut out, experiment.as_ref(), description, &results)?;
     outln!(
         out,
-        "wrote {} in {}{}",
+        "merged {} parts of run {}; wrote {} in {}",
+        parts.len(),
+        parts[0].hash,
         written.join(", "),
-        out_dir.display(),
-        log_path.map_or(String::new(), |p| format!(", and {p}"))
+        m.out.display()
     );
     report(&out)
 }
@@ -511,6 +761,8 @@ fn main() -> ExitCode {
         Command::Run(a) => run_task(&registry, a),
         Command::Eval(a) => eval_task(&registry, a),
         Command::Optimum(a) => optimum_task(&registry, a),
+        Command::Sweep(s) => sweep_task(&registry, s),
+        Command::Merge(m) => merge_task(&registry, m),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -191,13 +191,14 @@ where
         .caption(&p.title, ("sans-serif", 18))
         .margin(10)
         .x_label_area_size(30)
-        .y_label_area_size(40)
+        .y_label_area_size(60)
         .build_cartesian_2d(range(p.x_range, xs), range(p.y_range, ys))
         .map_err(err)?;
     chart
         .configure_mesh()
         .x_desc(p.x_label.as_str())
         .y_desc(p.y_label.as_str())
+        .y_label_formatter(&|v| tick(*v))
         .draw()
         .map_err(err)?;
     let mut legend = false;
@@ -269,6 +270,20 @@ where
     Ok(())
 }
 
+/// An axis tick: plain for moderate magnitudes, scientific otherwise, so it fits the
+/// label area.
+fn tick(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || (1e-2..1e4).contains(&a) {
+        format!("{v:.3}")
+            .trim_end_matches('0')
+            .trim_end_matches('.')
+            .to_owned()
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
 /// Draws a scene's panels side by side.
 fn scene<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scene) -> DrawResult<()>
 where
@@ -305,12 +320,18 @@ pub fn write_figures(
         names.push("convergence.svg".to_owned());
     }
     if let Some(s) = task_scene {
-        let name = format!("{}.png", s.file);
-        let png = out.path(&name);
-        let width = 550 * s.panels.len().max(1) as u32;
-        let root = BitMapBackend::new(&png, (width, 520)).into_drawing_area();
-        scene(&root, s).map_err(|e| format!("{name}: {e}"))?;
-        names.push(name);
+        names.push(write_scene(out, s)?);
     }
     Ok(names)
+}
+
+/// Writes `scene` as `<file>.png` into `out`, 550 pixels wide per panel; returns the name.
+pub fn write_scene(out: &mut Staged, s: &Scene) -> DrawResult<String> {
+    register_font();
+    let name = format!("{}.png", s.file);
+    let png = out.path(&name);
+    let width = 550 * s.panels.len().max(1) as u32;
+    let root = BitMapBackend::new(&png, (width, 520)).into_drawing_area();
+    scene(&root, s).map_err(|e| format!("{name}: {e}"))?;
+    Ok(name)
 }

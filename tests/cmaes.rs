@@ -177,6 +177,7 @@ fn spec(learners: Vec<LearnerKind>, threads: usize) -> RunSpec {
         seed: 4,
         threads,
         overrides: Overrides::default(),
+        grid: Vec::new(),
     }
 }
 

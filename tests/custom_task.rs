@@ -221,6 +221,7 @@ fn spec(threads: usize) -> RunSpec {
         seed: 5,
         threads,
         overrides: Overrides::default(),
+        grid: Vec::new(),
     }
 }
 

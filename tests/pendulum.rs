@@ -23,6 +23,7 @@ fn costs(
         seed: 3,
         threads: 2,
         overrides: Overrides::default(),
+        grid: Vec::new(),
     };
     run(e, &spec, &()).unwrap().runs.remove(0).costs
 }
@@ -71,6 +72,7 @@ fn the_papers_rule_diverges_and_the_schedule_catches_it() {
         seed: 3,
         threads: 1,
         overrides: Overrides::default(),
+        grid: Vec::new(),
     };
     let r = run(&e, &spec, &()).unwrap();
     let c = &r.runs[0].costs[0];
@@ -94,6 +96,7 @@ fn ilc_pi2_is_below_pi2_alone_from_trial_10() {
         seed: 1,
         threads: 2,
         overrides: Overrides::default(),
+        grid: Vec::new(),
     };
     let r = run(&e, &spec, &()).unwrap();
     let (ilc, pi2) = (&r.runs[0].mean, &r.runs[1].mean);

@@ -41,6 +41,7 @@ fn run_with(
         seed: 7,
         threads,
         overrides: Overrides::default(),
+        grid: Vec::new(),
     };
     direx_tasks::experiment::run(&experiment, &spec, &()).unwrap()
 }

@@ -33,7 +33,7 @@ pub use error::{Component, Error};
 pub use history::History;
 pub use learner::{DEFAULT_N_BEST, Learner, LearnerBuilder, Proposal, Snapshot, Stepped, Told};
 pub use montecarlo::{
-    MonteCarlo, Observer, SeriesResult, TrialEvent, mean_std, monte_carlo, run_series,
+    MonteCarlo, Observer, SeriesResult, TrialEvent, mean_std, monte_carlo, run_jobs, run_series,
 };
 pub use seed::{Purpose, StreamId, StreamRng};
 pub use traits::{

@@ -152,6 +152,37 @@ pub fn run_series(
     })
 }
 
+/// Runs the jobs `jobs` (indices into a larger run, e.g. one shard of it) as
+/// [`monte_carlo`] does, and returns their series in the order of `jobs`. A job's result
+/// depends only on its index, so any split of a run's jobs gives the same series.
+pub fn run_jobs(
+    jobs: &[usize],
+    trials: usize,
+    threads: usize,
+    build: &(dyn Fn(usize) -> Result<Learner> + Sync),
+    observer: &dyn Observer,
+) -> Result<Vec<SeriesResult>> {
+    let one = |job: usize| -> Result<SeriesResult> {
+        let mut learner = build(job)?;
+        let r = run_series(&mut learner, trials, job, observer);
+        observer.job_done(job);
+        r
+    };
+    let threads = threads.min(jobs.len());
+    if threads <= 1 {
+        return jobs.iter().map(|&j| one(j)).collect();
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|_| crate::Error::InvalidSetting {
+            name: "threads",
+            requirement: "a thread count the OS can start",
+            value: threads as f64,
+        })?;
+    pool.install(|| jobs.par_iter().map(|&j| one(j)).collect())
+}
+
 /// All series of a run with the mean and standard deviation of the policy cost.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MonteCarlo {
@@ -191,26 +222,8 @@ pub fn monte_carlo(
     build: &(dyn Fn(usize) -> Result<Learner> + Sync),
     observer: &dyn Observer,
 ) -> Result<MonteCarlo> {
-    let one = |job: usize| -> Result<SeriesResult> {
-        let mut learner = build(job)?;
-        let r = run_series(&mut learner, trials, job, observer);
-        observer.job_done(job);
-        r
-    };
-    let threads = threads.min(jobs);
-    let results: Vec<SeriesResult> = if threads <= 1 {
-        (0..jobs).map(one).collect::<Result<_>>()?
-    } else {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|_| crate::Error::InvalidSetting {
-                name: "threads",
-                requirement: "a thread count the OS can start",
-                value: threads as f64,
-            })?;
-        pool.install(|| (0..jobs).into_par_iter().map(one).collect::<Result<_>>())?
-    };
+    let all: Vec<usize> = (0..jobs).collect();
+    let results = run_jobs(&all, trials, threads, build, observer)?;
     let curves: Vec<&[f64]> = results.iter().map(|r| r.policy_costs.as_slice()).collect();
     let (mean, std) = mean_std(&curves);
     Ok(MonteCarlo {

@@ -19,12 +19,19 @@ mod log;
 mod registry;
 mod run;
 mod scene;
+mod shard;
+mod sweep;
 
 pub use learners::{LearnerKind, LearnerSettings, Overrides, assemble, trajectory_ilc};
 pub use log::TrialLog;
 pub use registry::{Entry, Registry, TaskDef, TaskEntry, resolve_config};
-pub use run::{RESULTS_SCHEMA, Results, RunRecord, RunSpec, evaluate, run, score_line};
+pub use run::{
+    MAX_JOBS, RESULTS_SCHEMA, Results, RunDescription, RunRecord, RunSpec, Variant, evaluate, run,
+    run_description, score_line,
+};
 pub use scene::{Color, Label, Marker, MarkerShape, Panel, Polyline, Scene};
+pub use shard::{MAX_SHARDS, PARTIAL_SCHEMA, Partial, Shard, merge, run_shard};
+pub use sweep::{GridKey, SweepRow, SweepSpec, SweepTable, expand_grid, parse_grid};
 
 use direx_core::{CostPart, Explorer, Params, Policy, Task};
 use serde::{Deserialize, Serialize};
@@ -201,6 +208,12 @@ pub enum ExperimentError {
         /// The trial (1-based).
         trial: usize,
     },
+    /// A shard that cannot be named, or parts that do not merge.
+    #[error("{0}")]
+    Shard(String),
+    /// A sweep's grid that cannot be read.
+    #[error("{0}")]
+    Grid(String),
     /// A run setting out of range.
     #[error(transparent)]
     Invalid(#[from] direx_core::Invalid),

@@ -3,7 +3,7 @@
 use super::learners::{Shared, assemble_shared};
 use super::{Experiment, ExperimentError, LearnerKind, LearnerSettings, Overrides, Result};
 use direx_core::validate::{at_least, same_len};
-use direx_core::{Observer, Outcome, Params, Purpose, StreamId, mean_std, monte_carlo};
+use direx_core::{Observer, Outcome, Params, Purpose, StreamId, mean_std, run_jobs};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -25,6 +25,10 @@ pub struct RunSpec {
     pub threads: usize,
     /// Overrides of every learner's preset.
     pub overrides: Overrides,
+    /// A sweep's grid: every learner runs once per point, with the point's overrides on top
+    /// of `overrides`; empty for a plain run (one point, no further overrides).
+    #[serde(default)]
+    pub grid: Vec<Overrides>,
 }
 
 impl RunSpec {
@@ -38,6 +42,7 @@ impl RunSpec {
             seed: 1,
             threads: 1,
             overrides: Overrides::default(),
+            grid: Vec::new(),
         }
     }
 }
@@ -91,7 +96,110 @@ pub struct Results {
     pub wall_s: f64,
 }
 
-/// Runs every learner of `spec` on `experiment`: one job per (learner, series), all in one
+/// One learner with one set of settings: a row of a run, or one point of a sweep's grid
+/// for one learner.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Variant {
+    /// The learner.
+    pub learner: LearnerKind,
+    /// Its settings: the task's preset with the run's overrides and the grid point.
+    pub settings: LearnerSettings,
+}
+
+/// What a run computes, however its jobs are split: every shard of it carries this, and
+/// parts merge only when theirs are equal. Job j is variant j / series, series j % series.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunDescription {
+    /// The task's registry name.
+    pub task: String,
+    /// The task's resolved configuration.
+    pub task_config: serde_json::Value,
+    /// Master seed.
+    pub seed: u64,
+    /// Series per variant.
+    pub series: usize,
+    /// Trials per series.
+    pub iterations: usize,
+    /// The variants, in order: each learner of the spec, and for each of them every point
+    /// of its grid.
+    pub variants: Vec<Variant>,
+    /// What a sweep reports of it, when the run is a sweep.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<super::SweepSpec>,
+}
+
+impl RunDescription {
+    /// The description of `spec` on `experiment`, after checking the spec.
+    pub fn of(experiment: &dyn Experiment, spec: &RunSpec) -> Result<Self> {
+        at_least("series", spec.series, 1)?;
+        at_least("iterations", spec.iterations, 1)?;
+        at_least("threads", spec.threads, 1)?;
+        at_least("learners", spec.learners.len(), 1)?;
+        for &kind in &spec.learners {
+            if kind.is_directed() && experiment.directed(&experiment.preset(kind)).is_none() {
+                return Err(ExperimentError::NoDirected {
+                    task: experiment.name(),
+                    learner: kind.name(),
+                });
+            }
+        }
+        let points: Vec<Overrides> = if spec.grid.is_empty() {
+            vec![Overrides::default()]
+        } else {
+            spec.grid.clone()
+        };
+        let variants: Vec<Variant> = spec
+            .learners
+            .iter()
+            .flat_map(|&learner| {
+                points.iter().map(move |point| Variant {
+                    learner,
+                    settings: experiment.preset(learner).with(&spec.overrides).with(point),
+                })
+            })
+            .collect();
+        let description = Self {
+            task: experiment.name().into(),
+            task_config: experiment.config_json(),
+            seed: spec.seed,
+            series: spec.series,
+            iterations: spec.iterations,
+            variants,
+            sweep: None,
+        };
+        description.jobs()?;
+        Ok(description)
+    }
+
+    /// The number of (variant, series) jobs.
+    pub fn jobs(&self) -> Result<usize> {
+        self.series
+            .checked_mul(self.variants.len())
+            .filter(|&j| j <= MAX_JOBS)
+            .ok_or(ExperimentError::Invalid(direx_core::Invalid::Setting {
+                name: "series",
+                requirement: "such that series × learners × grid points ≤ 1e7",
+                value: self.series as f64,
+            }))
+    }
+
+    /// A fingerprint of the description: FNV-1a (64 bit) of its JSON, in hex. Two parts
+    /// belong to the same run exactly when their descriptions, and so their hashes, agree.
+    pub fn hash(&self) -> String {
+        let text = serde_json::to_string(self).unwrap_or_default();
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in text.bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        format!("{h:016x}")
+    }
+}
+
+/// The most (variant, series) jobs one run may have.
+pub const MAX_JOBS: usize = 10_000_000;
+
+/// Runs every learner of `spec` on `experiment`: one job per (variant, series), all in one
 /// parallel pass, each job's streams derived from its own series index, so the costs are
 /// bit-identical on any number of threads. `observer` sees every trial.
 pub fn run(
@@ -99,54 +207,76 @@ pub fn run(
     spec: &RunSpec,
     observer: &dyn Observer,
 ) -> Result<Results> {
-    at_least("series", spec.series, 1)?;
-    at_least("iterations", spec.iterations, 1)?;
-    at_least("threads", spec.threads, 1)?;
-    at_least("learners", spec.learners.len(), 1)?;
-    let per = spec.series;
-    let jobs = per
-        .checked_mul(spec.learners.len())
-        .ok_or(ExperimentError::Invalid(direx_core::Invalid::Setting {
-            name: "series",
-            requirement: "small enough that series × learners fits in memory",
-            value: per as f64,
-        }))?;
-    for &kind in &spec.learners {
-        if kind.is_directed() && experiment.directed(&experiment.preset(kind)).is_none() {
-            return Err(ExperimentError::NoDirected {
-                task: experiment.name(),
-                learner: kind.name(),
-            });
-        }
-    }
-    let settings: Vec<LearnerSettings> = spec
-        .learners
-        .iter()
-        .map(|&kind| experiment.preset(kind).with(&spec.overrides))
-        .collect();
+    run_description(
+        experiment,
+        &RunDescription::of(experiment, spec)?,
+        spec.threads,
+        observer,
+    )
+}
+
+/// [`run`] for a description made beforehand (e.g. a sweep's), on `threads` threads.
+pub fn run_description(
+    experiment: &dyn Experiment,
+    description: &RunDescription,
+    threads: usize,
+    observer: &dyn Observer,
+) -> Result<Results> {
+    at_least("threads", threads, 1)?;
+    let all: Vec<usize> = (0..description.jobs()?).collect();
+    let threads = threads.min(all.len());
+    let started = std::time::Instant::now();
+    let series = execute(experiment, description, &all, threads, observer)?;
+    let wall_s = started.elapsed().as_secs_f64();
+    results(description, series, threads, wall_s)
+}
+
+/// Runs the jobs `jobs` of `description` on `experiment` and returns their series in the
+/// order of `jobs`.
+pub(crate) fn execute(
+    experiment: &dyn Experiment,
+    description: &RunDescription,
+    jobs: &[usize],
+    threads: usize,
+    observer: &dyn Observer,
+) -> Result<Vec<direx_core::SeriesResult>> {
+    let per = description.series;
     let shared = Shared::of(experiment);
     let build = |job: usize| {
-        let (l, s) = (job / per, (job % per) as u64);
+        let (v, s) = (job / per, (job % per) as u64);
+        let variant = &description.variants[v];
         assemble_shared(
             &shared,
             experiment,
-            spec.learners[l],
-            &settings[l],
-            spec.seed,
+            variant.learner,
+            &variant.settings,
+            description.seed,
             s,
         )
         .map_err(into_core)
     };
-    let threads = spec.threads.min(jobs);
-    let started = std::time::Instant::now();
-    let all = monte_carlo(jobs, spec.iterations, threads, &build, observer)?;
-    let wall_s = started.elapsed().as_secs_f64();
-    let runs: Vec<RunRecord> = spec
-        .learners
+    Ok(run_jobs(
+        jobs,
+        description.iterations,
+        threads,
+        &build,
+        observer,
+    )?)
+}
+
+/// The results record of `description` from the series of all its jobs, in job order.
+pub(crate) fn results(
+    description: &RunDescription,
+    series: Vec<direx_core::SeriesResult>,
+    threads: usize,
+    wall_s: f64,
+) -> Result<Results> {
+    let per = description.series;
+    let runs: Vec<RunRecord> = description
+        .variants
         .iter()
-        .zip(&settings)
-        .zip(all.series.chunks(per))
-        .map(|((&kind, settings), series)| {
+        .zip(series.chunks(per))
+        .map(|(variant, series)| {
             let curves: Vec<&[f64]> = series.iter().map(|s| s.policy_costs.as_slice()).collect();
             let (mean, std) = mean_std(&curves);
             let mut policy_parts: BTreeMap<String, Vec<Vec<f64>>> = BTreeMap::new();
@@ -159,8 +289,8 @@ pub fn run(
                 }
             }
             RunRecord {
-                learner: kind.name().into(),
-                settings: *settings,
+                learner: variant.learner.name().into(),
+                settings: variant.settings,
                 costs: series.iter().map(|s| s.costs.clone()).collect(),
                 policy_costs: series.iter().map(|s| s.policy_costs.clone()).collect(),
                 policy_parts,
@@ -190,11 +320,11 @@ pub fn run(
     }
     Ok(Results {
         schema: RESULTS_SCHEMA,
-        task: experiment.name().into(),
-        task_config: experiment.config_json(),
-        seed: spec.seed,
-        series: spec.series,
-        iterations: spec.iterations,
+        task: description.task.clone(),
+        task_config: description.task_config.clone(),
+        seed: description.seed,
+        series: description.series,
+        iterations: description.iterations,
         runs,
         threads,
         wall_s,
