@@ -1,11 +1,14 @@
 //! One via-point rollout: DMP integration (10 DOF × 5 kernels, 500 Euler steps), kinematics
 //! and the cost of eqs. (19)–(20) (target ≤ 20 µs); one norm-optimal ILC step; and
 //! the Monte Carlo run of `direx run viapoint --series 15 --iterations 300` with one and
-//! with two threads (target: two at least 1.8× faster; compare the two medians).
+//! with two threads (target: two at least 1.8× faster; compare the two medians); and a
+//! sweep of PI² over 12 settings (σ × N_b, 15 series × 100 trials each) on two threads, as
+//! `direx sweep viapoint --learner pi2 --grid sigma=5,10,20,40 --grid n_best=3,5,10` runs
+//! it (target ≤ 10 s).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use direx_core::{IlcModel, Policy, Purpose, Signal, StreamId, Task, signal};
-use direx_tasks::experiment::{RunSpec, run};
+use direx_tasks::experiment::{LearnerKind, RunSpec, expand_grid, parse_grid, run};
 use direx_tasks::{ViaPoint, ViaPointConfig, ViaPointExperiment};
 use std::hint::black_box;
 
@@ -73,5 +76,22 @@ fn monte_carlo(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(viapoint_benches, benches, monte_carlo);
+fn sweep(c: &mut Criterion) {
+    let mut group = c.benchmark_group("sweep viapoint 12 x 15 x 100");
+    group.sample_size(10);
+    let experiment = ViaPointExperiment::new(ViaPointConfig::default().check().unwrap()).unwrap();
+    let axes = parse_grid(&["sigma=5,10,20,40".into(), "n_best=3,5,10".into()]).unwrap();
+    let spec = RunSpec {
+        learners: vec![LearnerKind::Pi2],
+        threads: 2,
+        grid: expand_grid(&axes),
+        ..RunSpec::defaults_for(&experiment)
+    };
+    group.bench_function("threads 2", |b| {
+        b.iter(|| run(&experiment, black_box(&spec), &()).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group!(viapoint_benches, benches, monte_carlo, sweep);
 criterion_main!(viapoint_benches);

@@ -155,12 +155,12 @@ fn tasks_are_listed_and_reached_by_name() {
         .lines()
         .filter_map(|l| l.split_whitespace().next())
         .collect();
-    assert_eq!(names, ["viapoint", "pendulum", "demo"], "{out}");
+    assert_eq!(names, ["viapoint", "pendulum", "cup", "demo"], "{out}");
     let (code, _, err) = direx(&["run", "pendulum-x"]);
     assert_eq!(code, 2);
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(
-        err.contains("unknown task `pendulum-x` (registered: viapoint, pendulum, demo)"),
+        err.contains("unknown task `pendulum-x` (registered: viapoint, pendulum, cup, demo)"),
         "{err}"
     );
     let (code, _, err) = direx(&["run", "demo", "--learner", "ilc-pi2"]);
