@@ -128,7 +128,8 @@ impl Experiment for CupExperiment {
     /// - The paper's speed ILC keeps the paper's κ = 1, η = 0.01; the peak-level ILC uses
     ///   η = ½ (the ν² law); both with the same random phase.
     /// - PI² alone was tuned over σ ∈ {0.05, 0.1, 0.2, 0.4} and N_b ∈ {3, 5, 10}: σ = 0.2,
-    ///   N_b = 3.
+    ///   N_b = 3 (`direx sweep cup --learner pi2 --grid sigma=0.05,0.1,0.2,0.4 --grid
+    ///   n_best=3,5,10`).
     /// - CMA-ES from θ₁: σ₀ over {0.1, 0.3, 0.5, 1}: 0.3 (Hansen's λ = 10 for n = 10).
     ///   ILC followed by CMA-ES: ILC+PI²'s directed gains, σ₀ over {0.01, 0.03, 0.1}: 0.01.
     /// - The other learners use σ = 0.2, N_b = 10, h = 10 untuned.

@@ -102,7 +102,8 @@ impl Experiment for PendulumExperiment {
     /// - ILC+PI² with the paper's map keeps the paper's κ = 1, ν = 0.5 (and its lead of one
     ///   sample) with the same random phase.
     /// - PI² alone was tuned for its own best mean at trial 300 over σ ∈ {2, 5, 10, 20} mm
-    ///   and N_b ∈ {3, 5, 10} (h = 10): σ = 10 mm, N_b = 5.
+    ///   and N_b ∈ {3, 5, 10} (h = 10): σ = 10 mm, N_b = 5 (`direx sweep pendulum --learner
+    ///   pi2 --grid sigma=0.002,0.005,0.01,0.02 --grid n_best=3,5,10`).
     /// - CMA-ES keeps Hansen's λ = 17 (n = 80); σ₀ tuned over {2, 5, 10, 20, 40, 80} mm for
     ///   the mean at trial 300: 40 mm. ILC followed by CMA-ES keeps ILC+PI²'s directed gains;
     ///   σ₀ tuned over {0.3, 0.6, 1, 2, 4} mm: 0.6 mm.

@@ -92,7 +92,9 @@ impl Experiment for ViaPointExperiment {
     /// `--eta` sweeps; the results are in the README):
     ///
     /// - PI² alone was tuned for its own best mean policy cost at trial 100 over
-    ///   σ ∈ {2, 5, 10, 20, 40, 80}, N_b ∈ {3, 5, 8, 10}, h ∈ {3, 10, 30} (seed 1).
+    ///   σ ∈ {2, 5, 10, 20, 40, 80}, N_b ∈ {3, 5, 8, 10}, h ∈ {3, 10, 30} (seed 1):
+    ///   `direx sweep viapoint [--ku 0] --learner pi2 --grid sigma=2,5,10,20,40,80
+    ///   --grid n_best=3,5,8,10 --grid h=3,10,30` reproduces it.
     /// - ILC+PI² with the norm-optimal map keeps the paper's gains κ = 1, η = 0.4 and was
     ///   swept on seeds 1–3 over σ ∈ {0.5, 2, 5, 10, 20}, N_b ∈ {3, 5} and η ∈ {0.2, 0.3,
     ///   0.4} (K_u > 0) or {0.4, 0.7, 1} (K_u = 0); N_b = 3, σ = 2 was best or near best for
@@ -103,9 +105,10 @@ impl Experiment for ViaPointExperiment {
     ///   first step cost more than θ₁, because a refit step trades a lower via-point term
     ///   for larger weights).
     /// - CMA-ES keeps Hansen's λ = 15 (n = 50) and had its σ₀ tuned over {20, 40, 80, 160,
-    ///   320} (seed 1): 80 with K_u > 0, 160 with K_u = 0. ILC followed by CMA-ES keeps
-    ///   ILC+PI²'s directed gains and had σ₀ tuned over {0.05, 0.2, 0.5, 1, 2, 5, 10}: 5
-    ///   with K_u > 0, 0.2 with K_u = 0.
+    ///   320} (seed 1; `direx sweep viapoint --learner cma-es --grid sigma=20,40,80,160,320`):
+    ///   80 with K_u > 0, 160 with K_u = 0. ILC followed by CMA-ES keeps ILC+PI²'s directed
+    ///   gains and had σ₀ tuned over {0.05, 0.2, 0.5, 1, 2, 5, 10} (`--learner ilc-cma-es
+    ///   --grid sigma=0.05,0.2,0.5,1,2,5,10`): 5 with K_u > 0, 0.2 with K_u = 0.
     /// - The other learners use σ = 20, N_b = 10, h = 10 untuned (decay 0.98 for the batch
     ///   learners).
     fn preset(&self, kind: LearnerKind) -> LearnerSettings {
