@@ -6,6 +6,8 @@
 //! written by [`write_plan_csv`] has the header `t,y1..yD,yd1..ydD,ydd1..yddD`.
 
 use direx_core::Plan;
+use direx_core::validate::Num;
+use direx_policies::limits::{MAX_FILE_BYTES, echo};
 use direx_policies::{Demo, PolicyError};
 use nalgebra::DMatrix;
 use std::fmt;
@@ -59,6 +61,19 @@ impl InputError {
 /// Reads a demonstration CSV file (see the module docs).
 pub fn read_demo_csv(path: &Path) -> Result<Demo, InputError> {
     let name = path.display().to_string();
+    let size = std::fs::metadata(path)
+        .map_err(|e| InputError::new(&name, None, None, format!("cannot read: {e}")))?
+        .len();
+    if size > MAX_FILE_BYTES {
+        return Err(InputError::new(
+            &name,
+            None,
+            None,
+            format!(
+                "{size} bytes, more than the {MAX_FILE_BYTES} a demonstration may have (limits::MAX_FILE_BYTES)"
+            ),
+        ));
+    }
     let text = std::fs::read_to_string(path)
         .map_err(|e| InputError::new(&name, None, None, format!("cannot read: {e}")))?;
     parse_demo_csv(&text, &name)
@@ -141,7 +156,7 @@ pub fn parse_demo_csv(text: &str, file: &str) -> Result<Demo, InputError> {
                     file,
                     Some(row),
                     Some(&header[c]),
-                    format!("not a number: `{field}`"),
+                    format!("not a number: `{}`", echo(field)),
                 )
             })?;
             if !v.is_finite() {
@@ -149,7 +164,7 @@ pub fn parse_demo_csv(text: &str, file: &str) -> Result<Demo, InputError> {
                     file,
                     Some(row),
                     Some(&header[c]),
-                    format!("not finite: {field}"),
+                    format!("not finite: {}", echo(field)),
                 ));
             }
             if c == 0 {
@@ -160,7 +175,7 @@ pub fn parse_demo_csv(text: &str, file: &str) -> Result<Demo, InputError> {
                         file,
                         Some(row),
                         Some("t"),
-                        format!("time {v} does not increase (previous {prev})"),
+                        format!("time {} does not increase (previous {})", Num(v), Num(prev)),
                     ));
                 }
                 t.push(v);
@@ -178,18 +193,51 @@ pub fn parse_demo_csv(text: &str, file: &str) -> Result<Demo, InputError> {
         ));
     }
     let n = t.len();
+    if !(t[n - 1] - t[0]).is_finite() {
+        return Err(InputError::new(
+            file,
+            None,
+            Some("t"),
+            format!(
+                "the time span {} to {} is too large to represent",
+                Num(t[0]),
+                Num(t[n - 1])
+            ),
+        ));
+    }
     let block = |offset: usize| DMatrix::from_fn(n, d, |k, j| data[k * (cols - 1) + offset + j]);
     let y = block(0);
     let to_input = |e: PolicyError| InputError::new(file, None, None, e.to_string());
-    match (has_yd, has_ydd) {
-        (false, _) => Demo::from_positions(t, y).map_err(to_input),
+    // A derivative by finite differences can overflow where the values are huge; name the
+    // row of the file.
+    let derived = |m: &DMatrix<f64>, prefix: &str| -> Result<DMatrix<f64>, InputError> {
+        let out = direx_policies::derivative(&t, m);
+        for k in 0..n {
+            if let Some(j) = (0..d).find(|&j| !out[(k, j)].is_finite()) {
+                return Err(InputError::new(
+                    file,
+                    Some(k + 2),
+                    Some(&format!("{prefix}{}", j + 1)),
+                    "its finite-difference derivative is not finite (values too large for the time step)",
+                ));
+            }
+        }
+        Ok(out)
+    };
+    let (yd, ydd) = match (has_yd, has_ydd) {
+        (false, _) => {
+            let yd = derived(&y, "y")?;
+            let ydd = derived(&yd, "yd")?;
+            (yd, ydd)
+        }
         (true, false) => {
             let yd = block(d);
-            let ydd = direx_policies::derivative(&t, &yd);
-            Demo::new(t, y, yd, ydd).map_err(to_input)
+            let ydd = derived(&yd, "yd")?;
+            (yd, ydd)
         }
-        (true, true) => Demo::new(t, y, block(d), block(2 * d)).map_err(to_input),
-    }
+        (true, true) => (block(d), block(2 * d)),
+    };
+    Demo::new(t, y, yd, ydd).map_err(to_input)
 }
 
 /// Writes a plan as CSV `t,y1..yD,yd1..ydD,ydd1..yddD`, one row per sample, numbers in

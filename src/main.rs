@@ -3,7 +3,9 @@
 
 use clap::{Args, Parser, Subcommand};
 use direx::io::{InputError, Staged, read_demo_csv, write_atomic, write_plan_csv};
+use direx_core::validate::Num;
 use direx_core::{Observer, TrialEvent};
+use direx_policies::limits::MAX_FILE_BYTES;
 use direx_policies::{Dmp, FitOptions, Sampling, fit};
 use direx_tasks::experiment::{
     Experiment, Learned, LearnerKind, Overrides, Partial, Registry, RunDescription, RunSpec, Shard,
@@ -261,11 +263,11 @@ fn dmp_fit(a: &FitArgs) -> Result<(), String> {
 
 fn dmp_rollout(a: &RolloutArgs) -> Result<(), String> {
     let name = a.dmp.display();
-    let text = std::fs::read_to_string(&a.dmp).map_err(|e| format!("{name}: cannot read: {e}"))?;
+    let text = read_text(&a.dmp)?;
     let dmp = Dmp::from_json(&text).map_err(|e| format!("{name}: {e}"))?;
     let plan = dmp
         .rollout(&Sampling::every_step(a.dt))
-        .map_err(|e| format!("--dt {}: {e}", a.dt))?;
+        .map_err(|e| format!("{name} at --dt {}: {e}", Num(a.dt)))?;
     emit(a.out.as_deref(), |w| write_plan_csv(&plan, w))
 }
 
@@ -289,8 +291,7 @@ fn experiment(
     let file = match &a.config {
         None => None,
         Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| format!("{}: cannot read: {e}", p.display()))?;
+            let text = read_text(p)?;
             Some(
                 serde_json::from_str(&text)
                     .map_err(|e| format!("{}: not JSON: {e}", p.display()))?,
@@ -678,13 +679,21 @@ fn eval_task(registry: &Registry, a: &EvalArgs) -> Result<(), String> {
     let mut number = 0;
     loop {
         bytes.clear();
-        let read = input
-            .read_until(b'\n', &mut bytes)
-            .map_err(|e| format!("stdin: {e}"))?;
-        if read == 0 {
+        let read = read_line_capped(&mut input, &mut bytes).map_err(|e| format!("stdin: {e}"))?;
+        let Some(read) = read else {
             break;
-        }
+        };
         number += 1;
+        if !read {
+            let error = format!("line longer than {MAX_LINE_BYTES} bytes");
+            if write_line(
+                &mut out,
+                &serde_json::json!({ "line": number, "error": error }),
+            )? {
+                return Ok(());
+            }
+            continue;
+        }
         let text = match std::str::from_utf8(&bytes) {
             Ok(t) => t,
             Err(_) => {
@@ -710,6 +719,53 @@ fn eval_task(registry: &Registry, a: &EvalArgs) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The longest `eval` input line (64 MiB); longer lines are reported, not read.
+const MAX_LINE_BYTES: usize = 64 << 20;
+
+/// Reads one line into `bytes`: `None` at the end of the input, `Some(false)` when the line
+/// was longer than [`MAX_LINE_BYTES`] (the rest of it is skipped, not stored).
+fn read_line_capped(
+    input: &mut impl BufRead,
+    bytes: &mut Vec<u8>,
+) -> std::io::Result<Option<bool>> {
+    let read =
+        std::io::Read::take(&mut *input, MAX_LINE_BYTES as u64 + 1).read_until(b'\n', bytes)?;
+    if read == 0 {
+        return Ok(None);
+    }
+    if bytes.len() <= MAX_LINE_BYTES || bytes.ends_with(b"\n") {
+        return Ok(Some(true));
+    }
+    // Skip to the end of the overlong line.
+    loop {
+        let chunk = input.fill_buf()?;
+        if chunk.is_empty() {
+            break;
+        }
+        if let Some(i) = chunk.iter().position(|&b| b == b'\n') {
+            input.consume(i + 1);
+            break;
+        }
+        let n = chunk.len();
+        input.consume(n);
+    }
+    bytes.clear();
+    Ok(Some(false))
+}
+
+/// Reads a text file of at most [`MAX_FILE_BYTES`] bytes, naming it in errors.
+fn read_text(path: &Path) -> Result<String, String> {
+    let name = path.display();
+    let meta = std::fs::metadata(path).map_err(|e| format!("{name}: cannot read: {e}"))?;
+    if meta.len() > MAX_FILE_BYTES {
+        return Err(format!(
+            "{name}: {} bytes, more than the {MAX_FILE_BYTES} an input file may have (limits::MAX_FILE_BYTES)",
+            meta.len()
+        ));
+    }
+    std::fs::read_to_string(path).map_err(|e| format!("{name}: cannot read: {e}"))
 }
 
 /// Writes one JSON line; `Ok(true)` when stdout was closed (the caller stops quietly).
@@ -741,15 +797,33 @@ fn optimum_task(registry: &Registry, a: &OptimumArgs) -> Result<(), String> {
     report(&format!("{}\n", serde_json::Value::Object(reply)))
 }
 
+/// A clap usage error as one line: its first line, with the indented names that follow it
+/// (e.g. the missing required arguments) joined on.
+fn usage_line(text: &str) -> String {
+    let mut lines = text.lines();
+    let mut line = lines
+        .next()
+        .unwrap_or("invalid arguments")
+        .trim_start_matches("error: ")
+        .trim_end_matches(':')
+        .to_owned();
+    let names: Vec<&str> = lines
+        .take_while(|l| l.starts_with("  "))
+        .map(str::trim)
+        .collect();
+    if !names.is_empty() {
+        line = format!("{line}: {}", names.join(", "));
+    }
+    line
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         // Help and version go to stdout with exit 0; usage errors get the one-line form.
         Err(e) if !e.use_stderr() => e.exit(),
         Err(e) => {
-            let text = e.to_string();
-            let line = text.lines().next().unwrap_or("invalid arguments");
-            eprintln!("direx: {}", line.trim_start_matches("error: "));
+            eprintln!("direx: {}", usage_line(&e.to_string()));
             return ExitCode::from(2);
         }
     };

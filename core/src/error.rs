@@ -51,7 +51,7 @@ pub enum Error {
         found: usize,
     },
     /// A value that must be finite is NaN or infinite.
-    #[error("{what}[{index}] is not finite ({value})")]
+    #[error("{what}[{index}] is not finite ({})", crate::validate::Num(*value))]
     NotFinite {
         /// Which vector.
         what: &'static str,
@@ -61,7 +61,7 @@ pub enum Error {
         value: f64,
     },
     /// A scalar setting is out of its valid range.
-    #[error("{name} must be {requirement}, got {value}")]
+    #[error("{name} must be {requirement}, got {}", crate::validate::Num(*value))]
     InvalidSetting {
         /// The setting's name (paper symbol where there is one, e.g. `N_b`).
         name: &'static str,

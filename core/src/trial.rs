@@ -131,7 +131,11 @@ impl fmt::Display for OutcomeProblem {
                 field,
                 index,
                 value,
-            } => write!(f, "{field}[{index}] is not finite ({value})"),
+            } => write!(
+                f,
+                "{field}[{index}] is not finite ({})",
+                crate::validate::Num(*value)
+            ),
             OutcomeProblem::PhaseLength { steps, phase } => write!(
                 f,
                 "{phase} phase stamps for {steps} cost steps (give none or one per step)"

@@ -13,12 +13,28 @@
 
 use std::fmt;
 
+/// A number as a message shows it: as Rust prints it when that is short, in exponent form
+/// otherwise (`1e300`, not three hundred digits).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Num(pub f64);
+
+impl fmt::Display for Num {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let plain = self.0.to_string();
+        if plain.len() <= 16 {
+            f.write_str(&plain)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}
+
 /// Why a setting or a data vector was rejected: a closed set, one variant per kind of
 /// check, so every crate can map each onto its own error without a catch-all.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum Invalid {
     /// A scalar setting is out of its valid range.
-    #[error("{name} must be {requirement}, got {value}")]
+    #[error("{name} must be {requirement}, got {}", Num(*value))]
     Setting {
         /// The setting's name (the paper's symbol where there is one, e.g. `N_b`).
         name: &'static str,
@@ -28,7 +44,7 @@ pub enum Invalid {
         value: f64,
     },
     /// An entry of a vector is NaN or infinite.
-    #[error("{what}[{index}] is not finite ({value})")]
+    #[error("{what}[{index}] is not finite ({})", Num(*value))]
     NotFinite {
         /// Which vector.
         what: &'static str,

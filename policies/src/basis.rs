@@ -10,9 +10,22 @@ pub struct Kernels {
     widths: Vec<f64>,
 }
 
+/// At most [`MAX_KERNELS`](crate::limits::MAX_KERNELS) kernels, checked before allocating.
+fn check_count(n: usize) -> Result<()> {
+    if n > crate::limits::MAX_KERNELS {
+        return Err(PolicyError::InvalidSetting {
+            name: "kernel count",
+            requirement: "at most 10000 (limits::MAX_KERNELS)",
+            value: n as f64,
+        });
+    }
+    Ok(())
+}
+
 impl Kernels {
     /// Kernels with the given centres c_i and widths h_i (> 0, finite, same count ≥ 1).
     pub fn new(centers: Vec<f64>, widths: Vec<f64>) -> Result<Self> {
+        check_count(centers.len())?;
         if centers.is_empty() {
             return Err(PolicyError::InvalidSetting {
                 name: "kernel count",
@@ -33,6 +46,7 @@ impl Kernels {
     /// width repeating the previous one. One kernel sits at c = exp(−α_x/2) with h = 1.
     pub fn spaced(n: usize, alpha_x: f64) -> Result<Self> {
         positive("alpha_x", alpha_x)?;
+        check_count(n)?;
         if n == 0 {
             return Err(PolicyError::InvalidSetting {
                 name: "kernel count",

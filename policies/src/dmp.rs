@@ -100,10 +100,10 @@ impl Sampling {
         }
         let t = positive("duration", self.duration.unwrap_or(tau))?;
         let n = (t / self.dt).round();
-        if !(1.0..=1e9).contains(&n) {
+        if !(1.0..=crate::limits::MAX_STEPS as f64).contains(&n) {
             return Err(PolicyError::InvalidSetting {
                 name: "dt",
-                requirement: "between duration/1e9 and duration",
+                requirement: "such that duration / dt is 1 to 1e7 Euler steps (limits::MAX_STEPS)",
                 value: self.dt,
             });
         }
@@ -159,6 +159,13 @@ impl Dmp {
                 name: "dof",
                 requirement: ">= 1",
                 value: 0.0,
+            });
+        }
+        if d > crate::limits::MAX_DOF {
+            return Err(PolicyError::InvalidSetting {
+                name: "dof",
+                requirement: "at most 1000 (limits::MAX_DOF)",
+                value: d as f64,
             });
         }
         same("goal length", d, goal.len())?;
@@ -348,6 +355,38 @@ impl Dmp {
         } = self.gains;
         let inv_tau = 1.0 / self.tau;
         let dt = sampling.dt;
+        // The longest run: ν never falls below ν_min, so at most n_steps/ν_min steps.
+        let max_steps = match &self.speed {
+            Some(s) => {
+                let m = (n_steps as f64 / s.nu_min()).ceil() + 16.0;
+                if m > crate::limits::MAX_STEPS as f64 {
+                    return Err(PolicyError::InvalidSetting {
+                        name: "nu_min",
+                        requirement: "large enough that duration / (nu_min dt) is at most 1e7 Euler steps (limits::MAX_STEPS)",
+                        value: s.nu_min(),
+                    });
+                }
+                m as usize
+            }
+            None => n_steps,
+        };
+        if !crate::limits::table_fits(max_steps + 1, k) {
+            return Err(PolicyError::InvalidSetting {
+                name: "dt",
+                requirement: "such that steps × kernels is at most 5e7 (limits::MAX_TABLE_VALUES)",
+                value: dt,
+            });
+        }
+        let rows_max = max_steps / sampling.every + 1;
+        if !crate::limits::table_fits(rows_max, dof) {
+            return Err(PolicyError::InvalidSetting {
+                name: "dt",
+                requirement: "such that recorded samples × DOF is at most 5e7 (limits::MAX_TABLE_VALUES); record fewer steps with a larger `every`",
+                value: dt,
+            });
+        }
+        let nu_max = self.speed.as_ref().map_or(1.0, SpeedProfile::nu_bound);
+        check_euler(nu_max * dt * inv_tau, self.gains)?;
         // The plain DMP's phase at the end of its run: a speed-profile run stops there.
         let x_end = if self.speed.is_some() {
             let mut x = 1.0f64;
@@ -357,10 +396,6 @@ impl Dmp {
             x
         } else {
             f64::NAN
-        };
-        let max_steps = match &self.speed {
-            Some(s) => ((n_steps as f64) / s.nu_min()).ceil() as usize + 16,
-            None => n_steps,
         };
         // Pass 1: phase x_n, speed ν_n, ν̇_n and forcing regressors g_n of every step. None
         // depends on y or z, so they are computed ahead of the transformation systems.
@@ -470,7 +505,9 @@ impl Dmp {
             let n = first_due + r * every;
             out.record_time(n as f64 * dt, xs[n]);
         }
-        Ok(out.finish())
+        let plan = out.finish();
+        check_plan(&plan)?;
+        Ok(plan)
     }
 }
 
@@ -623,6 +660,46 @@ impl EulerStep {
     }
 }
 
+/// Whether explicit Euler at b = ν dt/τ (its largest value in the run) is stable: the phase
+/// step b α_x < 1, and the transformation system's step matrix
+/// [[1, b], [−b α_z β_z, 1 − b α_z]] has spectral radius < 1 with b α_z ≤ 1, so that one step
+/// resolves the system's time constant (1/α_z in units of τ/ν). Beyond that the rollout
+/// overshoots or diverges (a 1 s DMP at dt = 0.2 s ends at 3.3 for a goal of 1).
+pub(crate) fn check_euler(b: f64, gains: Gains) -> Result<()> {
+    let Gains {
+        alpha_z,
+        beta_z,
+        alpha_x,
+    } = gains;
+    let phase_step = b * alpha_x;
+    if phase_step.is_nan() || phase_step >= 1.0 {
+        return Err(PolicyError::InvalidSetting {
+            name: "nu * dt / tau",
+            requirement: "small enough that nu * alpha_x * dt / tau < 1 (the phase's Euler step; a smaller dt)",
+            value: b,
+        });
+    }
+    // Eigenvalues of the 2 × 2 step matrix: λ² − (2 − bα_z)λ + (1 − bα_z + b²α_zβ_z) = 0.
+    let trace = 2.0 - b * alpha_z;
+    let det = 1.0 - b * alpha_z + b * b * alpha_z * beta_z;
+    let disc = trace * trace - 4.0 * det;
+    let radius = if disc >= 0.0 {
+        let r = disc.sqrt();
+        ((trace + r) / 2.0).abs().max(((trace - r) / 2.0).abs())
+    } else {
+        det.max(0.0).sqrt()
+    };
+    let resolved = b * alpha_z <= 1.0 && radius < 1.0;
+    if !resolved {
+        return Err(PolicyError::InvalidSetting {
+            name: "nu * dt / tau",
+            requirement: "small enough that nu * alpha_z * dt / tau <= 1 and the transformation system's Euler step is stable (a smaller dt, a larger tau, or smaller alpha_z, beta_z)",
+            value: b,
+        });
+    }
+    Ok(())
+}
+
 /// ẋ = −ν α_x x/τ (eq. 11), written once so that every integration path agrees bit for bit.
 #[inline(always)]
 fn phase_rate(nu: f64, alpha_x: f64, x: f64, inv_tau: f64) -> f64 {
@@ -707,6 +784,29 @@ impl Recorder {
     }
 }
 
+/// A rollout with a NaN or infinite sample is an error naming the first one (e.g. a DMP
+/// with huge weights or goals overflows).
+pub(crate) fn check_plan(plan: &Plan) -> Result<()> {
+    for (what, m) in [
+        ("position", &plan.position),
+        ("velocity", &plan.velocity),
+        ("acceleration", &plan.acceleration),
+    ] {
+        // Row-major search, so that the earliest sample is named.
+        for r in 0..m.nrows() {
+            if let Some(d) = (0..m.ncols()).find(|&d| !m[(r, d)].is_finite()) {
+                return Err(PolicyError::NonFiniteRollout {
+                    what,
+                    sample: r,
+                    time: plan.time[r],
+                    dof: d,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
 /// θ-independent parts of a plain-DMP rollout at fixed timing: the phase x_n at every
 /// Euler step and the forcing regressors x_n Ψ̄(x_n), row-major (steps + 1) × K.
 #[derive(Debug, Clone, PartialEq)]
@@ -721,6 +821,13 @@ impl PhaseCache {
     pub(crate) fn new(dmp: &Dmp, sampling: &Sampling) -> Result<Self> {
         let n_steps = sampling.steps(dmp.tau)?;
         let k = dmp.n_kernels();
+        if !crate::limits::table_fits(n_steps + 1, k) {
+            return Err(PolicyError::InvalidSetting {
+                name: "dt",
+                requirement: "such that steps × kernels is at most 5e7 (limits::MAX_TABLE_VALUES)",
+                value: sampling.dt,
+            });
+        }
         let mut x = Vec::with_capacity(n_steps + 1);
         let mut g = vec![0.0; (n_steps + 1) * k];
         let mut xn = 1.0f64;

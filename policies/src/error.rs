@@ -5,7 +5,7 @@
 #[non_exhaustive]
 pub enum PolicyError {
     /// A value that must be finite is NaN or infinite.
-    #[error("{what}[{index}] is not finite ({value})")]
+    #[error("{what}[{index}] is not finite ({})", direx_core::validate::Num(*value))]
     NotFinite {
         /// Which input (e.g. `demo.y`, `weights`).
         what: &'static str,
@@ -25,7 +25,7 @@ pub enum PolicyError {
         found: usize,
     },
     /// A scalar setting is out of range.
-    #[error("{name} must be {requirement}, got {value}")]
+    #[error("{name} must be {requirement}, got {}", direx_core::validate::Num(*value))]
     InvalidSetting {
         /// The setting (paper symbol, e.g. `tau`, `alpha_z`, `dt`).
         name: &'static str,
@@ -35,7 +35,7 @@ pub enum PolicyError {
         value: f64,
     },
     /// Sample times are not strictly increasing.
-    #[error("time is not strictly increasing at sample {index}: {previous} then {value}")]
+    #[error("time is not strictly increasing at sample {index}: {} then {}", direx_core::validate::Num(*previous), direx_core::validate::Num(*value))]
     NonIncreasingTime {
         /// Index of the offending sample.
         index: usize,
@@ -43,6 +43,18 @@ pub enum PolicyError {
         previous: f64,
         /// Its time.
         value: f64,
+    },
+    /// A rollout produced a NaN or infinite sample.
+    #[error("rollout {what} at sample {sample} (t = {} s), DOF {dof}, is not finite", direx_core::validate::Num(*time))]
+    NonFiniteRollout {
+        /// Position, velocity or acceleration.
+        what: &'static str,
+        /// The first bad sample (row of the plan).
+        sample: usize,
+        /// Its time.
+        time: f64,
+        /// Its DOF.
+        dof: usize,
     },
     /// The demonstration spans no time (τ = t_T − t_1 = 0).
     #[error("the demonstration has zero duration")]

@@ -117,7 +117,14 @@ impl TryFrom<DmpFile> for Dmp {
 impl Dmp {
     /// Parses and validates a DMP from its JSON form.
     pub fn from_json(text: &str) -> Result<Self, PolicyError> {
-        serde_json::from_str(text).map_err(|e| PolicyError::Malformed(e.to_string()))
+        serde_json::from_str(text).map_err(|e| {
+            // Errors raised while converting the parsed file already carry the prefix.
+            let message = e.to_string();
+            let message = message
+                .strip_prefix("malformed DMP JSON: ")
+                .unwrap_or(&message);
+            PolicyError::Malformed(crate::limits::echo(message))
+        })
     }
 
     /// The JSON form (pretty-printed); floats round-trip exactly.

@@ -225,7 +225,14 @@ impl FitOptions {
 pub fn fit(demo: &Demo, options: &FitOptions) -> Result<Dmp> {
     let t0 = demo.t[0];
     let tau = demo.t[demo.t.len() - 1] - t0;
-    if tau <= 0.0 || !tau.is_finite() {
+    if !tau.is_finite() {
+        return Err(PolicyError::InvalidSetting {
+            name: "demonstration duration",
+            requirement: "finite",
+            value: tau,
+        });
+    }
+    if tau <= 0.0 {
         return Err(PolicyError::ZeroDuration);
     }
     let last = demo.y.nrows() - 1;
@@ -254,6 +261,13 @@ pub(crate) fn weights_for(
         return Err(PolicyError::TooFewSamples {
             samples: n,
             kernels: k,
+        });
+    }
+    if !crate::limits::table_fits(n, k) || !crate::limits::table_fits(n, d) {
+        return Err(PolicyError::InvalidSetting {
+            name: "samples × kernels",
+            requirement: "at most 5e7 (limits::MAX_TABLE_VALUES); fit fewer kernels or subsample the demonstration",
+            value: n as f64 * k as f64,
         });
     }
     let Gains {

@@ -26,6 +26,7 @@ pub mod dmp;
 pub mod error;
 pub mod file;
 pub mod fit;
+pub mod limits;
 mod lsq;
 pub mod policy;
 pub mod speed;

@@ -99,6 +99,17 @@ impl SpeedProfile {
         (nu, dot(&self.weights, dpsi))
     }
 
+    /// An upper bound of ν over all phases: the normalised kernels weigh the v_j convexly,
+    /// so ν ≤ max(ν_min, 1 + max_j v_j).
+    pub fn nu_bound(&self) -> f64 {
+        let top = self
+            .weights
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        (1.0 + top.max(0.0)).max(self.nu_min)
+    }
+
     pub(crate) fn check_kernels(&self) -> Result<()> {
         if self.weights.len() == self.kernels.len() {
             Ok(())

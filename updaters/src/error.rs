@@ -5,7 +5,7 @@
 #[non_exhaustive]
 pub enum UpdaterError {
     /// A scalar setting is out of range.
-    #[error("{name} must be {requirement}, got {value}")]
+    #[error("{name} must be {requirement}, got {}", direx_core::validate::Num(*value))]
     InvalidSetting {
         /// The setting (paper symbol where there is one, e.g. `h`, `lambda`).
         name: &'static str,
@@ -30,7 +30,7 @@ pub enum UpdaterError {
         iteration: usize,
     },
     /// A vector holds NaN or ±inf.
-    #[error("{what}[{index}] is not finite ({value})")]
+    #[error("{what}[{index}] is not finite ({})", direx_core::validate::Num(*value))]
     NotFinite {
         /// Which vector.
         what: &'static str,

@@ -26,12 +26,14 @@ pub use learners::{LearnerKind, LearnerSettings, Overrides, assemble, trajectory
 pub use log::TrialLog;
 pub use registry::{Entry, Registry, TaskDef, TaskEntry, resolve_config};
 pub use run::{
-    MAX_JOBS, RESULTS_SCHEMA, Results, RunDescription, RunRecord, RunSpec, Variant, evaluate, run,
-    run_description, score_line,
+    MAX_ITERATIONS, MAX_JOBS, MAX_TRIALS, RESULTS_SCHEMA, Results, RunDescription, RunRecord,
+    RunSpec, Variant, evaluate, run, run_description, score_line,
 };
 pub use scene::{Color, Label, Marker, MarkerShape, Panel, Polyline, Scene};
 pub use shard::{MAX_SHARDS, PARTIAL_SCHEMA, Partial, Shard, merge, run_shard};
-pub use sweep::{GridKey, SweepRow, SweepSpec, SweepTable, expand_grid, parse_grid};
+pub use sweep::{
+    GridKey, MAX_GRID_POINTS, SweepRow, SweepSpec, SweepTable, expand_grid, parse_grid,
+};
 
 use direx_core::{CostPart, Explorer, Params, Policy, Task};
 use serde::{Deserialize, Serialize};

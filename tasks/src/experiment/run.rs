@@ -133,6 +133,12 @@ impl RunDescription {
     pub fn of(experiment: &dyn Experiment, spec: &RunSpec) -> Result<Self> {
         at_least("series", spec.series, 1)?;
         at_least("iterations", spec.iterations, 1)?;
+        direx_core::validate::require(
+            "iterations",
+            "at most 1e6 trials per series (run::MAX_ITERATIONS)",
+            spec.iterations as f64,
+            spec.iterations <= MAX_ITERATIONS,
+        )?;
         at_least("threads", spec.threads, 1)?;
         at_least("learners", spec.learners.len(), 1)?;
         for &kind in &spec.learners {
@@ -173,14 +179,26 @@ impl RunDescription {
 
     /// The number of (variant, series) jobs.
     pub fn jobs(&self) -> Result<usize> {
-        self.series
+        let jobs = self
+            .series
             .checked_mul(self.variants.len())
             .filter(|&j| j <= MAX_JOBS)
             .ok_or(ExperimentError::Invalid(direx_core::Invalid::Setting {
                 name: "series",
-                requirement: "such that series × learners × grid points ≤ 1e7",
+                requirement: "such that series × learners × grid points ≤ 1e7 (run::MAX_JOBS)",
                 value: self.series as f64,
-            }))
+            }))?;
+        if jobs
+            .checked_mul(self.iterations)
+            .is_none_or(|t| t > MAX_TRIALS)
+        {
+            return Err(ExperimentError::Invalid(direx_core::Invalid::Setting {
+                name: "series × learners × grid points × iterations",
+                requirement: "at most 1e9 trials (run::MAX_TRIALS); split the run with --shard",
+                value: jobs as f64 * self.iterations as f64,
+            }));
+        }
+        Ok(jobs)
     }
 
     /// A fingerprint of the description: FNV-1a (64 bit) of its JSON, in hex. Two parts
@@ -198,6 +216,13 @@ impl RunDescription {
 
 /// The most (variant, series) jobs one run may have.
 pub const MAX_JOBS: usize = 10_000_000;
+
+/// The most trials one series may have (its history is kept in memory).
+pub const MAX_ITERATIONS: usize = 1_000_000;
+
+/// The most trials one run may have in all (jobs × iterations); split a larger run into
+/// shards.
+pub const MAX_TRIALS: usize = 1_000_000_000;
 
 /// Runs every learner of `spec` on `experiment`: one job per (variant, series), all in one
 /// parallel pass, each job's streams derived from its own series index, so the costs are
