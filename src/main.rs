@@ -181,6 +181,7 @@ enum DmpCommand {
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 struct FitArgs {
     /// Demonstration CSV with header t,y1..yD[,yd1..ydD[,ydd1..yddD]].
     #[arg(long)]
@@ -194,6 +195,7 @@ struct FitArgs {
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 struct RolloutArgs {
     /// DMP JSON file (as written by `direx dmp fit`).
     #[arg(long)]

@@ -665,7 +665,7 @@ impl EulerStep {
 /// [[1, b], [−b α_z β_z, 1 − b α_z]] has spectral radius < 1 with b α_z ≤ 1, so that one step
 /// resolves the system's time constant (1/α_z in units of τ/ν). Beyond that the rollout
 /// overshoots or diverges (a 1 s DMP at dt = 0.2 s ends at 3.3 for a goal of 1).
-pub(crate) fn check_euler(b: f64, gains: Gains) -> Result<()> {
+pub fn check_euler(b: f64, gains: Gains) -> Result<()> {
     let Gains {
         alpha_z,
         beta_z,

@@ -49,7 +49,7 @@ mod sim;
 pub use experiment::CupExperiment;
 pub use ilc::{LevelIlc, ModelIlc};
 
-use direx_core::validate::{Check, Valid, at_least, positive, require};
+use direx_core::validate::{Check, Num, Valid, at_least, positive, require};
 use direx_core::{
     IlcModel, LinearBasis, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial, signal,
 };
@@ -476,6 +476,11 @@ impl CupPolicy {
         let v = theta.as_slice();
         let g = self.dmp.gains();
         let tau = self.dmp.tau();
+        // ν ≤ max(ν_min, 1 + max v): the Euler steps must stay stable at the fastest phase.
+        let top = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let nu_bound = (1.0 + top.max(0.0)).max(c.nu_min);
+        direx_policies::dmp::check_euler(nu_bound * c.dt / tau, g)
+            .map_err(|e| CupError::Setup(format!("speed weights up to {}: {e}", Num(top))))?;
         let inv_tau = 1.0 / tau;
         let dt = c.dt;
         let goal = self.dmp.goal();
@@ -752,7 +757,9 @@ impl Cup {
                 );
         if !(duration.is_finite() && peak_level.is_finite()) {
             return Err(CupError::Setup(format!(
-                "the rollout is not finite (duration {duration}, peak level {peak_level})"
+                "the rollout is not finite (duration {}, peak level {})",
+                Num(duration),
+                Num(peak_level)
             )));
         }
         let column = |v: Vec<f64>| DMatrix::from_vec(v.len(), 1, v);
