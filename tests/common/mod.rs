@@ -4,6 +4,7 @@ use std::io::Write;
 use std::process::{Command, Stdio};
 
 /// Runs `direx args` with `stdin` as its input; returns the exit code, stdout and stderr.
+#[allow(dead_code)]
 pub fn direx(args: &[&str], stdin: &str) -> (i32, String, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_direx"))
         .args(args)
@@ -23,5 +24,50 @@ pub fn direx(args: &[&str], stdin: &str) -> (i32, String, String) {
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// [`direx`] that fails the test if the command runs longer than `limit` (a hang), and
+/// checks that it did not panic or abort: it must exit 0 or 2.
+#[allow(dead_code)]
+pub fn direx_within(
+    args: &[&str],
+    stdin: &str,
+    limit: std::time::Duration,
+) -> (i32, String, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_direx"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run direx");
+    let _ = child
+        .stdin
+        .take()
+        .expect("piped stdin")
+        .write_all(stdin.as_bytes());
+    let started = std::time::Instant::now();
+    loop {
+        if child.try_wait().expect("poll direx").is_some() {
+            break;
+        }
+        if started.elapsed() > limit {
+            let _ = child.kill();
+            panic!("direx {args:?} still running after {limit:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let out = child.wait_with_output().expect("wait for direx");
+    let code = out.status.code().unwrap_or(-1);
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        code == 0 || code == 2,
+        "direx {args:?} exited with {code} (panic or abort): {stderr}"
+    );
+    (
+        code,
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr,
     )
 }
