@@ -98,7 +98,8 @@ impl Experiment for ViaPointExperiment {
     /// - ILC+PI² with the norm-optimal map keeps the paper's gains κ = 1, η = 0.4 and was
     ///   swept on seeds 1–3 over σ ∈ {0.5, 2, 5, 10, 20}, N_b ∈ {3, 5} and η ∈ {0.2, 0.3,
     ///   0.4} (K_u > 0) or {0.4, 0.7, 1} (K_u = 0); N_b = 3, σ = 2 was best or near best for
-    ///   both K_u.
+    ///   both K_u (`direx sweep viapoint --learner ilc-pi2 --grid sigma=0.5,2,5,10,20 --grid
+    ///   n_best=3,5 --grid eta=0.2,0.3,0.4 --seed 1`, and seeds 2, 3).
     /// - With the paper's refit map it was swept over σ ∈ {2, 5, 10, 20, 40}, N_b ∈ {3, 5,
     ///   10}, h ∈ {10, 30} and decay ∈ {1, 0.99}; with K_u > 0 it uses η = 0.15, the gain
     ///   whose first ILC step costs least over η ∈ {0.05 … 0.4} (the paper's 0.4 makes the
