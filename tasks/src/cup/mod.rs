@@ -126,9 +126,10 @@ pub struct CupConfig {
     pub duration_weight: f64,
     /// Which speed ILC directs the first phase.
     pub ilc: CupIlc,
-    /// [`CupIlc::Level`]: the target elevation as a fraction of the ring height.
+    /// [`CupIlc::Model`] and [`CupIlc::Level`]: the target peak elevation as a fraction of
+    /// the ring height.
     pub ilc_margin: f64,
-    /// [`CupIlc::Level`]: the largest factor by which one step changes ν at a phase.
+    /// [`CupIlc::Level`]: the largest factor by which one step changes ν.
     pub ilc_step_limit: f64,
     /// [`CupIlc::Level`]: the highest ν a step may set.
     pub ilc_nu_cap: f64,
@@ -136,11 +137,11 @@ pub struct CupConfig {
     pub ilc_trust: f64,
     /// ν_max of eq. (16) ([`CupIlc::Paper`]).
     pub nu_max: f64,
-    /// ξ_ν of eq. (16).
+    /// ξ_ν of eq. (16) ([`CupIlc::Paper`]).
     pub xi_nu: f64,
-    /// ξ_d of eq. (16).
+    /// ξ_d of eq. (16) ([`CupIlc::Paper`]).
     pub xi_d: f64,
-    /// δt of eq. (18), s.
+    /// δt of eq. (18), s ([`CupIlc::Paper`]).
     pub delta_t: f64,
 }
 
