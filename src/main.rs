@@ -549,9 +549,27 @@ fn write_outputs(
         )
     })?;
     let mut written = vec!["results.json".to_owned()];
+    // A sweep's curves are told apart by their settings, not only by the learner.
+    let labelled;
+    let plotted = match &description.sweep {
+        None => results,
+        Some(spec) => {
+            let mut copy = results.clone();
+            for r in &mut copy.runs {
+                let point: Vec<String> = spec
+                    .keys
+                    .iter()
+                    .map(|k| format!("{}={}", k.name(), Num(k.value(&r.settings))))
+                    .collect();
+                r.learner = format!("{} {}", r.learner, point.join(" "));
+            }
+            labelled = copy;
+            &labelled
+        }
+    };
     written.extend(direx::plot::write_figures(
         staged,
-        results,
+        plotted,
         scene.as_ref(),
         &title,
     )?);
