@@ -412,22 +412,14 @@ fn sweep_task(registry: &Registry, s: &SweepArgs) -> Result<(), String> {
     } else {
         s.at.clone()
     };
-    if let Some(&t) = at.iter().find(|&&t| t == 0 || t > spec.iterations) {
-        return Err(format!(
-            "--at {t}: the trials run from 1 to {}",
-            spec.iterations
-        ));
-    }
-    if let Some(c) = s.threshold
-        && !c.is_finite()
-    {
-        return Err(format!("--threshold must be finite, got {c}"));
-    }
-    description.sweep = Some(SweepSpec {
+    let sweep = SweepSpec {
         keys: axes.iter().map(|(k, _)| *k).collect(),
         at,
         threshold: s.threshold,
-    });
+    };
+    // Checked before the work, not after it.
+    sweep.check(spec.iterations).map_err(|e| e.to_string())?;
+    description.sweep = Some(sweep);
     let out_dir = a
         .out
         .clone()

@@ -24,18 +24,7 @@ pub fn direx_within(
     stdin: &str,
     limit: std::time::Duration,
 ) -> (i32, String, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_direx"))
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("run direx");
-    let _ = child
-        .stdin
-        .take()
-        .expect("piped stdin")
-        .write_all(stdin.as_bytes());
+    let mut child = spawn(args, stdin);
     let started = std::time::Instant::now();
     loop {
         if child.try_wait().expect("poll direx").is_some() {

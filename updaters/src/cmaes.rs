@@ -258,19 +258,17 @@ impl CmaEs {
         let st = &mut self.state;
         let sigma = st.sigma;
         // y_{i:λ} = (θ_{i:λ} − m)/σ for the μ best, and y_w.
-        let ys: Vec<DVector<f64>> = order[..s.mu]
-            .iter()
-            .map(|&k| (thetas[k] - m) / sigma)
-            .collect();
-        let mut y_w = DVector::zeros(n);
-        for (y, w) in ys.iter().zip(&s.weights) {
-            y_w.axpy(*w, y, 1.0);
-        }
+        let diffs: Vec<DVector<f64>> = order[..s.mu].iter().map(|&k| thetas[k] - m).collect();
         // m + σ y_w = m + Σ w_i (θ_{i:λ} − m): formed from the differences so that it is a
         // convex combination of the samples up to rounding.
         let mut mean = m.clone();
-        for (&k, w) in order[..s.mu].iter().zip(&s.weights) {
-            mean.axpy(*w, &(thetas[k] - m), 1.0);
+        for (d, w) in diffs.iter().zip(&s.weights) {
+            mean.axpy(*w, d, 1.0);
+        }
+        let ys: Vec<DVector<f64>> = diffs.into_iter().map(|d| d / sigma).collect();
+        let mut y_w = DVector::zeros(n);
+        for (y, w) in ys.iter().zip(&s.weights) {
+            y_w.axpy(*w, y, 1.0);
         }
         // C^{−1/2} y_w = B D⁻¹ Bᵀ y_w from the last decomposition.
         let c_inv_sqrt_y = if self.config.diagonal {

@@ -151,9 +151,15 @@ impl ModelIlc {
         let j = DMatrix::from_fn(rows, m, |n, i| (columns[i][n] - base[n]) / (h * c.ring));
         let rho = g.norm().max(1e-9) / c.ilc_trust;
         let mu = 1e6;
-        let excess = |d: &DVector<f64>, n: usize| measured[n] + (j.row(n) * d)[0] - c.ilc_margin;
+        // The windows whose linearised elevation exceeds the target after the step d.
+        let violated = |d: &DVector<f64>| -> Vec<usize> {
+            let predicted = &j * d;
+            (0..rows)
+                .filter(|&n| measured[n] + predicted[n] - c.ilc_margin > 0.0)
+                .collect()
+        };
         let mut delta = DVector::zeros(m);
-        let mut active: Vec<usize> = (0..rows).filter(|&n| excess(&delta, n) > 0.0).collect();
+        let mut active = violated(&delta);
         for _ in 0..50 {
             let mut hess = DMatrix::<f64>::identity(m, m) * rho;
             let mut rhs = -&g;
@@ -165,7 +171,7 @@ impl ModelIlc {
             let Some(next) = hess.cholesky().map(|ch| ch.solve(&rhs)) else {
                 break;
             };
-            let now: Vec<usize> = (0..rows).filter(|&n| excess(&next, n) > 0.0).collect();
+            let now = violated(&next);
             delta = next;
             if now == active {
                 break;

@@ -66,10 +66,6 @@ pub const XI: f64 = 1.841184;
 /// cost steps; what [`LevelIlc`] reads).
 pub const LEVEL: &str = "cup.level";
 
-/// The peak horizontal acceleration of the cup in each cost window, m/s² (signal of a
-/// trial, stamped like the cost steps; what [`LevelIlc`] reads).
-pub const ACCELERATION: &str = "cup.acceleration";
-
 /// Which speed ILC directs the first phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -550,12 +546,10 @@ impl CupPolicy {
             pos.push(y);
             vel.push([rate * z[0], rate * z[1], rate * z[2]]);
             if end.is_none() && x <= c.end_phase {
-                // Linear interpolation of the crossing between the previous step and this.
                 let te = if k == 0 {
                     0.0
                 } else {
-                    let xp = phase[k - 1];
-                    (k - 1) as f64 * dt + dt * (xp - c.end_phase) / (xp - x)
+                    crossing(time[k - 1], phase[k - 1], t, x, c.end_phase)
                 };
                 end = Some(te);
                 if t > te + c.settle + 1e-9 {
@@ -607,9 +601,20 @@ impl CupPolicy {
         if k == 0 {
             return Some(0.0);
         }
-        let (xp, x) = (plan.phase[k - 1], plan.phase[k]);
-        Some(plan.time[k - 1] + (plan.time[k] - plan.time[k - 1]) * (xp - e) / (xp - x))
+        Some(crossing(
+            plan.time[k - 1],
+            plan.phase[k - 1],
+            plan.time[k],
+            plan.phase[k],
+            e,
+        ))
     }
+}
+
+/// When the phase crossed `end` between (t0, x0) and (t1, x1), interpolated linearly (which
+/// keeps the duration, and so the cost, continuous in v).
+fn crossing(t0: f64, x0: f64, t1: f64, x1: f64, end: f64) -> f64 {
+    t0 + (t1 - t0) * (x0 - end) / (x0 - x1)
 }
 
 impl Policy for CupPolicy {
@@ -707,14 +712,12 @@ impl Cup {
     /// The nominal model's peak wall elevation in each cost window of `plan`, m: what the
     /// model-based ILC predicts the plant would show.
     pub fn model_window_levels(&self, plan: &Plan) -> Vec<f64> {
-        levels(
+        let model = levels(
             plan,
             &self.model_slosh,
             self.config.model.elevation_per_radian(),
-        )
-        .chunks(self.config.window)
-        .map(|w| w.iter().copied().fold(0.0, f64::max))
-        .collect()
+        );
+        window_peaks(&model, self.config.window)
     }
 
     /// Runs the slosh model and the sensor along `plan` and scores it (eq. 22).
@@ -725,25 +728,16 @@ impl Cup {
             .duration(plan)
             .ok_or_else(|| CupError::Setup("the plan never reaches the end phase".into()))?;
         let levels = self.levels(plan);
-        let windows = levels.len().div_ceil(c.window);
-        let mut costs = Vec::with_capacity(windows);
-        let mut stamps = Vec::with_capacity(windows);
-        let mut deviation = Vec::with_capacity(windows);
-        let mut peaks = Vec::with_capacity(windows);
-        let mut accelerations = Vec::with_capacity(windows);
+        let peaks = window_peaks(&levels, c.window);
+        let mut costs = Vec::with_capacity(peaks.len());
+        let mut stamps = Vec::with_capacity(peaks.len());
+        let mut deviation = Vec::with_capacity(peaks.len());
         let mut spills = 0;
-        for (w, chunk) in levels.chunks(c.window).enumerate() {
-            let peak = chunk.iter().copied().fold(0.0, f64::max);
+        for (w, &peak) in peaks.iter().enumerate() {
             let spilled = peak >= c.ring;
             spills += usize::from(spilled);
             costs.push(if spilled { c.gamma } else { 0.0 });
             stamps.push(plan.phase[w * c.window]);
-            peaks.push(peak);
-            let rows = w * c.window..(w * c.window + chunk.len());
-            accelerations.push(rows.fold(0.0f64, |m, r| {
-                let a = plan.acceleration.row(r);
-                m.max((a[0] * a[0] + a[1] * a[1]).sqrt())
-            }));
             // b = U − U₀ (eq. 23) with U the window's highest reading.
             deviation.push(if spilled { c.sensor_high } else { 0.0 } - c.u0);
         }
@@ -770,8 +764,7 @@ impl Cup {
                 signal::ILC_DEVIATION,
                 Signal::new(stamps.clone(), column(deviation)),
             )
-            .with_signal(LEVEL, Signal::new(stamps.clone(), column(peaks)))
-            .with_signal(ACCELERATION, Signal::new(stamps, column(accelerations)));
+            .with_signal(LEVEL, Signal::new(stamps, column(peaks)));
         outcome.parts = vec![
             direx_core::CostPart {
                 name: "duration".into(),
@@ -810,6 +803,14 @@ impl Task for Cup {
     ) -> direx_core::Result<Outcome> {
         Ok(self.score(plan)?.outcome)
     }
+}
+
+/// The highest of `levels` in each window of `window` readings (the last may be shorter).
+fn window_peaks(levels: &[f64], window: usize) -> Vec<f64> {
+    levels
+        .chunks(window)
+        .map(|w| w.iter().copied().fold(0.0, f64::max))
+        .collect()
 }
 
 /// The wall elevation at every step of `plan` for the slosh mode `slosh`, from rest.

@@ -175,6 +175,27 @@ pub struct SweepSpec {
     pub threshold: Option<f64>,
 }
 
+impl SweepSpec {
+    /// Whether the spec fits a run of `iterations` trials: every trial of `at` in 1 to
+    /// `iterations`, and a finite threshold.
+    pub fn check(&self, iterations: usize) -> Result<()> {
+        if let Some(&t) = self.at.iter().find(|&&t| t == 0 || t > iterations) {
+            return Err(grid_error(format!(
+                "--at {t}: the trials run from 1 to {iterations}"
+            )));
+        }
+        if let Some(c) = self.threshold
+            && !c.is_finite()
+        {
+            return Err(grid_error(format!(
+                "--threshold must be finite, got {}",
+                direx_core::validate::Num(c)
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// One setting of a sweep: its learner, settings and results.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SweepRow {
@@ -212,12 +233,7 @@ pub struct SweepTable {
 impl SweepTable {
     /// The table of `results` as `spec` asks (trials past the run's end are refused).
     pub fn of(results: &Results, spec: &SweepSpec) -> Result<Self> {
-        if let Some(&t) = spec.at.iter().find(|&&t| t == 0 || t > results.iterations) {
-            return Err(grid_error(format!(
-                "--at {t}: the trials run from 1 to {}",
-                results.iterations
-            )));
-        }
+        spec.check(results.iterations)?;
         let rows = results
             .runs
             .iter()
