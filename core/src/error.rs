@@ -111,6 +111,10 @@ pub enum Error {
     /// Only the most recently asked, untold proposal can be cancelled.
     #[error("proposal {0} cannot be cancelled: only the last asked, untold proposal can")]
     NotCancellable(ProposalId),
+    /// The proposal was abandoned ([`Learner::abandon`](crate::Learner::abandon)); ask for
+    /// a new one.
+    #[error("proposal {0} was abandoned; ask for a new one")]
+    Abandoned(ProposalId),
     /// `step` or `evaluate` needs a simulated task and the learner has none.
     #[error("no simulated task: build the learner with `.task(..)` or use ask/tell")]
     NoTask,

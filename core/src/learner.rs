@@ -29,6 +29,11 @@ pub struct Proposal {
     pub exploration: Exploration,
     /// θ rendered by the policy: the trajectory to execute.
     pub plan: Plan,
+    /// How many proposals for the same iteration and slot were abandoned before this one
+    /// ([`Learner::abandon`]); it selects the random stream, so a re-asked proposal is a
+    /// fresh draw.
+    #[serde(default)]
+    pub attempt: u64,
 }
 
 /// What [`Learner::tell`] reports.
@@ -55,10 +60,14 @@ pub struct Stepped {
     pub parts: Vec<CostPart>,
 }
 
+/// A proposal of the current iteration and, once told, its outcome: the part of a
+/// [`Snapshot`] that has not yet entered the history.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-struct Slot {
-    proposal: Proposal,
-    outcome: Option<Outcome>,
+pub struct PendingSlot {
+    /// The proposal as asked.
+    pub proposal: Proposal,
+    /// Its outcome, once told.
+    pub outcome: Option<Outcome>,
 }
 
 /// A learner's whole state, serialisable: restore it with [`LearnerBuilder::restore`] into a
@@ -83,7 +92,10 @@ pub struct Snapshot {
     /// Every recorded trial.
     pub history: History,
     /// Proposals of the current iteration with the outcomes told so far.
-    pending: Vec<Slot>,
+    pub pending: Vec<PendingSlot>,
+    /// The attempt the next proposal draws from ([`Proposal::attempt`]).
+    #[serde(default)]
+    pub next_attempt: u64,
     /// The explorer's own state.
     pub explorer: serde_json::Value,
     /// The updater's own state.
@@ -118,7 +130,8 @@ pub struct Learner {
     iteration: usize,
     next_index: u64,
     history: History,
-    slots: Vec<Slot>,
+    slots: Vec<PendingSlot>,
+    next_attempt: u64,
     sampling_factor: Option<DMatrix<f64>>,
 }
 
@@ -162,7 +175,10 @@ impl Learner {
             });
         }
         let slot = self.slots.len();
-        let mut rng = self.stream(slot as u64).rng(Purpose::Explore);
+        let attempt = self.next_attempt;
+        let mut rng = self
+            .stream(slot as u64)
+            .rng_attempt(Purpose::Explore, attempt);
         let ctx = ExploreContext {
             theta: &self.theta,
             history: &self.history,
@@ -189,9 +205,11 @@ impl Learner {
             theta: explored.theta,
             exploration: explored.kind,
             plan,
+            attempt,
         };
         self.next_index += 1;
-        self.slots.push(Slot {
+        self.next_attempt = 0;
+        self.slots.push(PendingSlot {
             proposal: proposal.clone(),
             outcome: None,
         });
@@ -206,14 +224,23 @@ impl Learner {
                 expected: self.series,
             });
         }
-        let first = self.next_index - self.slots.len() as u64;
         if id.index >= self.next_index {
             return Err(Error::UnknownProposal(id));
         }
-        if id.index < first {
-            return Err(Error::AlreadyTold(id));
+        if let Some(k) = self.slots.iter().position(|s| s.proposal.id == id) {
+            return Ok(k);
         }
-        Ok((id.index - first) as usize)
+        // Trials enter the history in increasing id order.
+        let told = self
+            .history
+            .trials()
+            .binary_search_by_key(&id.index, |t| t.id.index)
+            .is_ok();
+        Err(if told {
+            Error::AlreadyTold(id)
+        } else {
+            Error::Abandoned(id)
+        })
     }
 
     /// Records what executing proposal `id` produced. When it completes the iteration, the
@@ -316,12 +343,43 @@ impl Learner {
         if self.slots[k].outcome.is_some() {
             return Err(Error::AlreadyTold(id));
         }
-        if k + 1 != self.slots.len() {
+        if k + 1 != self.slots.len() || id.index + 1 != self.next_index {
             return Err(Error::NotCancellable(id));
         }
         self.slots.pop();
         self.next_index -= 1;
         Ok(())
+    }
+
+    /// Gives up the most recently asked, untold proposal for good (the robot trial failed
+    /// or was unsafe): unlike [`cancel`](Self::cancel) its id is never reused and the next
+    /// `ask` for the same slot draws from the next attempt's stream
+    /// ([`StreamId::rng_attempt`](crate::StreamId::rng_attempt)), so a random explorer
+    /// proposes a different θ (a directed explorer, being deterministic, the same θ again).
+    pub fn abandon(&mut self, id: ProposalId) -> Result<()> {
+        let k = self.slot_of(id)?;
+        if self.slots[k].outcome.is_some() {
+            return Err(Error::AlreadyTold(id));
+        }
+        if k + 1 != self.slots.len() {
+            return Err(Error::NotCancellable(id));
+        }
+        let slot = self.slots.pop().expect("slot k exists");
+        self.next_attempt = slot.proposal.attempt + 1;
+        Ok(())
+    }
+
+    /// This trial's own task stream: what [`run_trial`](Self::run_trial) hands a simulated
+    /// task for `proposal`, for drivers that run the task themselves between `ask` and
+    /// `tell`.
+    pub fn task_rng(&self, proposal: &Proposal) -> crate::StreamRng {
+        StreamId {
+            seed: self.seed,
+            series: self.series,
+            iteration: proposal.iteration as u64,
+            slot: proposal.slot as u64,
+        }
+        .rng_attempt(Purpose::Task, proposal.attempt)
     }
 
     /// One simulated trial: [`ask`](Self::ask), run the task, [`tell`](Self::tell).
@@ -334,7 +392,7 @@ impl Learner {
     pub fn run_trial(&mut self) -> Result<Stepped> {
         let task = self.task.clone().ok_or(Error::NoTask)?;
         let proposal = self.ask()?;
-        let mut rng = self.stream(proposal.slot as u64).rng(Purpose::Task);
+        let mut rng = self.task_rng(&proposal);
         match task.run(&proposal.plan, &proposal.theta, &mut rng) {
             Ok(outcome) => {
                 let parts = outcome.parts.clone();
@@ -443,6 +501,7 @@ impl Learner {
             next_index: self.next_index,
             history: self.history.clone(),
             pending: self.slots.clone(),
+            next_attempt: self.next_attempt,
             explorer: self.explorer.save_state(),
             updater: self.updater.save_state(),
             sampling_factor: self.sampling_factor.clone(),
@@ -590,8 +649,13 @@ impl LearnerBuilder {
                 && snap.pending.iter().enumerate().all(|(k, s)| {
                     s.proposal.slot == k
                         && s.proposal.iteration == snap.iteration
-                        && s.proposal.id.index + (snap.pending.len() - k) as u64 == snap.next_index
-                });
+                        && s.proposal.id.series == snap.series
+                        && s.proposal.id.index < snap.next_index
+                })
+                && snap
+                    .pending
+                    .windows(2)
+                    .all(|w| w[0].proposal.id.index < w[1].proposal.id.index);
             if !valid_slots {
                 return Err(Error::Snapshot(format!(
                     "pending proposals do not match iteration {} with batch {batch}",
@@ -613,6 +677,7 @@ impl LearnerBuilder {
                 next_index: snap.next_index,
                 history: snap.history,
                 slots: snap.pending,
+                next_attempt: snap.next_attempt,
                 sampling_factor: snap.sampling_factor,
             });
         }
@@ -637,6 +702,7 @@ impl LearnerBuilder {
             next_index: 0,
             history: History::new(),
             slots: Vec::new(),
+            next_attempt: 0,
             sampling_factor,
         })
     }

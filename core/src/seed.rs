@@ -52,8 +52,30 @@ fn mix(mut z: u64) -> u64 {
 impl StreamId {
     /// The generator for this position and purpose.
     pub fn rng(self, purpose: Purpose) -> StreamRng {
+        self.derive(&[self.series, self.iteration, self.slot, purpose.tag()])
+    }
+
+    /// The generator for this position, purpose and attempt: attempt 0 is
+    /// [`rng`](Self::rng) itself; a proposal asked again after its predecessor at the same
+    /// position was abandoned (a failed robot trial) draws from attempt 1, 2, …, so it is a
+    /// fresh draw that is still a pure function of its position.
+    pub fn rng_attempt(self, purpose: Purpose, attempt: u64) -> StreamRng {
+        if attempt == 0 {
+            return self.rng(purpose);
+        }
+        self.derive(&[
+            self.series,
+            self.iteration,
+            self.slot,
+            purpose.tag(),
+            attempt,
+        ])
+    }
+
+    /// ChaCha8 keyed by the seed and `words`, each folded in by SplitMix64 finalisers.
+    fn derive(self, words: &[u64]) -> StreamRng {
         let mut h = mix(self.seed ^ 0x9e37_79b9_7f4a_7c15);
-        for word in [self.series, self.iteration, self.slot, purpose.tag()] {
+        for &word in words {
             h = mix(h ^ mix(word.wrapping_add(0x9e37_79b9_7f4a_7c15)));
         }
         let mut key = [0u8; 32];
@@ -100,5 +122,25 @@ mod tests {
             ..id
         };
         assert_ne!(base, first(swapped, Purpose::Explore));
+    }
+
+    #[test]
+    fn attempt_zero_is_the_plain_stream_and_later_attempts_differ() {
+        let id = StreamId {
+            seed: 1,
+            series: 2,
+            iteration: 3,
+            slot: 0,
+        };
+        let base = first(id, Purpose::Explore);
+        assert_eq!(base, id.rng_attempt(Purpose::Explore, 0).next_u64());
+        let a1 = id.rng_attempt(Purpose::Explore, 1).next_u64();
+        let a2 = id.rng_attempt(Purpose::Explore, 2).next_u64();
+        assert_ne!(a1, base);
+        assert_ne!(a2, base);
+        assert_ne!(a1, a2);
+        assert_eq!(a1, id.rng_attempt(Purpose::Explore, 1).next_u64());
+        // An attempt must not alias the next slot's stream.
+        assert_ne!(a1, first(StreamId { slot: 1, ..id }, Purpose::Explore));
     }
 }

@@ -391,6 +391,49 @@ fn cancelled_proposal_is_reissued_identically() {
 }
 
 #[test]
+fn abandoned_proposal_is_replaced_by_a_fresh_draw_under_a_new_id() {
+    let mut l = learner(4);
+    let p = l.ask().unwrap();
+    l.abandon(p.id).unwrap();
+    let q = l.ask().unwrap();
+    assert_eq!((q.iteration, q.slot, q.attempt), (p.iteration, p.slot, 1));
+    assert_eq!(
+        q.id.index,
+        p.id.index + 1,
+        "an abandoned id is never reused"
+    );
+    assert_ne!(
+        q.theta, p.theta,
+        "the next attempt draws from another stream"
+    );
+    // Telling the abandoned id is refused, and changes nothing.
+    let out = Outcome::new(vec![1.0], 0.0);
+    assert!(matches!(l.tell(p.id, out.clone()), Err(Error::Abandoned(id)) if id == p.id));
+    // A snapshot taken after the abandon continues with the same next draw.
+    l.abandon(q.id).unwrap();
+    let snap: Snapshot =
+        serde_json::from_str(&serde_json::to_string(&l.snapshot()).unwrap()).unwrap();
+    let mut resumed = Learner::builder()
+        .policy(Line)
+        .explorer(Jitter)
+        .updater(Greedy)
+        .task(Target)
+        .restore(snap)
+        .build()
+        .unwrap();
+    let r1 = l.ask().unwrap();
+    let r2 = resumed.ask().unwrap();
+    assert_eq!(r1, r2);
+    assert_eq!(r1.attempt, 2);
+    assert_ne!(r1.theta, q.theta);
+    l.tell(r1.id, out.clone()).unwrap();
+    // The next slot starts again at attempt 0, and told ids stay told.
+    let next = l.ask().unwrap();
+    assert_eq!(next.attempt, 0);
+    assert!(matches!(l.tell(r1.id, out), Err(Error::AlreadyTold(_))));
+}
+
+#[test]
 fn builder_misuse_is_rejected() {
     let base = || {
         Learner::builder()
