@@ -4,6 +4,7 @@
 pub mod io;
 #[cfg(feature = "cli")]
 pub mod plot;
+pub mod session;
 
 pub use direx_core as core;
 pub use direx_explorers as explorers;

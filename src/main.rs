@@ -16,6 +16,8 @@ use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod session_cli;
+
 #[derive(Parser)]
 #[command(
     name = "direx",
@@ -50,6 +52,11 @@ enum Command {
     /// Fit or roll out a dynamic movement primitive.
     #[command(subcommand)]
     Dmp(DmpCommand),
+    /// A robot session that never loses a trial: `new`, then `ask` / `tell` per trial
+    /// (`status`, `plot`, `abandon`), all in an SQLite store in DIR; `run` rehearses the
+    /// loop on a simulated task.
+    #[command(subcommand)]
+    Session(session_cli::SessionCommand),
 }
 
 /// How a task's configuration is given.
@@ -849,6 +856,7 @@ fn main() -> ExitCode {
         Command::Optimum(a) => optimum_task(&registry, a),
         Command::Sweep(s) => sweep_task(&registry, s),
         Command::Merge(m) => merge_task(&registry, m),
+        Command::Session(s) => session_cli::session(&registry, s),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -489,6 +489,24 @@ impl Learner {
             .collect()
     }
 
+    /// This learner's parts (policy, explorer, updater, task) continuing from `snapshot`
+    /// instead: what [`LearnerBuilder::restore`] gives for a learner already assembled
+    /// (e.g. a freshly built one, to resume a stored session).
+    pub fn restored(self, snapshot: Snapshot) -> Result<Learner> {
+        LearnerBuilder {
+            policy: Some(self.policy),
+            explorer: Some(self.explorer),
+            updater: Some(self.updater),
+            task: self.task,
+            theta_1: None,
+            seed: self.seed,
+            series: self.series,
+            n_best: self.n_best,
+            snapshot: Some(snapshot),
+        }
+        .build()
+    }
+
     /// The learner's whole state (see [`Snapshot`]).
     pub fn snapshot(&self) -> Snapshot {
         Snapshot {

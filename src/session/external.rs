@@ -1,0 +1,270 @@
+//! The `external` task of a session: the user's own robot executes every trial, and the
+//! policy is the user's DMP.
+//!
+//! The DMP is the paper's formulation (eqs. 2–6, with the speed profile ν(x) = 1 + vᵀΨ(x)
+//! of eqs. 9–12 when learning the speed), rolled out by explicit Euler at `dt` and sampled
+//! every `every` steps. Two things can be learned:
+//!
+//! - **the shape** (θ = the weights w, D·K of them): directed exploration is the trajectory
+//!   ILC of eq. (15) on the executed positions, u(k, j+1) = κ (u(k, j) + η e(k + 1, j)),
+//!   with e(k) the signed error the user measures on the robot (signal `ilc.error`, one row
+//!   per plan sample, one column per DOF) and u the plan direx handed out; the corrected u
+//!   maps back to θ by the least-squares fit of eq. (8);
+//! - **the speed profile** (θ = v, M weights): the phase-domain speed ILC of eqs. (16)–(18)
+//!   with b(x_n) the task-constraint deviation the user measures (signal `ilc.deviation`,
+//!   one row per plan sample, one column), ν fitted back to v by eq. (12).
+//!
+//! direx cannot simulate the robot, so its [`Task`] refuses to run: `session run` is for
+//! registered tasks only.
+
+use direx_core::{
+    Explorer, IlcModel, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial,
+};
+use direx_explorers::{Ilc, IlcConfig, SpeedIlc, SpeedIlcConfig};
+use direx_policies::file::DmpFile;
+use direx_policies::{Dmp, DmpPolicy, Kernels, PhaseModel, Sampling, SpeedPolicy};
+use direx_tasks::experiment::{Experiment, LearnerKind, LearnerSettings};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// What an external session learns and how its plans are rendered; stored with the session.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExternalSpec {
+    /// The DMP (e.g. from `direx dmp fit`); its weights are θ₁ when learning the shape.
+    pub dmp: DmpFile,
+    /// Euler step of the rollout, s.
+    pub dt: f64,
+    /// Every how many Euler steps a plan sample is recorded.
+    pub every: usize,
+    /// `Some(M)`: learn a speed profile of M kernels (θ = v, starting from ν ≡ 1) instead
+    /// of the shape.
+    pub speed: Option<usize>,
+    /// ν_max of eq. (16) (speed learning).
+    pub nu_max: f64,
+    /// ξ_ν of eq. (16) (speed learning).
+    pub xi_nu: f64,
+    /// ξ_d of eq. (16) (speed learning).
+    pub xi_d: f64,
+    /// δt of eq. (18), s (speed learning).
+    pub delta_t: f64,
+}
+
+impl ExternalSpec {
+    /// A shape-learning spec for `dmp` at the defaults: Euler at 1 ms, a sample every 10 ms;
+    /// the speed-ILC settings ν_max = 3, ξ_ν = ξ_d = 1, δt = 0.05 s (the cup task's).
+    pub fn new(dmp: DmpFile) -> Self {
+        Self {
+            dmp,
+            dt: 0.001,
+            every: 10,
+            speed: None,
+            nu_max: 3.0,
+            xi_nu: 1.0,
+            xi_d: 1.0,
+            delta_t: 0.05,
+        }
+    }
+
+    /// The signals `tell` needs for directed exploration, with their shape.
+    pub fn signals(&self) -> Vec<SignalNeed> {
+        let dof = self.dmp.goal.len();
+        match self.speed {
+            None => vec![SignalNeed {
+                name: direx_core::signal::ILC_ERROR.into(),
+                columns: dof,
+                meaning: "the signed error e(k) = desired − measured position at each plan sample (eq. 15)".into(),
+            }],
+            Some(_) => vec![SignalNeed {
+                name: direx_core::signal::ILC_DEVIATION.into(),
+                columns: 1,
+                meaning: "the task-constraint deviation b(x_n) at each plan sample (eq. 16; > 0 = violated)".into(),
+            }],
+        }
+    }
+}
+
+/// A signal a session's directed explorer needs from `tell`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SignalNeed {
+    /// Its name, as `--signal NAME=file.csv` takes it.
+    pub name: String,
+    /// Columns per row (one row per plan sample).
+    pub columns: usize,
+    /// What it measures.
+    pub meaning: String,
+}
+
+/// The trajectory ILC's view of a shape policy: u is the plan of the trial's θ, the error
+/// is the user's `ilc.error`, and a corrected u maps back to θ by eq. (8).
+struct ShapeModel {
+    policy: Arc<DmpPolicy>,
+}
+
+impl IlcModel for ShapeModel {
+    fn control(&self, trial: &Trial) -> direx_core::Result<Signal> {
+        let plan = self.policy.plan(&trial.theta)?;
+        Ok(Signal::new(plan.time, plan.position))
+    }
+
+    fn to_params(&self, u: &Signal, _trial: &Trial) -> direx_core::Result<Params> {
+        let phase = PhaseModel::Euler {
+            dt: self.policy.sampling().dt,
+        };
+        Ok(self.policy.dmp().refit(&u.stamps, &u.values, phase)?)
+    }
+}
+
+/// The task of an external session: executed by the user, never by direx.
+struct Robot;
+
+impl Task for Robot {
+    fn run(
+        &self,
+        _plan: &Plan,
+        _theta: &Params,
+        _rng: &mut StreamRng,
+    ) -> direx_core::Result<Outcome> {
+        Err(direx_core::Error::component(
+            direx_core::Component::Task,
+            std::io::Error::other(
+                "an external session's trials run on the user's robot: tell their outcome (session run is for registered tasks)",
+            ),
+        ))
+    }
+}
+
+/// An external session as an [`Experiment`], so it is assembled like every task.
+pub struct External {
+    spec: ExternalSpec,
+    policy: Arc<dyn Policy>,
+    shape: Option<Arc<DmpPolicy>>,
+    speed: Option<Arc<SpeedPolicy>>,
+    theta_1: Params,
+    dmp: Dmp,
+}
+
+impl External {
+    /// The experiment for `spec`, after checking the DMP and the sampling.
+    pub fn new(spec: ExternalSpec) -> Result<Self, String> {
+        let dmp = Dmp::try_from(spec.dmp.clone()).map_err(|e| format!("--dmp: {e}"))?;
+        let sampling = Sampling {
+            every: spec.every,
+            ..Sampling::every_step(spec.dt)
+        };
+        match spec.speed {
+            None => {
+                let policy =
+                    Arc::new(DmpPolicy::new(dmp.clone(), sampling).map_err(|e| e.to_string())?);
+                Ok(Self {
+                    theta_1: dmp.theta(),
+                    policy: policy.clone(),
+                    shape: Some(policy),
+                    speed: None,
+                    spec,
+                    dmp,
+                })
+            }
+            Some(m) => {
+                let kernels =
+                    Kernels::spaced(m, dmp.gains().alpha_x).map_err(|e| format!("--speed: {e}"))?;
+                let policy = Arc::new(
+                    SpeedPolicy::new(
+                        dmp.clone(),
+                        kernels,
+                        direx_policies::DEFAULT_NU_MIN,
+                        sampling,
+                    )
+                    .map_err(|e| e.to_string())?,
+                );
+                Ok(Self {
+                    theta_1: Params::zeros(m),
+                    policy: policy.clone(),
+                    shape: None,
+                    speed: Some(policy),
+                    spec,
+                    dmp,
+                })
+            }
+        }
+    }
+
+    /// The spec it was built from.
+    pub fn spec(&self) -> &ExternalSpec {
+        &self.spec
+    }
+}
+
+impl Experiment for External {
+    fn name(&self) -> &'static str {
+        "external"
+    }
+
+    fn config_json(&self) -> serde_json::Value {
+        serde_json::to_value(&self.spec).unwrap_or(serde_json::Value::Null)
+    }
+
+    fn policy(&self) -> Arc<dyn Policy> {
+        self.policy.clone()
+    }
+
+    fn theta_1(&self) -> Params {
+        self.theta_1.clone()
+    }
+
+    fn task(&self) -> Arc<dyn Task> {
+        Arc::new(Robot)
+    }
+
+    fn directed(
+        &self,
+        settings: &LearnerSettings,
+    ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
+        if let Some(policy) = &self.shape {
+            let model: Arc<dyn IlcModel> = Arc::new(ShapeModel {
+                policy: policy.clone(),
+            });
+            return Some(
+                IlcConfig::new(settings.kappa, settings.eta)
+                    .check()
+                    .map_err(direx_core::Error::from)
+                    .and_then(|c| Ok(Box::new(Ilc::new(c, model)?) as Box<dyn Explorer>)),
+            );
+        }
+        let policy = self.speed.clone()?;
+        let config = SpeedIlcConfig {
+            kappa: settings.kappa,
+            eta: settings.eta,
+            xi_nu: self.spec.xi_nu,
+            xi_d: self.spec.xi_d,
+            nu_max: self.spec.nu_max,
+            delta_t: self.spec.delta_t,
+            alpha_x: self.dmp.gains().alpha_x,
+            tau: self.dmp.tau(),
+        };
+        let model: Arc<dyn IlcModel> = policy;
+        Some(
+            config
+                .check()
+                .map_err(direx_core::Error::from)
+                .map(|c| Box::new(SpeedIlc::new(c, model)) as Box<dyn Explorer>),
+        )
+    }
+
+    fn default_learners(&self) -> Vec<LearnerKind> {
+        vec![LearnerKind::IlcPi2]
+    }
+
+    /// The untuned defaults with the paper's ILC gains κ = 1, η = 0.5 (eq. 15); σ must suit
+    /// the user's weights, so set it with `--sigma`.
+    fn preset(&self, _kind: LearnerKind) -> LearnerSettings {
+        LearnerSettings {
+            eta: 0.5,
+            ..LearnerSettings::default()
+        }
+    }
+
+    fn cost_parts(&self) -> &'static [&'static str] {
+        &[]
+    }
+}

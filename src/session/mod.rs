@@ -1,0 +1,745 @@
+//! Robot sessions that never lose a trial: [`Learner::ask`]/[`Learner::tell`] across
+//! processes over an SQLite store.
+//!
+//! A session is a directory holding `session.db`. It records the learner's whole
+//! configuration (task and its resolved configuration, learner and settings, seed,
+//! series), every proposal (id, θ, the plan), every told trial (per-step costs, terminal
+//! cost, phase, measured signals, and the policy's noiseless cost after it when the task is
+//! simulated) and the learner's state after each step (θ_i, the explorer's switch state,
+//! the updater's state). Every [`ask`](Session::ask), [`tell`](Session::tell) and
+//! [`abandon`](Session::abandon) is one transaction, so a crash at any point leaves the
+//! session as it was before or after that step, never between.
+//!
+//! **Resume.** [`Session::open`] rebuilds the learner from its stored state (a [`Snapshot`]
+//! without the trials) and the trial rows, so the next proposal is bit-identical to the one
+//! an uninterrupted run would have given. A proposal asked but never told stays pending:
+//! `ask` returns it again until it is told or [abandoned](Session::abandon) (recorded with
+//! its reason; the next proposal then draws from a fresh stream).
+//!
+//! **Concurrency.** Each step takes SQLite's write lock first (`BEGIN IMMEDIATE`, 5 s busy
+//! timeout) and, if another process changed the session meanwhile, reloads the learner
+//! before acting, so two processes telling at once are serialised, never interleaved.
+
+mod external;
+mod store;
+
+pub use external::{External, ExternalSpec, SignalNeed};
+pub use store::SCHEMA_VERSION;
+
+use direx_core::{
+    Exploration, History, Learner, Outcome, Params, PendingSlot, Proposal, ProposalId, Snapshot,
+    Trial,
+};
+use direx_tasks::experiment::{Experiment, LearnerKind, LearnerSettings, Registry, assemble};
+use rusqlite::{Connection, TransactionBehavior};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The file a session directory holds.
+pub const DATABASE: &str = "session.db";
+
+/// Why a session step failed; nothing was written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SessionError {
+    /// The directory holds no session.
+    #[error("{0}: not a direx session (no {DATABASE}; create one with `direx session new`)")]
+    NotASession(PathBuf),
+    /// The directory already holds a session.
+    #[error("{0}: a session already exists there")]
+    Exists(PathBuf),
+    /// The database was written by a newer direx.
+    #[error(
+        "the session database has schema version {found}, newer than this direx supports ({supported}); upgrade direx"
+    )]
+    NewerSchema {
+        /// Its version.
+        found: i64,
+        /// The newest this build knows.
+        supported: i64,
+    },
+    /// SQLite failed, or the database is not a well-formed session.
+    #[error("{0}")]
+    Store(String),
+    /// A proposal id this session never issued.
+    #[error("unknown proposal id {0}: this session has not issued it")]
+    UnknownId(u64),
+    /// A proposal told before.
+    #[error("proposal {0} was already told")]
+    AlreadyTold(u64),
+    /// A proposal abandoned before.
+    #[error("proposal {id} was abandoned ({reason}); ask for the pending one")]
+    Abandoned {
+        /// The id.
+        id: u64,
+        /// Why it was abandoned.
+        reason: String,
+    },
+    /// An outcome that does not fit the proposal or the session.
+    #[error("proposal {id}: {problem}")]
+    BadOutcome {
+        /// The id.
+        id: u64,
+        /// What is wrong.
+        problem: String,
+    },
+    /// The task or learner could not be set up.
+    #[error(transparent)]
+    Experiment(#[from] direx_tasks::experiment::ExperimentError),
+    /// The learner refused the step.
+    #[error(transparent)]
+    Core(#[from] direx_core::Error),
+    /// An external session's DMP or settings are not usable.
+    #[error("{0}")]
+    External(String),
+}
+
+/// The result type of sessions.
+pub type Result<T, E = SessionError> = std::result::Result<T, E>;
+
+fn store_err(e: rusqlite::Error) -> SessionError {
+    SessionError::Store(store::sql_message(&e))
+}
+
+impl From<String> for SessionError {
+    fn from(message: String) -> Self {
+        SessionError::Store(message)
+    }
+}
+
+/// Everything a session is created from; stored with it and never changed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionSpec {
+    /// A registered task's name, or `external`.
+    pub task: String,
+    /// The task's resolved configuration (registered tasks; `null` for `external`).
+    pub config: serde_json::Value,
+    /// The user's policy (external sessions).
+    pub external: Option<ExternalSpec>,
+    /// The learner.
+    pub learner: LearnerKind,
+    /// Its settings: the task's preset with the overrides applied.
+    pub settings: LearnerSettings,
+    /// Master seed.
+    pub seed: u64,
+    /// Monte Carlo series (a coordinate of every random stream).
+    pub series: u64,
+}
+
+/// What [`Session::status`] reports.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Status {
+    /// The task.
+    pub task: String,
+    /// The learner.
+    pub learner: String,
+    /// Trials told so far.
+    pub trials: usize,
+    /// The iteration the next proposal belongs to (1-based).
+    pub iteration: usize,
+    /// The lowest total cost told so far, or null.
+    pub best_cost: Option<f64>,
+    /// The iteration of the switch from directed to random exploration, or null.
+    pub switch_iteration: Option<usize>,
+    /// The pending proposal's id, or null.
+    pub pending: Option<u64>,
+    /// Proposals abandoned so far.
+    pub abandoned: usize,
+    /// The noiseless cost of the current policy after the last trial (simulated tasks).
+    pub policy_cost: Option<f64>,
+    /// The signals `tell` takes for directed exploration, with their columns.
+    pub signals: Vec<SignalNeed>,
+}
+
+/// What [`Session::tell`] reports.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Told {
+    /// The proposal's id.
+    pub id: u64,
+    /// Its total cost C.
+    pub total: f64,
+    /// Whether it completed its iteration (θ_{i+1} is now current).
+    pub iteration_done: bool,
+    /// The noiseless cost of the policy after it (simulated tasks), or null.
+    pub policy_cost: Option<f64>,
+}
+
+/// One told trial as the session recorded it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Record {
+    /// Its proposal's id.
+    pub id: u64,
+    /// Its iteration.
+    pub iteration: usize,
+    /// How its θ was produced.
+    pub exploration: Exploration,
+    /// Its total cost C.
+    pub total: f64,
+    /// The noiseless cost of the policy after it (simulated tasks).
+    pub policy_cost: Option<f64>,
+}
+
+/// A persistent ask/tell learner (see the [module](self) documentation).
+pub struct Session {
+    dir: PathBuf,
+    conn: Connection,
+    spec: SessionSpec,
+    experiment: Box<dyn Experiment>,
+    learner: Learner,
+    /// The store's revision the in-memory learner reflects; −1 forces a reload.
+    revision: i64,
+    needs: std::sync::OnceLock<Vec<SignalNeed>>,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session")
+            .field("dir", &self.dir)
+            .field("task", &self.spec.task)
+            .field("learner", &self.learner)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The experiment a spec names.
+fn experiment_of(spec: &SessionSpec, registry: &Registry) -> Result<Box<dyn Experiment>> {
+    if spec.task == "external" {
+        let ext = spec.external.clone().ok_or_else(|| {
+            SessionError::External("an external session needs a policy (--dmp or --demo)".into())
+        })?;
+        return Ok(Box::new(
+            External::new(ext).map_err(SessionError::External)?,
+        ));
+    }
+    let entry = registry.get(&spec.task)?;
+    Ok(entry.build(spec.config.clone())?)
+}
+
+/// The learner's stored state: its snapshot without the trials and the pending slots,
+/// which live in their own rows.
+fn state_json(learner: &Learner) -> String {
+    let mut snap = learner.snapshot();
+    snap.history = History::new();
+    snap.pending.clear();
+    serde_json::to_string(&snap).unwrap_or_default()
+}
+
+/// The learner as the store holds it, and the revision it reflects.
+fn load(
+    conn: &Connection,
+    experiment: &dyn Experiment,
+    spec: &SessionSpec,
+) -> Result<(Learner, i64)> {
+    let (revision, json) = store::state(conn)?
+        .ok_or_else(|| SessionError::Store("the session database has no learner state".into()))?;
+    let mut snap: Snapshot = serde_json::from_str(&json).map_err(|e| {
+        SessionError::Store(format!(
+            "the session database is corrupted: learner state: {e}"
+        ))
+    })?;
+    let proposals = store::live_proposals(conn, snap.iteration)?;
+    let mut told: std::collections::BTreeMap<u64, Outcome> = Default::default();
+    let mut history = History::new();
+    let mut thetas: std::collections::HashMap<u64, (Params, Exploration)> = Default::default();
+    for row in store::trials(conn)? {
+        if row.iteration >= snap.iteration {
+            told.insert(row.id, row.outcome);
+            continue;
+        }
+        let (theta, exploration) = (row.theta, row.exploration);
+        thetas.insert(row.id, (theta.clone(), exploration));
+        history.push(Trial {
+            id: ProposalId {
+                series: spec.series,
+                index: row.id,
+            },
+            iteration: row.iteration,
+            total: row.outcome.total(),
+            theta,
+            base: row.base,
+            exploration,
+            outcome: row.outcome,
+        });
+    }
+    snap.history = history;
+    snap.pending = proposals
+        .into_iter()
+        .map(|p| PendingSlot {
+            outcome: told.remove(&p.id),
+            proposal: Proposal {
+                id: ProposalId {
+                    series: spec.series,
+                    index: p.id,
+                },
+                iteration: p.iteration,
+                slot: p.slot,
+                theta: p.theta,
+                exploration: p.exploration,
+                plan: p.plan,
+                attempt: p.attempt,
+            },
+        })
+        .collect();
+    let fresh = assemble(
+        experiment,
+        spec.learner,
+        &spec.settings,
+        spec.seed,
+        spec.series,
+    )?;
+    Ok((fresh.restored(snap)?, revision))
+}
+
+impl Session {
+    /// Creates a session in `dir` (created if missing) for a task of the built-in registry.
+    pub fn create(dir: &Path, spec: SessionSpec) -> Result<Session> {
+        Self::create_with(dir, spec, &Registry::builtin())
+    }
+
+    /// [`create`](Self::create) with the tasks of `registry`.
+    pub fn create_with(dir: &Path, spec: SessionSpec, registry: &Registry) -> Result<Session> {
+        let experiment = experiment_of(&spec, registry)?;
+        let learner = assemble(
+            experiment.as_ref(),
+            spec.learner,
+            &spec.settings,
+            spec.seed,
+            spec.series,
+        )?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| SessionError::Store(format!("{}: cannot create: {e}", dir.display())))?;
+        let path = dir.join(DATABASE);
+        if path.exists() {
+            return Err(SessionError::Exists(dir.to_owned()));
+        }
+        // Built under a temporary name and renamed into place complete, so a crash during
+        // creation leaves no half-made session.
+        let temp = dir.join(format!(".tmp-{}-{DATABASE}", std::process::id()));
+        let _ = std::fs::remove_file(&temp);
+        let result = (|| -> Result<()> {
+            let mut conn = store::connect(&temp, true).map_err(store_err)?;
+            store::migrate(&mut conn, SCHEMA_VERSION).map_err(store_err)?;
+            let tx = conn
+                .transaction_with_behavior(TransactionBehavior::Immediate)
+                .map_err(store_err)?;
+            let text =
+                serde_json::to_string(&spec).map_err(|e| SessionError::Store(e.to_string()))?;
+            tx.execute("INSERT INTO session (id, spec) VALUES (1, ?1)", [text])
+                .map_err(store_err)?;
+            store::write_state(&tx, 0, &state_json(&learner)).map_err(store_err)?;
+            tx.commit().map_err(store_err)?;
+            // Back to a single file before the rename: the WAL must not be left behind.
+            conn.pragma_update(None, "journal_mode", "DELETE")
+                .map_err(store_err)?;
+            drop(conn);
+            std::fs::rename(&temp, &path)
+                .map_err(|e| SessionError::Store(format!("{}: {e}", path.display())))
+        })();
+        if let Err(e) = result {
+            let _ = std::fs::remove_file(&temp);
+            return Err(e);
+        }
+        Self::open_with(dir, registry)
+    }
+
+    /// Opens the session in `dir` (built-in registry) and rebuilds its learner.
+    pub fn open(dir: &Path) -> Result<Session> {
+        Self::open_with(dir, &Registry::builtin())
+    }
+
+    /// [`open`](Self::open) with the tasks of `registry`.
+    pub fn open_with(dir: &Path, registry: &Registry) -> Result<Session> {
+        let path = dir.join(DATABASE);
+        if !path.is_file() {
+            return Err(SessionError::NotASession(dir.to_owned()));
+        }
+        let mut conn = store::connect(&path, false).map_err(store_err)?;
+        let found = store::version(&conn).map_err(store_err)?;
+        if found > SCHEMA_VERSION {
+            return Err(SessionError::NewerSchema {
+                found,
+                supported: SCHEMA_VERSION,
+            });
+        }
+        if found < 1 {
+            return Err(SessionError::NotASession(dir.to_owned()));
+        }
+        store::migrate(&mut conn, SCHEMA_VERSION).map_err(store_err)?;
+        let text: String = conn
+            .query_row("SELECT spec FROM session WHERE id = 1", [], |r| r.get(0))
+            .map_err(store_err)?;
+        let spec: SessionSpec = serde_json::from_str(&text).map_err(|e| {
+            SessionError::Store(format!(
+                "the session database is corrupted: its description: {e}"
+            ))
+        })?;
+        let experiment = experiment_of(&spec, registry)?;
+        let (learner, revision) = {
+            let tx = conn.transaction().map_err(store_err)?;
+            let loaded = load(&tx, experiment.as_ref(), &spec)?;
+            tx.commit().map_err(store_err)?;
+            loaded
+        };
+        Ok(Session {
+            dir: dir.to_owned(),
+            conn,
+            spec,
+            experiment,
+            learner,
+            revision,
+            needs: Default::default(),
+        })
+    }
+
+    /// What the session was created from.
+    pub fn spec(&self) -> &SessionSpec {
+        &self.spec
+    }
+
+    /// The learner as of the last step this process saw.
+    pub fn learner(&self) -> &Learner {
+        &self.learner
+    }
+
+    /// The session's directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The pending proposal, if any, as of the store now (nothing is written).
+    pub fn pending(&mut self) -> Result<Option<Proposal>> {
+        let (tx, _) = begin_step(
+            &mut self.conn,
+            &mut self.learner,
+            &mut self.revision,
+            self.experiment.as_ref(),
+            &self.spec,
+        )?;
+        drop(tx);
+        Ok(self.learner.pending().first().map(|p| (*p).clone()))
+    }
+
+    /// The pending proposal, or a new one: one transaction.
+    pub fn ask(&mut self) -> Result<Proposal> {
+        let (tx, revision) = begin_step(
+            &mut self.conn,
+            &mut self.learner,
+            &mut self.revision,
+            self.experiment.as_ref(),
+            &self.spec,
+        )?;
+        if let Some(p) = self.learner.pending().first() {
+            return Ok((*p).clone());
+        }
+        let proposal = self.learner.ask()?;
+        let written = store::insert_proposal(&tx, &proposal)
+            .and_then(|()| store::write_state(&tx, revision + 1, &state_json(&self.learner)))
+            .and_then(|()| tx.commit());
+        self.settle(written, revision)?;
+        Ok(proposal)
+    }
+
+    /// After a step's writes: the new revision, or a reload forced on the next step.
+    fn settle(&mut self, written: rusqlite::Result<()>, revision: i64) -> Result<()> {
+        match written {
+            Ok(()) => {
+                self.revision = revision + 1;
+                Ok(())
+            }
+            Err(e) => {
+                self.revision = -1;
+                Err(store_err(e))
+            }
+        }
+    }
+
+    /// The signals `tell` takes, with their columns: an external session's ILC signals, or
+    /// the ones the registered task's simulation reports.
+    pub fn signals(&self) -> &[SignalNeed] {
+        self.needs.get_or_init(|| {
+            if let Some(ext) = &self.spec.external {
+                return ext.signals();
+            }
+            let theta = self.learner.theta_1().clone();
+            let outcome = direx_tasks::experiment::evaluate(self.experiment.as_ref(), &theta);
+            outcome
+                .map(|o| {
+                    o.signals
+                        .iter()
+                        .map(|(name, s)| SignalNeed {
+                            name: name.clone(),
+                            columns: s.dim(),
+                            meaning: format!("as the simulated `{}` reports it", self.spec.task),
+                        })
+                        .collect()
+                })
+                .unwrap_or_default()
+        })
+    }
+
+    /// Records what executing proposal `id` produced: one transaction. An unknown,
+    /// abandoned or already told id, or an outcome that does not fit, is an error and
+    /// writes nothing.
+    pub fn tell(&mut self, id: u64, outcome: Outcome) -> Result<Told> {
+        let needs = self.signals().to_vec();
+        let (tx, revision) = begin_step(
+            &mut self.conn,
+            &mut self.learner,
+            &mut self.revision,
+            self.experiment.as_ref(),
+            &self.spec,
+        )?;
+        match store::proposal_status(&tx, id)?.as_deref() {
+            None => return Err(SessionError::UnknownId(id)),
+            Some("told") => return Err(SessionError::AlreadyTold(id)),
+            Some("abandoned") => {
+                let reason: String = tx
+                    .query_row(
+                        "SELECT coalesce(reason, '') FROM proposals WHERE id = ?1",
+                        [id as i64],
+                        |r| r.get(0),
+                    )
+                    .map_err(store_err)?;
+                return Err(SessionError::Abandoned { id, reason });
+            }
+            _ => {}
+        }
+        let proposal = self
+            .learner
+            .pending()
+            .into_iter()
+            .find(|p| p.id.index == id)
+            .cloned()
+            .ok_or(SessionError::UnknownId(id))?;
+        let outcome = prepare(self.spec.external.is_some(), &needs, &proposal, outcome)?;
+        let base = self.learner.theta().clone();
+        let told = self.learner.tell(proposal.id, outcome.clone())?;
+        let policy_cost = if self.spec.external.is_some() {
+            None
+        } else {
+            match self.learner.evaluate() {
+                Ok(o) => Some(o.total()),
+                Err(e) => {
+                    self.revision = -1;
+                    return Err(e.into());
+                }
+            }
+        };
+        let written =
+            store::insert_trial(&tx, id, proposal.iteration, &base, &outcome, policy_cost)
+                .and_then(|()| store::write_state(&tx, revision + 1, &state_json(&self.learner)))
+                .and_then(|()| tx.commit());
+        self.settle(written, revision)?;
+        Ok(Told {
+            id,
+            total: told.total,
+            iteration_done: told.iteration_done,
+            policy_cost,
+        })
+    }
+
+    /// Gives up the pending proposal `id` for good, recording `reason`; the next `ask`
+    /// proposes afresh. One transaction.
+    pub fn abandon(&mut self, id: u64, reason: &str) -> Result<()> {
+        let (tx, revision) = begin_step(
+            &mut self.conn,
+            &mut self.learner,
+            &mut self.revision,
+            self.experiment.as_ref(),
+            &self.spec,
+        )?;
+        match store::proposal_status(&tx, id)?.as_deref() {
+            None => return Err(SessionError::UnknownId(id)),
+            Some("told") => return Err(SessionError::AlreadyTold(id)),
+            Some("abandoned") => {
+                return Err(SessionError::Abandoned {
+                    id,
+                    reason: "already".into(),
+                });
+            }
+            _ => {}
+        }
+        self.learner.abandon(ProposalId {
+            series: self.spec.series,
+            index: id,
+        })?;
+        let written = tx
+            .execute(
+                "UPDATE proposals SET status = 'abandoned', reason = ?2 WHERE id = ?1",
+                rusqlite::params![id as i64, reason],
+            )
+            .map(|_| ())
+            .and_then(|()| store::write_state(&tx, revision + 1, &state_json(&self.learner)))
+            .and_then(|()| tx.commit());
+        self.settle(written, revision)
+    }
+
+    /// Where the session stands, as of the store now.
+    pub fn status(&mut self) -> Result<Status> {
+        let (tx, _) = begin_step(
+            &mut self.conn,
+            &mut self.learner,
+            &mut self.revision,
+            self.experiment.as_ref(),
+            &self.spec,
+        )?;
+        let abandoned: i64 = tx
+            .query_row(
+                "SELECT count(*) FROM proposals WHERE status = 'abandoned'",
+                [],
+                |r| r.get(0),
+            )
+            .map_err(store_err)?;
+        let (told, best, policy_cost): (i64, Option<f64>, Option<f64>) = tx
+            .query_row(
+                "SELECT count(*), min(total), (SELECT policy_cost FROM trials ORDER BY id DESC LIMIT 1) FROM trials",
+                [],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
+            )
+            .map_err(store_err)?;
+        drop(tx);
+        Ok(Status {
+            task: self.spec.task.clone(),
+            learner: self.spec.learner.name().into(),
+            trials: told as usize,
+            iteration: self.learner.iteration(),
+            best_cost: best,
+            switch_iteration: self.learner.history().switch_iteration(),
+            pending: self.learner.pending().first().map(|p| p.id.index),
+            abandoned: abandoned as usize,
+            policy_cost,
+            signals: self.signals().to_vec(),
+        })
+    }
+
+    /// Every told trial, in the order told.
+    pub fn records(&self) -> Result<Vec<Record>> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT t.id, t.iteration, p.exploration, t.total, t.policy_cost
+                 FROM trials t JOIN proposals p ON p.id = t.id ORDER BY t.id",
+            )
+            .map_err(store_err)?;
+        let rows = stmt
+            .query_map([], |r| {
+                Ok((
+                    r.get::<_, i64>(0)?,
+                    r.get::<_, i64>(1)?,
+                    r.get::<_, String>(2)?,
+                    r.get::<_, f64>(3)?,
+                    r.get::<_, Option<f64>>(4)?,
+                ))
+            })
+            .map_err(store_err)?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (id, iteration, exploration, total, policy_cost) = row.map_err(store_err)?;
+            out.push(Record {
+                id: id as u64,
+                iteration: iteration as usize,
+                exploration: match exploration.as_str() {
+                    "directed" => Exploration::Directed,
+                    "random" => Exploration::Random,
+                    _ => Exploration::Exploit,
+                },
+                total,
+                policy_cost,
+            });
+        }
+        Ok(out)
+    }
+
+    /// Drives the simulated task through the store for `trials` more trials, each an ask
+    /// (the pending proposal first, if any), a rollout and a tell, committed as it goes;
+    /// `each` sees every tell. An external session has no simulation and is refused.
+    pub fn run(&mut self, trials: usize, mut each: impl FnMut(&Told)) -> Result<()> {
+        if self.spec.external.is_some() {
+            return Err(SessionError::External(
+                "an external session's trials run on the user's robot: use ask and tell".into(),
+            ));
+        }
+        let task = self.experiment.task();
+        for _ in 0..trials {
+            let proposal = self.ask()?;
+            let mut rng = self.learner.task_rng(&proposal);
+            let outcome = task.run(&proposal.plan, &proposal.theta, &mut rng)?;
+            let told = self.tell(proposal.id.index, outcome)?;
+            each(&told);
+        }
+        Ok(())
+    }
+}
+
+/// Checks an outcome told for `proposal` against the session, filling the phase
+/// stamps from the plan when there is one cost per plan sample and none were given.
+fn prepare(
+    external: bool,
+    needs: &[SignalNeed],
+    proposal: &Proposal,
+    mut outcome: Outcome,
+) -> Result<Outcome> {
+    let id = proposal.id.index;
+    let bad = |problem: String| SessionError::BadOutcome { id, problem };
+    let samples = proposal.plan.len();
+    if external && outcome.costs.len() != samples {
+        return Err(bad(format!(
+            "{} costs for a plan of {samples} samples (give one per sample)",
+            outcome.costs.len()
+        )));
+    }
+    if outcome.phase.is_empty() && outcome.costs.len() == samples {
+        outcome.phase = proposal.plan.phase.clone();
+    }
+    for (name, s) in &outcome.signals {
+        let Some(need) = needs.iter().find(|n| &n.name == name) else {
+            let known: Vec<&str> = needs.iter().map(|n| n.name.as_str()).collect();
+            return Err(bad(format!(
+                "unknown signal `{name}` (this session takes: {})",
+                if known.is_empty() {
+                    "none".to_owned()
+                } else {
+                    known.join(", ")
+                }
+            )));
+        };
+        if s.dim() != need.columns {
+            return Err(bad(format!(
+                "signal `{name}` has {} columns, expected {}",
+                s.dim(),
+                need.columns
+            )));
+        }
+        if external && s.len() != samples {
+            return Err(bad(format!(
+                "signal `{name}` has {} rows for a plan of {samples} samples",
+                s.len()
+            )));
+        }
+    }
+    outcome.check().map_err(|p| bad(p.to_string()))?;
+    Ok(outcome)
+}
+
+/// Starts a step: SQLite's write lock, and the learner brought up to date with the store
+/// if another process changed it (split borrows, so the transaction and the learner can be
+/// used side by side).
+fn begin_step<'c>(
+    conn: &'c mut Connection,
+    learner: &mut Learner,
+    current: &mut i64,
+    experiment: &dyn Experiment,
+    spec: &SessionSpec,
+) -> Result<(rusqlite::Transaction<'c>, i64)> {
+    let tx = conn
+        .transaction_with_behavior(TransactionBehavior::Immediate)
+        .map_err(store_err)?;
+    let revision = store::revision(&tx)?;
+    if revision != *current {
+        let (fresh, revision) = load(&tx, experiment, spec)?;
+        *learner = fresh;
+        *current = revision;
+    }
+    Ok((tx, revision))
+}

@@ -1,0 +1,535 @@
+//! `direx session …`: a robot loop over a session directory (see `direx::session`).
+
+use super::{ConfigArgs, read_text, report};
+use clap::{Args, Subcommand};
+use direx::io::{Staged, read_demo_csv, write_plan_csv};
+use direx::session::{ExternalSpec, Session, SessionSpec};
+use direx_core::validate::Num;
+use direx_core::{Outcome, Proposal, Signal, signal};
+use direx_policies::{DmpFile, FitOptions, fit};
+use direx_tasks::experiment::{LearnerKind, Overrides, Registry, Results, RunRecord};
+use nalgebra::DMatrix;
+use std::path::{Path, PathBuf};
+
+#[derive(Subcommand)]
+pub(crate) enum SessionCommand {
+    /// Create a session: `direx session new DIR --task viapoint|pendulum|cup|demo|external`.
+    New(Box<NewArgs>),
+    /// Print the pending proposal (a new one if none is pending): its id and the plan.
+    Ask(AskArgs),
+    /// Record a proposal's outcome: per-step costs, terminal cost, measured signals.
+    Tell(TellArgs),
+    /// Give up the pending proposal (the trial failed); the next ask proposes afresh.
+    Abandon(AbandonArgs),
+    /// Where the session stands: trials, iteration, best cost, switch, pending id.
+    Status(StatusArgs),
+    /// The learning curve so far: `convergence.png` and `convergence.svg` in `--out`.
+    Plot(PlotArgs),
+    /// Drive the simulated task through the store for N more trials (a rehearsal of the
+    /// robot loop; registered tasks only).
+    Run(RunArgs),
+}
+
+#[derive(Args)]
+#[command(allow_negative_numbers = true)]
+pub(crate) struct NewArgs {
+    /// The session directory (created; must not hold a session yet).
+    dir: PathBuf,
+    /// A registered task (`direx tasks`), or `external` for the user's robot.
+    #[arg(long)]
+    task: String,
+    /// The learner (default: ilc-pi2 when the task has a directed explorer, else pi2).
+    #[arg(long)]
+    learner: Option<String>,
+    /// A task setting, `key=value` (repeatable; registered tasks).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// A JSON file with task settings (applied before `--set`; registered tasks).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Master seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The series index (a coordinate of every random stream; series 0 is the first series
+    /// of `direx run`).
+    #[arg(long, default_value_t = 0)]
+    series: u64,
+    /// Override the Gaussian exploration σ (CMA-ES: σ₀).
+    #[arg(long)]
+    sigma: Option<f64>,
+    /// Override CMA-ES's λ.
+    #[arg(long)]
+    lambda: Option<usize>,
+    /// Override N_b.
+    #[arg(long)]
+    n_best: Option<usize>,
+    /// Override the eliteness h.
+    #[arg(long)]
+    h: Option<f64>,
+    /// Override the per-trial decay γ of σ.
+    #[arg(long)]
+    decay: Option<f64>,
+    /// Override the ILC learning gain η (eq. 15 or 17).
+    #[arg(long)]
+    eta: Option<f64>,
+    /// external: the DMP to learn from (JSON, as `direx dmp fit` writes it).
+    #[arg(long, value_name = "FILE")]
+    dmp: Option<PathBuf>,
+    /// external: a demonstration CSV to fit the DMP to (with `--basis`).
+    #[arg(long, value_name = "FILE", conflicts_with = "dmp")]
+    demo: Option<PathBuf>,
+    /// external: kernels per DOF of the fit to `--demo`.
+    #[arg(long, default_value_t = 20)]
+    basis: usize,
+    /// external: learn a speed profile of M kernels instead of the shape.
+    #[arg(long, value_name = "M")]
+    speed: Option<usize>,
+    /// external: Euler step of the plans, s.
+    #[arg(long, default_value_t = 0.001)]
+    dt: f64,
+    /// external: a plan sample every this many Euler steps.
+    #[arg(long, default_value_t = 10)]
+    every: usize,
+}
+
+#[derive(Args)]
+pub(crate) struct AskArgs {
+    /// The session directory.
+    dir: PathBuf,
+    /// `json` (one object: id, iteration, slot, attempt, exploration, theta, plan) or `csv`
+    /// (a `# proposal ID, iteration I` line, then `t,y1..,yd1..,ydd1..` per sample).
+    #[arg(long, default_value = "json")]
+    format: String,
+}
+
+#[derive(Args)]
+#[command(allow_negative_numbers = true)]
+pub(crate) struct TellArgs {
+    /// The session directory.
+    dir: PathBuf,
+    /// The proposal's id, as `ask` printed it.
+    #[arg(long)]
+    id: u64,
+    /// The per-step costs r(1..N): one number per line (an optional header line), one per
+    /// plan sample for an external session.
+    #[arg(long, value_name = "FILE")]
+    costs: PathBuf,
+    /// The terminal cost r(N+1).
+    #[arg(long, default_value_t = 0.0)]
+    terminal: f64,
+    /// A measured signal, `NAME=file.csv` (repeatable): one row per plan sample, the
+    /// columns `status` lists; a first column headed `t` or `x` gives the stamps instead.
+    #[arg(long = "signal", value_name = "NAME=FILE")]
+    signals: Vec<String>,
+}
+
+#[derive(Args)]
+pub(crate) struct AbandonArgs {
+    /// The session directory.
+    dir: PathBuf,
+    /// The pending proposal's id.
+    #[arg(long)]
+    id: u64,
+    /// Why (recorded with the session).
+    #[arg(long, default_value = "abandoned")]
+    reason: String,
+}
+
+#[derive(Args)]
+pub(crate) struct StatusArgs {
+    /// The session directory.
+    dir: PathBuf,
+    /// `text` or `json`.
+    #[arg(long, default_value = "text")]
+    format: String,
+}
+
+#[derive(Args)]
+pub(crate) struct PlotArgs {
+    /// The session directory.
+    dir: PathBuf,
+    /// Where the figures go (default: the session directory).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Args)]
+pub(crate) struct RunArgs {
+    /// The session directory.
+    dir: PathBuf,
+    /// Trials to run.
+    #[arg(long)]
+    trials: usize,
+}
+
+pub(crate) fn session(registry: &Registry, command: &SessionCommand) -> Result<(), String> {
+    match command {
+        SessionCommand::New(a) => new(registry, a),
+        SessionCommand::Ask(a) => ask(registry, a),
+        SessionCommand::Tell(a) => tell(registry, a),
+        SessionCommand::Abandon(a) => {
+            let mut s = open(registry, &a.dir)?;
+            s.abandon(a.id, &a.reason).map_err(|e| e.to_string())?;
+            report(&format!("abandoned {}\n", a.id))
+        }
+        SessionCommand::Status(a) => status(registry, a),
+        SessionCommand::Plot(a) => plot(registry, a),
+        SessionCommand::Run(a) => {
+            let mut s = open(registry, &a.dir)?;
+            s.run(a.trials, |_| {}).map_err(|e| e.to_string())?;
+            status(
+                registry,
+                &StatusArgs {
+                    dir: a.dir.clone(),
+                    format: "text".into(),
+                },
+            )
+        }
+    }
+}
+
+fn open(registry: &Registry, dir: &Path) -> Result<Session, String> {
+    Session::open_with(dir, registry).map_err(|e| e.to_string())
+}
+
+fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
+    let overrides = Overrides {
+        sigma: a.sigma,
+        h: a.h,
+        n_best: a.n_best,
+        eta: a.eta,
+        decay: a.decay,
+        lambda: a.lambda,
+    };
+    let (config, external) = if a.task == "external" {
+        if !a.set.is_empty() || a.config.is_some() {
+            return Err("--set and --config are for registered tasks; an external session takes --dmp or --demo".into());
+        }
+        let dmp: DmpFile = match (&a.dmp, &a.demo) {
+            (Some(path), _) => {
+                let text = read_text(path)?;
+                let dmp = direx_policies::Dmp::from_json(&text)
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
+                dmp.into()
+            }
+            (None, Some(path)) => {
+                let demo = read_demo_csv(path).map_err(|e| e.to_string())?;
+                let options = FitOptions::with_kernels(a.basis)
+                    .map_err(|e| format!("--basis {}: {e}", a.basis))?;
+                fit(&demo, &options)
+                    .map_err(|e| format!("{}: {e}", path.display()))?
+                    .into()
+            }
+            (None, None) => {
+                return Err("an external session needs --dmp FILE or --demo FILE".into());
+            }
+        };
+        let spec = ExternalSpec {
+            dt: a.dt,
+            every: a.every,
+            speed: a.speed,
+            ..ExternalSpec::new(dmp)
+        };
+        (serde_json::Value::Null, Some(spec))
+    } else {
+        if a.dmp.is_some() || a.demo.is_some() || a.speed.is_some() {
+            return Err(format!(
+                "--dmp, --demo and --speed are for external sessions; `{}` brings its own policy",
+                a.task
+            ));
+        }
+        let args = ConfigArgs {
+            task: a.task.clone(),
+            set: a.set.clone(),
+            config: a.config.clone(),
+            ku: None,
+        };
+        let experiment = super::experiment(registry, &args, &[])?;
+        (experiment.config_json(), None)
+    };
+    // The learner's preset comes from the experiment itself.
+    let experiment: Box<dyn direx_tasks::experiment::Experiment> = match &external {
+        Some(spec) => Box::new(direx::session::External::new(spec.clone())?),
+        None => registry
+            .get(&a.task)
+            .and_then(|e| e.build(config.clone()))
+            .map_err(|e| e.to_string())?,
+    };
+    let learner: LearnerKind = match &a.learner {
+        Some(name) => name.parse()?,
+        None if experiment
+            .directed(&experiment.preset(LearnerKind::IlcPi2))
+            .is_some() =>
+        {
+            LearnerKind::IlcPi2
+        }
+        None => LearnerKind::Pi2,
+    };
+    let spec = SessionSpec {
+        task: a.task.clone(),
+        config,
+        external,
+        learner,
+        settings: experiment.preset(learner).with(&overrides),
+        seed: a.seed,
+        series: a.series,
+    };
+    let mut s = Session::create_with(&a.dir, spec, registry).map_err(|e| e.to_string())?;
+    let st = s.status().map_err(|e| e.to_string())?;
+    let mut text = format!(
+        "session {}: task {}, learner {}, seed {}\n",
+        a.dir.display(),
+        st.task,
+        st.learner,
+        a.seed
+    );
+    for n in &st.signals {
+        text.push_str(&format!(
+            "tell takes --signal {}=FILE: {} column(s), {}\n",
+            n.name, n.columns, n.meaning
+        ));
+    }
+    report(&text)
+}
+
+fn proposal_json(p: &Proposal) -> serde_json::Value {
+    let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
+        (0..m.nrows())
+            .map(|k| m.row(k).iter().copied().collect())
+            .collect()
+    };
+    serde_json::json!({
+        "id": p.id.index,
+        "iteration": p.iteration,
+        "slot": p.slot,
+        "attempt": p.attempt,
+        "exploration": format!("{:?}", p.exploration).to_lowercase(),
+        "theta": p.theta.as_slice(),
+        "plan": {
+            "time": p.plan.time,
+            "phase": p.plan.phase,
+            "position": rows(&p.plan.position),
+            "velocity": rows(&p.plan.velocity),
+            "acceleration": rows(&p.plan.acceleration),
+        },
+    })
+}
+
+fn ask(registry: &Registry, a: &AskArgs) -> Result<(), String> {
+    if a.format != "json" && a.format != "csv" {
+        return Err(format!("--format must be json or csv, got `{}`", a.format));
+    }
+    let mut s = open(registry, &a.dir)?;
+    let p = s.ask().map_err(|e| e.to_string())?;
+    if a.format == "json" {
+        return report(&format!("{}\n", proposal_json(&p)));
+    }
+    let mut out = format!("# proposal {}, iteration {}\n", p.id.index, p.iteration).into_bytes();
+    write_plan_csv(&p.plan, &mut out).map_err(|e| e.to_string())?;
+    report(&String::from_utf8_lossy(&out))
+}
+
+/// A CSV file's header, if it has one, and its rows of numbers.
+type Table = (Option<Vec<String>>, Vec<Vec<f64>>);
+
+/// The numbers of a CSV file: rows of fields, an optional non-numeric header first. Returns
+/// the header (if any) and the rows, naming the file, row and column of a bad value.
+fn read_numbers(path: &Path) -> Result<Table, String> {
+    let name = path.display().to_string();
+    let text = read_text(path)?;
+    let mut header = None;
+    let mut rows = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if rows.is_empty() && header.is_none() && fields.iter().any(|f| f.parse::<f64>().is_err()) {
+            header = Some(fields.iter().map(|f| f.to_string()).collect());
+            continue;
+        }
+        let mut row = Vec::with_capacity(fields.len());
+        for (c, f) in fields.iter().enumerate() {
+            let v: f64 = f.parse().map_err(|_| {
+                format!(
+                    "{name}: row {}, column {}: not a number: `{f}`",
+                    n + 1,
+                    c + 1
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(format!(
+                    "{name}: row {}, column {}: not finite: {f}",
+                    n + 1,
+                    c + 1
+                ));
+            }
+            row.push(v);
+        }
+        if let Some(first) = rows.first().map(|r: &Vec<f64>| r.len())
+            && first != row.len()
+        {
+            return Err(format!(
+                "{name}: row {}: {} fields, expected {first}",
+                n + 1,
+                row.len()
+            ));
+        }
+        rows.push(row);
+    }
+    if rows.is_empty() {
+        return Err(format!("{name}: no numbers"));
+    }
+    Ok((header, rows))
+}
+
+fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
+    if !a.terminal.is_finite() {
+        return Err(format!(
+            "--terminal must be finite, got {}",
+            Num(a.terminal)
+        ));
+    }
+    let (_, rows) = read_numbers(&a.costs)?;
+    let costs: Vec<f64> = if rows.len() == 1 {
+        rows[0].clone()
+    } else if rows.iter().all(|r| r.len() == 1) {
+        rows.iter().map(|r| r[0]).collect()
+    } else {
+        return Err(format!(
+            "{}: costs must be one column (one per line) or one row",
+            a.costs.display()
+        ));
+    };
+    let mut s = open(registry, &a.dir)?;
+    let plan = s
+        .pending()
+        .map_err(|e| e.to_string())?
+        .filter(|p| p.id.index == a.id)
+        .map(|p| p.plan);
+    let mut outcome = Outcome::new(costs, a.terminal);
+    for given in &a.signals {
+        let Some((name, file)) = given.split_once('=') else {
+            return Err(format!("--signal expects NAME=FILE, got `{given}`"));
+        };
+        let path = Path::new(file);
+        let (header, rows) = read_numbers(path)?;
+        let stamped = header
+            .as_ref()
+            .and_then(|h| h.first())
+            .is_some_and(|h| h == "t" || h == "x");
+        let (stamps, values): (Vec<f64>, Vec<Vec<f64>>) = if stamped {
+            rows.iter().map(|r| (r[0], r[1..].to_vec())).unzip()
+        } else {
+            let plan = plan.as_ref().ok_or_else(|| {
+                format!("proposal {} is not the pending one; signals need stamps (a first column t or x)", a.id)
+            })?;
+            if rows.len() != plan.len() {
+                return Err(format!(
+                    "{file}: {} rows for a plan of {} samples (give one per sample, or stamps in a first column t or x)",
+                    rows.len(),
+                    plan.len()
+                ));
+            }
+            let stamps = if name == signal::ILC_DEVIATION {
+                plan.phase.clone()
+            } else {
+                plan.time.clone()
+            };
+            (stamps, rows)
+        };
+        let cols = values.first().map_or(0, Vec::len);
+        if cols == 0 {
+            return Err(format!("{file}: no value columns"));
+        }
+        let m = DMatrix::from_fn(values.len(), cols, |i, j| values[i][j]);
+        outcome
+            .signals
+            .insert(name.to_owned(), Signal::new(stamps, m));
+    }
+    let told = s.tell(a.id, outcome).map_err(|e| e.to_string())?;
+    let reply = serde_json::json!({
+        "id": told.id,
+        "total": told.total,
+        "iteration_done": told.iteration_done,
+        "policy_cost": told.policy_cost,
+    });
+    report(&format!("{reply}\n"))
+}
+
+fn status(registry: &Registry, a: &StatusArgs) -> Result<(), String> {
+    if a.format != "json" && a.format != "text" {
+        return Err(format!("--format must be text or json, got `{}`", a.format));
+    }
+    let mut s = open(registry, &a.dir)?;
+    let st = s.status().map_err(|e| e.to_string())?;
+    if a.format == "json" {
+        let text = serde_json::to_string(&st).map_err(|e| e.to_string())?;
+        return report(&format!("{text}\n"));
+    }
+    let opt = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{}", Num(v)));
+    report(&format!(
+        "{} ({}): {} trials told, iteration {}, best cost {}, policy cost {}, switch {}, pending {}, abandoned {}\n",
+        st.task,
+        st.learner,
+        st.trials,
+        st.iteration,
+        opt(st.best_cost),
+        opt(st.policy_cost),
+        st.switch_iteration.map_or("-".into(), |i| i.to_string()),
+        st.pending.map_or("-".into(), |i| i.to_string()),
+        st.abandoned
+    ))
+}
+
+fn plot(registry: &Registry, a: &PlotArgs) -> Result<(), String> {
+    let mut s = open(registry, &a.dir)?;
+    let st = s.status().map_err(|e| e.to_string())?;
+    let records = s.records().map_err(|e| e.to_string())?;
+    if records.is_empty() {
+        return Err(format!("{}: no trials told yet", a.dir.display()));
+    }
+    let costs: Vec<f64> = records.iter().map(|r| r.total).collect();
+    // The policy's noiseless cost where the task is simulated, else the trials' own costs.
+    let policy: Vec<f64> = match records
+        .iter()
+        .map(|r| r.policy_cost)
+        .collect::<Option<Vec<f64>>>()
+    {
+        Some(p) => p,
+        None => costs.clone(),
+    };
+    let spec = s.spec().clone();
+    let record = RunRecord {
+        learner: spec.learner.name().into(),
+        settings: spec.settings,
+        costs: vec![costs],
+        policy_costs: vec![policy.clone()],
+        policy_parts: Default::default(),
+        std: vec![0.0; policy.len()],
+        mean: policy,
+        switch_iteration: vec![st.switch_iteration],
+        final_theta: vec![s.learner().theta().as_slice().to_vec()],
+        directed_theta: vec![None],
+    };
+    let results = Results {
+        schema: direx_tasks::experiment::RESULTS_SCHEMA,
+        task: spec.task.clone(),
+        task_config: spec.config.clone(),
+        seed: spec.seed,
+        series: 1,
+        iterations: records.len(),
+        runs: vec![record],
+        threads: 1,
+        wall_s: 0.0,
+    };
+    let out = a.out.clone().unwrap_or_else(|| a.dir.clone());
+    let mut staged = Staged::new(&out)?;
+    let title = format!("session {}: {} trials", spec.task, records.len());
+    let names = direx::plot::write_figures(&mut staged, &results, None, &title)?;
+    let written = staged.commit()?;
+    let _ = names;
+    let list: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+    report(&format!("wrote {}\n", list.join(", ")))
+}
