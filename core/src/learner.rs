@@ -507,8 +507,28 @@ impl Learner {
         .build()
     }
 
+    /// The outcomes told for the current iteration that have not yet entered the history
+    /// (a batch iteration waiting for its other trials).
+    pub fn told_pending(&self) -> Vec<&Outcome> {
+        self.slots
+            .iter()
+            .filter_map(|s| s.outcome.as_ref())
+            .collect()
+    }
+
     /// The learner's whole state (see [`Snapshot`]).
     pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            history: self.history.clone(),
+            pending: self.slots.clone(),
+            ..self.state()
+        }
+    }
+
+    /// The learner's state without its trials: a [`Snapshot`] whose history and pending
+    /// slots are empty, for a store that keeps the trials in rows of their own and puts
+    /// them back before restoring. It costs the same however long the history is.
+    pub fn state(&self) -> Snapshot {
         Snapshot {
             seed: self.seed,
             series: self.series,
@@ -517,8 +537,8 @@ impl Learner {
             theta: self.theta.clone(),
             iteration: self.iteration,
             next_index: self.next_index,
-            history: self.history.clone(),
-            pending: self.slots.clone(),
+            history: History::new(),
+            pending: Vec::new(),
             next_attempt: self.next_attempt,
             explorer: self.explorer.save_state(),
             updater: self.updater.save_state(),

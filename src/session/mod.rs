@@ -31,7 +31,7 @@ use direx_core::{
     Trial,
 };
 use direx_tasks::experiment::{Experiment, LearnerKind, LearnerSettings, Registry, assemble};
-use rusqlite::{Connection, TransactionBehavior};
+use rusqlite::{Connection, OptionalExtension, TransactionBehavior};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -219,10 +219,7 @@ fn experiment_of(spec: &SessionSpec, registry: &Registry) -> Result<Box<dyn Expe
 /// The learner's stored state: its snapshot without the trials and the pending slots,
 /// which live in their own rows.
 fn state_json(learner: &Learner) -> String {
-    let mut snap = learner.snapshot();
-    snap.history = History::new();
-    snap.pending.clear();
-    serde_json::to_string(&snap).unwrap_or_default()
+    serde_json::to_string(&learner.state()).unwrap_or_default()
 }
 
 /// The learner as the store holds it, and the revision it reflects.
@@ -591,18 +588,34 @@ impl Session {
                 |r| r.get(0),
             )
             .map_err(store_err)?;
-        let (told, best, policy_cost): (i64, Option<f64>, Option<f64>) = tx
+        let policy_cost: Option<f64> = tx
             .query_row(
-                "SELECT count(*), min(total), (SELECT policy_cost FROM trials ORDER BY id DESC LIMIT 1) FROM trials",
+                "SELECT policy_cost FROM trials ORDER BY id DESC LIMIT 1",
                 [],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
+                |r| r.get(0),
             )
-            .map_err(store_err)?;
+            .optional()
+            .map_err(store_err)?
+            .flatten();
         drop(tx);
+        // The history, and the told slots of the current iteration that have not entered it.
+        let history = self.learner.history();
+        let snapshot_told: Vec<f64> = self
+            .learner
+            .told_pending()
+            .iter()
+            .map(|o| o.total())
+            .collect();
+        let told = history.len() + snapshot_told.len();
+        let best = history
+            .best_total()
+            .into_iter()
+            .chain(snapshot_told)
+            .min_by(f64::total_cmp);
         Ok(Status {
             task: self.spec.task.clone(),
             learner: self.spec.learner.name().into(),
-            trials: told as usize,
+            trials: told,
             iteration: self.learner.iteration(),
             best_cost: best,
             switch_iteration: self.learner.history().switch_iteration(),

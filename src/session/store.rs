@@ -31,15 +31,17 @@ pub(crate) const MIGRATIONS: [&str; 2] = [
          slot INTEGER NOT NULL,
          attempt INTEGER NOT NULL,
          exploration TEXT NOT NULL,
+         status TEXT NOT NULL CHECK (status IN ('pending', 'told', 'abandoned')),
+         reason TEXT,
          theta BLOB NOT NULL,
          plan_time BLOB NOT NULL,
          plan_phase BLOB NOT NULL,
          plan_position BLOB NOT NULL,
          plan_velocity BLOB NOT NULL,
-         plan_acceleration BLOB NOT NULL,
-         status TEXT NOT NULL CHECK (status IN ('pending', 'told', 'abandoned')),
-         reason TEXT
+         plan_acceleration BLOB NOT NULL
      );
+     CREATE INDEX proposals_iteration ON proposals (iteration);
+     CREATE INDEX proposals_status ON proposals (status);
      CREATE TABLE trials (
          id INTEGER PRIMARY KEY REFERENCES proposals(id),
          iteration INTEGER NOT NULL,
