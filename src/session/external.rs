@@ -255,11 +255,22 @@ impl Experiment for External {
         vec![LearnerKind::IlcPi2]
     }
 
-    /// The untuned defaults with the paper's ILC gains κ = 1, η = 0.5 (eq. 15); σ must suit
-    /// the user's weights, so set it with `--sigma`.
-    fn preset(&self, _kind: LearnerKind) -> LearnerSettings {
+    /// The untuned defaults with the paper's ILC gains κ = 1, η = 0.5 (eq. 15) and a σ on
+    /// the scale of the user's θ: 1 % of θ₁'s root mean square for the shape (the weights'
+    /// scale depends on the units and the DMP's gains), 0.05 for the speed weights v (ν
+    /// perturbed by about 5 % around 1 + vᵀΨ). CMA-ES takes ten times that as σ₀. Override
+    /// with `--sigma`.
+    fn preset(&self, kind: LearnerKind) -> LearnerSettings {
+        let n = self.theta_1.len().max(1) as f64;
+        let rms = (self.theta_1.norm_squared() / n).sqrt();
+        let sigma = match self.spec.speed {
+            Some(_) => 0.05,
+            None if rms > 0.0 => 0.01 * rms,
+            None => 1.0,
+        };
         LearnerSettings {
             eta: 0.5,
+            sigma: if kind.is_cma() { 10.0 * sigma } else { sigma },
             ..LearnerSettings::default()
         }
     }

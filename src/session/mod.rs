@@ -666,7 +666,8 @@ impl Session {
 
     /// Drives the simulated task through the store for `trials` more trials, each an ask
     /// (the pending proposal first, if any), a rollout and a tell, committed as it goes;
-    /// `each` sees every tell. An external session has no simulation and is refused.
+    /// `each` sees every tell. A proposal another process told first is not counted. An
+    /// external session has no simulation and is refused.
     pub fn run(&mut self, trials: usize, mut each: impl FnMut(&Told)) -> Result<()> {
         if self.spec.external.is_some() {
             return Err(SessionError::External(
@@ -674,12 +675,21 @@ impl Session {
             ));
         }
         let task = self.experiment.task();
-        for _ in 0..trials {
+        let mut done = 0;
+        while done < trials {
             let proposal = self.ask()?;
             let mut rng = self.learner.task_rng(&proposal);
             let outcome = task.run(&proposal.plan, &proposal.theta, &mut rng)?;
-            let told = self.tell(proposal.id.index, outcome)?;
-            each(&told);
+            match self.tell(proposal.id.index, outcome) {
+                Ok(told) => {
+                    each(&told);
+                    done += 1;
+                }
+                // Another process driving the same session told it first: go on from
+                // where the store now stands.
+                Err(SessionError::AlreadyTold(id)) if id == proposal.id.index => {}
+                Err(e) => return Err(e),
+            }
         }
         Ok(())
     }

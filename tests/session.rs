@@ -1,0 +1,402 @@
+//! Robot sessions through the library: a session continues bit for bit across reopenings
+//! (pending proposals, batches, abandons), migrates an older store, refuses bad input and
+//! broken databases with one clear error and nothing written, serialises concurrent
+//! writers, and drives an external robot loop from the user's DMP.
+
+use direx::session::{ExternalSpec, SCHEMA_VERSION, Session, SessionError, SessionSpec};
+use direx_core::{Outcome, Signal, run_series, signal};
+use direx_tasks::experiment::{Experiment, LearnerKind, Registry, assemble};
+use nalgebra::DMatrix;
+use std::path::PathBuf;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("direx-session-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn viapoint() -> Box<dyn Experiment> {
+    Registry::builtin()
+        .get("viapoint")
+        .unwrap()
+        .build(serde_json::json!({}))
+        .unwrap()
+}
+
+fn spec(learner: LearnerKind, seed: u64) -> SessionSpec {
+    let e = viapoint();
+    SessionSpec {
+        task: "viapoint".into(),
+        config: e.config_json(),
+        external: None,
+        learner,
+        settings: e.preset(learner),
+        seed,
+        series: 0,
+    }
+}
+
+/// The trial costs and policy costs of an uninterrupted in-memory run of `trials` trials.
+fn uninterrupted(spec: &SessionSpec, trials: usize) -> (Vec<f64>, Vec<f64>) {
+    let e = viapoint();
+    let mut l = assemble(
+        e.as_ref(),
+        spec.learner,
+        &spec.settings,
+        spec.seed,
+        spec.series,
+    )
+    .unwrap();
+    let s = run_series(&mut l, trials, 0, &()).unwrap();
+    (s.costs, s.policy_costs)
+}
+
+fn recorded(s: &Session) -> (Vec<f64>, Vec<f64>) {
+    let r = s.records().unwrap();
+    (
+        r.iter().map(|r| r.total).collect(),
+        r.iter().map(|r| r.policy_cost.unwrap()).collect(),
+    )
+}
+
+/// Runs one trial by hand: ask, the simulated task, tell.
+fn by_hand(s: &mut Session) -> direx::session::Told {
+    let p = s.ask().unwrap();
+    let outcome = simulate(s, &p);
+    s.tell(p.id.index, outcome).unwrap()
+}
+
+fn simulate(s: &Session, p: &direx_core::Proposal) -> Outcome {
+    viapoint()
+        .task()
+        .run(&p.plan, &p.theta, &mut s.learner().task_rng(p))
+        .unwrap()
+}
+
+#[test]
+fn reopened_sessions_continue_bit_for_bit_with_pending_proposals_and_batches() {
+    for learner in [LearnerKind::IlcPi2, LearnerKind::CmaEs] {
+        let dir = scratch(&format!("resume-{learner}"));
+        let spec = spec(learner, 7);
+        let mut s = Session::create(&dir, spec.clone()).unwrap();
+        s.run(13, |_| {}).unwrap();
+        // Asked, then the process goes away before telling.
+        let asked = s.ask().unwrap();
+        drop(s);
+        let mut s = Session::open(&dir).unwrap();
+        assert_eq!(s.status().unwrap().pending, Some(asked.id.index));
+        let again = s.ask().unwrap();
+        assert_eq!(
+            again, asked,
+            "{learner}: ask returns the pending proposal again"
+        );
+        let outcome = simulate(&s, &again);
+        drop(s);
+        let mut s = Session::open(&dir).unwrap();
+        s.tell(asked.id.index, outcome).unwrap();
+        for _ in 0..5 {
+            drop(s);
+            s = Session::open(&dir).unwrap();
+            by_hand(&mut s);
+        }
+        s.run(11, |_| {}).unwrap();
+        assert_eq!(recorded(&s), uninterrupted(&spec, 30), "{learner}");
+        let status = s.status().unwrap();
+        assert_eq!(status.trials, 30);
+        assert_eq!(status.pending, None);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+fn an_abandoned_proposal_is_recorded_and_the_next_ask_is_a_fresh_draw() {
+    let dir = scratch("abandon");
+    let mut s = Session::create(&dir, spec(LearnerKind::Pi2, 3)).unwrap();
+    s.run(12, |_| {}).unwrap();
+    let p = s.ask().unwrap();
+    s.abandon(p.id.index, "the gripper slipped").unwrap();
+    let mut s = Session::open(&dir).unwrap();
+    let q = s.ask().unwrap();
+    assert_ne!(q.id, p.id);
+    assert_ne!(q.theta, p.theta);
+    assert_eq!((q.iteration, q.attempt), (p.iteration, 1));
+    let outcome = simulate(&s, &p);
+    match s.tell(p.id.index, outcome) {
+        Err(SessionError::Abandoned { id, reason }) => {
+            assert_eq!(id, p.id.index);
+            assert_eq!(reason, "the gripper slipped");
+        }
+        other => panic!("telling an abandoned id: {other:?}"),
+    }
+    let st = s.status().unwrap();
+    assert_eq!(
+        (st.trials, st.abandoned, st.pending),
+        (12, 1, Some(q.id.index))
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The session's whole store, to check that a refused step wrote nothing.
+fn store_bytes(dir: &std::path::Path) -> (usize, Vec<f64>, Option<u64>) {
+    let mut s = Session::open(dir).unwrap();
+    let st = s.status().unwrap();
+    (st.trials, recorded(&s).0, st.pending)
+}
+
+#[test]
+fn bad_outcomes_are_refused_with_one_clear_error_and_nothing_written() {
+    let dir = scratch("bad");
+    let mut s = Session::create(&dir, spec(LearnerKind::IlcPi2, 1)).unwrap();
+    s.run(3, |_| {}).unwrap();
+    let p = s.ask().unwrap();
+    let good = simulate(&s, &p);
+    let before = store_bytes(&dir);
+    let mut nan = good.clone();
+    nan.costs[2] = f64::NAN;
+    let mut inf = good.clone();
+    inf.terminal = f64::INFINITY;
+    let mut unknown = good.clone();
+    unknown.signals.insert(
+        "camera".into(),
+        Signal::new(vec![0.0], DMatrix::zeros(1, 1)),
+    );
+    let mut wide = good.clone();
+    let e = wide.signals[signal::ILC_ERROR].clone();
+    wide.signals.insert(
+        signal::ILC_ERROR.into(),
+        Signal::new(e.stamps.clone(), DMatrix::zeros(e.len(), 3)),
+    );
+    let cases: Vec<(u64, Outcome, &str)> = vec![
+        (p.id.index + 1, good.clone(), "unknown proposal id"),
+        (999, good.clone(), "unknown proposal id"),
+        (p.id.index, nan, "costs[2] is not finite"),
+        (p.id.index, inf, "terminal[0] is not finite"),
+        (p.id.index, Outcome::new(vec![], 0.0), "no per-step costs"),
+        (p.id.index, unknown, "unknown signal `camera`"),
+        (p.id.index, wide, "has 3 columns, expected 2"),
+        (0, good.clone(), "already told"),
+    ];
+    for (id, outcome, expected) in cases {
+        let e = s.tell(id, outcome).unwrap_err().to_string();
+        assert!(e.contains(expected), "{e:?} should contain {expected:?}");
+        assert!(!e.contains('\n'));
+        assert_eq!(store_bytes(&dir), before, "after `{e}`");
+    }
+    s.tell(p.id.index, good.clone()).unwrap();
+    let e = s.tell(p.id.index, good).unwrap_err().to_string();
+    assert_eq!(e, format!("proposal {} was already told", p.id.index));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn broken_stores_and_foreign_directories_are_clear_errors() {
+    let err = |dir: &std::path::Path| Session::open(dir).unwrap_err().to_string();
+    let dir = scratch("broken");
+    std::fs::create_dir_all(&dir).unwrap();
+    assert!(err(&dir).contains("not a direx session"), "{}", err(&dir));
+    // Garbage where the database should be.
+    std::fs::write(dir.join("session.db"), vec![7u8; 10_000]).unwrap();
+    assert!(
+        err(&dir).contains("not an SQLite database"),
+        "{}",
+        err(&dir)
+    );
+    // A real session, truncated.
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut s = Session::create(&dir, spec(LearnerKind::IlcPi2, 1)).unwrap();
+    s.run(20, |_| {}).unwrap();
+    drop(s);
+    let db = dir.join("session.db");
+    let bytes = std::fs::read(&db).unwrap();
+    std::fs::write(&db, &bytes[..bytes.len() / 3]).unwrap();
+    let e = err(&dir);
+    assert!(
+        e.contains("corrupted") || e.contains("not an SQLite database"),
+        "{e}"
+    );
+    // Overwritten pages in the middle.
+    let mut damaged = bytes.clone();
+    for b in &mut damaged[8192..bytes.len() - 4096] {
+        *b = 0x5a;
+    }
+    std::fs::write(&db, &damaged).unwrap();
+    let e = err(&dir);
+    assert!(
+        e.contains("corrupted") || e.contains("not an SQLite database"),
+        "{e}"
+    );
+    // A newer schema.
+    std::fs::write(&db, &bytes).unwrap();
+    let c = rusqlite::Connection::open(&db).unwrap();
+    c.pragma_update(None, "user_version", SCHEMA_VERSION + 1)
+        .unwrap();
+    drop(c);
+    assert_eq!(
+        err(&dir),
+        format!(
+            "the session database has schema version {}, newer than this direx supports ({SCHEMA_VERSION}); upgrade direx",
+            SCHEMA_VERSION + 1
+        )
+    );
+    // Creating over an existing session is refused.
+    let e = Session::create(&dir, spec(LearnerKind::IlcPi2, 1)).unwrap_err();
+    assert!(e.to_string().contains("a session already exists"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_version_1_store_is_migrated_and_continues_identically() {
+    let dir = scratch("migrate");
+    let spec = spec(LearnerKind::IlcPi2, 5);
+    let mut s = Session::create(&dir, spec.clone()).unwrap();
+    s.run(8, |_| {}).unwrap();
+    drop(s);
+    // Take the store back to version 1: no policy cost column.
+    let c = rusqlite::Connection::open(dir.join("session.db")).unwrap();
+    c.execute_batch("ALTER TABLE trials DROP COLUMN policy_cost; PRAGMA user_version = 1;")
+        .unwrap();
+    drop(c);
+    let mut s = Session::open(&dir).unwrap();
+    let c = rusqlite::Connection::open(dir.join("session.db")).unwrap();
+    let v: i64 = c
+        .pragma_query_value(None, "user_version", |r| r.get(0))
+        .unwrap();
+    assert_eq!(v, SCHEMA_VERSION);
+    s.run(7, |_| {}).unwrap();
+    let r = s.records().unwrap();
+    assert!(r[..8].iter().all(|r| r.policy_cost.is_none()));
+    assert!(r[8..].iter().all(|r| r.policy_cost.is_some()));
+    let (costs, policy) = uninterrupted(&spec, 15);
+    let totals: Vec<f64> = r.iter().map(|r| r.total).collect();
+    assert_eq!(totals, costs);
+    let after: Vec<f64> = r[8..].iter().map(|r| r.policy_cost.unwrap()).collect();
+    assert_eq!(after, policy[8..]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn two_writers_at_once_are_serialised_and_lose_nothing() {
+    let dir = scratch("concurrent");
+    let spec = spec(LearnerKind::IlcPi2, 2);
+    drop(Session::create(&dir, spec.clone()).unwrap());
+    let worker = |dir: PathBuf| {
+        std::thread::spawn(move || {
+            let mut s = Session::open(&dir).unwrap();
+            let mut told = 0;
+            let mut raced = 0;
+            while told + raced < 40 {
+                let p = s.ask().unwrap();
+                let outcome = simulate(&s, &p);
+                match s.tell(p.id.index, outcome) {
+                    Ok(_) => told += 1,
+                    // The other writer told the same pending proposal first.
+                    Err(SessionError::AlreadyTold(id)) if id == p.id.index => raced += 1,
+                    Err(e) => panic!("{e}"),
+                }
+            }
+            told
+        })
+    };
+    let (a, b) = (worker(dir.clone()), worker(dir.clone()));
+    let told = a.join().unwrap() + b.join().unwrap();
+    let s = Session::open(&dir).unwrap();
+    let (costs, policy) = recorded(&s);
+    assert_eq!(costs.len(), told);
+    let (want_costs, want_policy) = uninterrupted(&spec, told);
+    assert_eq!(costs, want_costs);
+    assert_eq!(policy, want_policy);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A minimum-jerk demonstration from (0, 0) to (1, 0.5) over 1 s.
+fn demo_dmp() -> direx_policies::DmpFile {
+    let t: Vec<f64> = (0..=100).map(|k| k as f64 * 0.01).collect();
+    let y = DMatrix::from_fn(101, 2, |k, j| {
+        let s = t[k];
+        let m = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+        m * [1.0, 0.5][j]
+    });
+    let demo = direx_policies::Demo::from_positions(t, y).unwrap();
+    direx_policies::fit(
+        &demo,
+        &direx_policies::FitOptions::with_kernels(15).unwrap(),
+    )
+    .unwrap()
+    .into()
+}
+
+#[test]
+fn an_external_robot_loop_learns_from_the_told_error() {
+    let dir = scratch("external");
+    let ext = ExternalSpec::new(demo_dmp());
+    let e = direx::session::External::new(ext.clone()).unwrap();
+    let spec = SessionSpec {
+        task: "external".into(),
+        config: serde_json::Value::Null,
+        external: Some(ext),
+        learner: LearnerKind::IlcPi2,
+        settings: e.preset(LearnerKind::IlcPi2),
+        seed: 1,
+        series: 0,
+    };
+    let mut s = Session::create(&dir, spec).unwrap();
+    let needs = s.status().unwrap().signals;
+    assert_eq!(needs.len(), 1);
+    assert_eq!(
+        (needs[0].name.as_str(), needs[0].columns),
+        (signal::ILC_ERROR, 2)
+    );
+    // The "robot": the wrist sags 2 cm in y in the middle of the motion; the desired path is
+    // the demonstration itself.
+    let first = s.ask().unwrap();
+    let desired = first.plan.position.clone();
+    let mut costs = Vec::new();
+    for trial in 0..8 {
+        let p = s.ask().unwrap();
+        let n = p.plan.len();
+        assert_eq!(desired.nrows(), n);
+        let e = DMatrix::from_fn(n, 2, |k, j| {
+            let t = p.plan.time[k];
+            let sag = if j == 1 {
+                0.02 * (std::f64::consts::PI * t).sin()
+            } else {
+                0.0
+            };
+            desired[(k, j)] - (p.plan.position[(k, j)] - sag)
+        });
+        let per_step: Vec<f64> = (0..n).map(|k| e.row(k).norm_squared()).collect();
+        costs.push(per_step.iter().sum::<f64>());
+        let outcome = Outcome::new(per_step, 0.0)
+            .with_signal(signal::ILC_ERROR, Signal::new(p.plan.time.clone(), e));
+        s.tell(p.id.index, outcome).unwrap();
+        if trial == 3 {
+            drop(s);
+            s = Session::open(&dir).unwrap();
+        }
+    }
+    assert!(
+        costs[4] < 0.2 * costs[0],
+        "directed exploration from the told error: {costs:?}"
+    );
+    // Wrong lengths are refused.
+    let p = s.ask().unwrap();
+    let e = s
+        .tell(p.id.index, Outcome::new(vec![0.0; 3], 0.0))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("3 costs for a plan of"), "{e}");
+    let n = p.plan.len();
+    let short = Outcome::new(vec![0.0; n], 0.0).with_signal(
+        signal::ILC_ERROR,
+        Signal::new(vec![0.0, 0.1], DMatrix::zeros(2, 2)),
+    );
+    let e = s.tell(p.id.index, short).unwrap_err().to_string();
+    assert!(
+        e.contains(&format!("has 2 rows for a plan of {n} samples")),
+        "{e}"
+    );
+    // An external session cannot be simulated.
+    let e = s.run(1, |_| {}).unwrap_err().to_string();
+    assert!(e.contains("user's robot"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
