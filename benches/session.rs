@@ -38,19 +38,23 @@ fn trial(c: &mut Criterion) {
     let dir = scratch("trial");
     let mut session = Session::create(&dir, spec.clone()).unwrap();
     session.run(100, |_| {}).unwrap();
-    c.bench_function("session trial viapoint (ask + rollout + tell + evaluation, stored)", |b| {
-        b.iter(|| session.run(black_box(1), |_| {}).unwrap())
-    });
+    c.bench_function(
+        "session trial viapoint (ask + rollout + tell + evaluation, stored)",
+        |b| b.iter(|| session.run(black_box(1), |_| {}).unwrap()),
+    );
     let mut learner = assemble(e.as_ref(), spec.learner, &spec.settings, 1, 0).unwrap();
     for _ in 0..100 {
         learner.run_trial().unwrap();
     }
-    c.bench_function("session trial viapoint, in memory (run_trial + evaluation)", |b| {
-        b.iter(|| {
-            learner.run_trial().unwrap();
-            black_box(learner.evaluate().unwrap())
-        })
-    });
+    c.bench_function(
+        "session trial viapoint, in memory (run_trial + evaluation)",
+        |b| {
+            b.iter(|| {
+                learner.run_trial().unwrap();
+                black_box(learner.evaluate().unwrap())
+            })
+        },
+    );
     drop(session);
     let _ = std::fs::remove_dir_all(&dir);
 }
