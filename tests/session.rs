@@ -400,3 +400,66 @@ fn an_external_robot_loop_learns_from_the_told_error() {
     assert!(e.contains("user's robot"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_external_speed_session_speeds_up_within_a_told_velocity_limit() {
+    let dir = scratch("speed");
+    let ext = ExternalSpec {
+        speed: Some(6),
+        nu_max: 2.0,
+        ..ExternalSpec::new(demo_dmp())
+    };
+    let e = direx::session::External::new(ext.clone()).unwrap();
+    let spec = SessionSpec {
+        task: "external".into(),
+        config: serde_json::Value::Null,
+        external: Some(ext),
+        learner: LearnerKind::IlcPi2,
+        settings: direx_tasks::experiment::LearnerSettings {
+            eta: 0.3,
+            ..e.preset(LearnerKind::IlcPi2)
+        },
+        seed: 1,
+        series: 0,
+    };
+    let mut s = Session::create(&dir, spec).unwrap();
+    let needs = s.status().unwrap().signals;
+    assert_eq!(
+        (needs[0].name.as_str(), needs[0].columns),
+        (signal::ILC_DEVIATION, 1)
+    );
+    // The robot's limit: 3.5 m/s along the path; b = how far the speed exceeds it.
+    let limit = 3.5;
+    let mut durations = Vec::new();
+    let mut peaks = Vec::new();
+    for _ in 0..8 {
+        let p = s.ask().unwrap();
+        let n = p.plan.len();
+        let speed: Vec<f64> = (0..n).map(|k| p.plan.velocity.row(k).norm()).collect();
+        let b = DMatrix::from_fn(n, 1, |k, _| (speed[k] - limit).max(0.0));
+        // Cost: time, plus a penalty on every violation.
+        let costs: Vec<f64> = speed
+            .iter()
+            .map(|v| 0.01 + 10.0 * (v - limit).max(0.0))
+            .collect();
+        durations.push(p.plan.duration());
+        peaks.push(speed.iter().copied().fold(0.0, f64::max));
+        let outcome = Outcome::new(costs, 0.0)
+            .with_signal(signal::ILC_DEVIATION, Signal::new(p.plan.phase.clone(), b));
+        s.tell(p.id.index, outcome).unwrap();
+    }
+    assert!(
+        durations[..4].windows(2).all(|w| w[1] < w[0]) && durations[3] < 0.8 * durations[0],
+        "speed ILC shortens the motion trial by trial: {durations:?}"
+    );
+    // Once the limit is exceeded and the cost rises, the schedule switches to random
+    // exploration.
+    let st = s.status().unwrap();
+    let first_violation = peaks.iter().position(|&p| p > limit).unwrap();
+    assert_eq!(st.switch_iteration, Some(first_violation + 2), "{peaks:?}");
+    assert!(
+        peaks[0] < limit,
+        "the demonstration respects the limit: {peaks:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
