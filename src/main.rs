@@ -101,6 +101,28 @@ struct RunArgs {
     /// Output directory for results.json and the figures (default: out/<task>).
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    learner_flags: OverrideArgs,
+    /// Write one JSON line per trial to this file.
+    #[arg(long, value_name = "FILE")]
+    log: Option<PathBuf>,
+    /// Print the resolved task configuration as JSON and exit.
+    #[arg(long)]
+    print_config: bool,
+    /// Run only shard i of n (0-based) of the (learner, setting, series) jobs and write
+    /// `partial.json`; `auto` takes the shard from a Slurm job array or a Kubernetes
+    /// Indexed Job. Merge the parts with `direx merge`.
+    #[arg(long, value_name = "i/n|auto")]
+    shard: Option<String>,
+    /// The number of shards for `--shard auto` when the scheduler does not say it (a
+    /// Kubernetes Indexed Job's completions).
+    #[arg(long, value_name = "N")]
+    shards: Option<usize>,
+}
+
+/// The learner overrides every learning command takes.
+#[derive(Args)]
+struct OverrideArgs {
     /// Override the Gaussian exploration σ of every learner (CMA-ES: its initial σ₀).
     #[arg(long)]
     sigma: Option<f64>,
@@ -119,21 +141,19 @@ struct RunArgs {
     /// Override the ILC learning gain η (eq. 15 or 17).
     #[arg(long)]
     eta: Option<f64>,
-    /// Write one JSON line per trial to this file.
-    #[arg(long, value_name = "FILE")]
-    log: Option<PathBuf>,
-    /// Print the resolved task configuration as JSON and exit.
-    #[arg(long)]
-    print_config: bool,
-    /// Run only shard i of n (0-based) of the (learner, setting, series) jobs and write
-    /// `partial.json`; `auto` takes the shard from a Slurm job array or a Kubernetes
-    /// Indexed Job. Merge the parts with `direx merge`.
-    #[arg(long, value_name = "i/n|auto")]
-    shard: Option<String>,
-    /// The number of shards for `--shard auto` when the scheduler does not say it (a
-    /// Kubernetes Indexed Job's completions).
-    #[arg(long, value_name = "N")]
-    shards: Option<usize>,
+}
+
+impl OverrideArgs {
+    fn overrides(&self) -> Overrides {
+        Overrides {
+            sigma: self.sigma,
+            h: self.h,
+            n_best: self.n_best,
+            eta: self.eta,
+            decay: self.decay,
+            lambda: self.lambda,
+        }
+    }
 }
 
 #[derive(Args)]
@@ -357,14 +377,7 @@ fn run_spec(
         iterations: a.iterations.unwrap_or(defaults.iterations),
         seed: a.seed,
         threads,
-        overrides: Overrides {
-            sigma: a.sigma,
-            h: a.h,
-            n_best: a.n_best,
-            eta: a.eta,
-            decay: a.decay,
-            lambda: a.lambda,
-        },
+        overrides: a.learner_flags.overrides(),
         grid,
     })
 }

@@ -1,13 +1,13 @@
 //! `direx session …`: a robot loop over a session directory (see `direx::session`).
 
-use super::{ConfigArgs, read_text, report};
+use super::{ConfigArgs, OverrideArgs, read_text, report};
 use clap::{Args, Subcommand};
 use direx::io::{Staged, read_demo_csv, write_plan_csv};
 use direx::session::{ExternalSpec, Session, SessionSpec};
 use direx_core::validate::Num;
 use direx_core::{Outcome, Proposal, Signal, signal};
 use direx_policies::{DmpFile, FitOptions, fit};
-use direx_tasks::experiment::{LearnerKind, Overrides, Registry, Results, RunRecord};
+use direx_tasks::experiment::{LearnerKind, Registry, Results, RunRecord};
 use nalgebra::DMatrix;
 use std::path::{Path, PathBuf};
 
@@ -54,24 +54,8 @@ pub(crate) struct NewArgs {
     /// of `direx run`).
     #[arg(long, default_value_t = 0)]
     series: u64,
-    /// Override the Gaussian exploration σ (CMA-ES: σ₀).
-    #[arg(long)]
-    sigma: Option<f64>,
-    /// Override CMA-ES's λ.
-    #[arg(long)]
-    lambda: Option<usize>,
-    /// Override N_b.
-    #[arg(long)]
-    n_best: Option<usize>,
-    /// Override the eliteness h.
-    #[arg(long)]
-    h: Option<f64>,
-    /// Override the per-trial decay γ of σ.
-    #[arg(long)]
-    decay: Option<f64>,
-    /// Override the ILC learning gain η (eq. 15 or 17).
-    #[arg(long)]
-    eta: Option<f64>,
+    #[command(flatten)]
+    learner_flags: OverrideArgs,
     /// external: the DMP to learn from (JSON, as `direx dmp fit` writes it).
     #[arg(long, value_name = "FILE")]
     dmp: Option<PathBuf>,
@@ -193,14 +177,7 @@ fn open(registry: &Registry, dir: &Path) -> Result<Session, String> {
 }
 
 fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
-    let overrides = Overrides {
-        sigma: a.sigma,
-        h: a.h,
-        n_best: a.n_best,
-        eta: a.eta,
-        decay: a.decay,
-        lambda: a.lambda,
-    };
+    let overrides = a.learner_flags.overrides();
     let (config, external) = if a.task == "external" {
         if !a.set.is_empty() || a.config.is_some() {
             return Err("--set and --config are for registered tasks; an external session takes --dmp or --demo".into());

@@ -288,6 +288,19 @@ fn load(
     Ok((fresh.restored(snap)?, revision))
 }
 
+/// [`begin_step`] on a session's own fields.
+macro_rules! begin {
+    ($s:ident) => {
+        begin_step(
+            &mut $s.conn,
+            &mut $s.learner,
+            &mut $s.revision,
+            $s.experiment.as_ref(),
+            &$s.spec,
+        )
+    };
+}
+
 impl Session {
     /// Creates a session in `dir` (created if missing) for a task of the built-in registry.
     pub fn create(dir: &Path, spec: SessionSpec) -> Result<Session> {
@@ -406,26 +419,14 @@ impl Session {
 
     /// The pending proposal, if any, as of the store now (nothing is written).
     pub fn pending(&mut self) -> Result<Option<Proposal>> {
-        let (tx, _) = begin_step(
-            &mut self.conn,
-            &mut self.learner,
-            &mut self.revision,
-            self.experiment.as_ref(),
-            &self.spec,
-        )?;
+        let (tx, _) = begin!(self)?;
         drop(tx);
         Ok(self.learner.pending().first().map(|p| (*p).clone()))
     }
 
     /// The pending proposal, or a new one: one transaction.
     pub fn ask(&mut self) -> Result<Proposal> {
-        let (tx, revision) = begin_step(
-            &mut self.conn,
-            &mut self.learner,
-            &mut self.revision,
-            self.experiment.as_ref(),
-            &self.spec,
-        )?;
+        let (tx, revision) = begin!(self)?;
         if let Some(p) = self.learner.pending().first() {
             return Ok((*p).clone());
         }
@@ -480,28 +481,8 @@ impl Session {
     /// writes nothing.
     pub fn tell(&mut self, id: u64, outcome: Outcome) -> Result<Told> {
         let needs = self.signals().to_vec();
-        let (tx, revision) = begin_step(
-            &mut self.conn,
-            &mut self.learner,
-            &mut self.revision,
-            self.experiment.as_ref(),
-            &self.spec,
-        )?;
-        match store::proposal_status(&tx, id)?.as_deref() {
-            None => return Err(SessionError::UnknownId(id)),
-            Some("told") => return Err(SessionError::AlreadyTold(id)),
-            Some("abandoned") => {
-                let reason: String = tx
-                    .query_row(
-                        "SELECT coalesce(reason, '') FROM proposals WHERE id = ?1",
-                        [id as i64],
-                        |r| r.get(0),
-                    )
-                    .map_err(store_err)?;
-                return Err(SessionError::Abandoned { id, reason });
-            }
-            _ => {}
-        }
+        let (tx, revision) = begin!(self)?;
+        still_pending(&tx, id)?;
         let proposal = self
             .learner
             .pending()
@@ -539,24 +520,8 @@ impl Session {
     /// Gives up the pending proposal `id` for good, recording `reason`; the next `ask`
     /// proposes afresh. One transaction.
     pub fn abandon(&mut self, id: u64, reason: &str) -> Result<()> {
-        let (tx, revision) = begin_step(
-            &mut self.conn,
-            &mut self.learner,
-            &mut self.revision,
-            self.experiment.as_ref(),
-            &self.spec,
-        )?;
-        match store::proposal_status(&tx, id)?.as_deref() {
-            None => return Err(SessionError::UnknownId(id)),
-            Some("told") => return Err(SessionError::AlreadyTold(id)),
-            Some("abandoned") => {
-                return Err(SessionError::Abandoned {
-                    id,
-                    reason: "already".into(),
-                });
-            }
-            _ => {}
-        }
+        let (tx, revision) = begin!(self)?;
+        still_pending(&tx, id)?;
         self.learner.abandon(ProposalId {
             series: self.spec.series,
             index: id,
@@ -574,13 +539,7 @@ impl Session {
 
     /// Where the session stands, as of the store now.
     pub fn status(&mut self) -> Result<Status> {
-        let (tx, _) = begin_step(
-            &mut self.conn,
-            &mut self.learner,
-            &mut self.revision,
-            self.experiment.as_ref(),
-            &self.spec,
-        )?;
+        let (tx, _) = begin!(self)?;
         let abandoned: i64 = tx
             .query_row(
                 "SELECT count(*) FROM proposals WHERE status = 'abandoned'",
@@ -628,40 +587,7 @@ impl Session {
 
     /// Every told trial, in the order told.
     pub fn records(&self) -> Result<Vec<Record>> {
-        let mut stmt = self
-            .conn
-            .prepare(
-                "SELECT t.id, t.iteration, p.exploration, t.total, t.policy_cost
-                 FROM trials t JOIN proposals p ON p.id = t.id ORDER BY t.id",
-            )
-            .map_err(store_err)?;
-        let rows = stmt
-            .query_map([], |r| {
-                Ok((
-                    r.get::<_, i64>(0)?,
-                    r.get::<_, i64>(1)?,
-                    r.get::<_, String>(2)?,
-                    r.get::<_, f64>(3)?,
-                    r.get::<_, Option<f64>>(4)?,
-                ))
-            })
-            .map_err(store_err)?;
-        let mut out = Vec::new();
-        for row in rows {
-            let (id, iteration, exploration, total, policy_cost) = row.map_err(store_err)?;
-            out.push(Record {
-                id: id as u64,
-                iteration: iteration as usize,
-                exploration: match exploration.as_str() {
-                    "directed" => Exploration::Directed,
-                    "random" => Exploration::Random,
-                    _ => Exploration::Exploit,
-                },
-                total,
-                policy_cost,
-            });
-        }
-        Ok(out)
+        Ok(store::records(&self.conn)?)
     }
 
     /// Drives the simulated task through the store for `trials` more trials, each an ask
@@ -743,6 +669,19 @@ fn prepare(
     }
     outcome.check().map_err(|p| bad(p.to_string()))?;
     Ok(outcome)
+}
+
+/// That proposal `id` exists and is neither told nor abandoned.
+fn still_pending(conn: &Connection, id: u64) -> Result<()> {
+    match store::proposal_status(conn, id)? {
+        None => Err(SessionError::UnknownId(id)),
+        Some((status, _)) if status == "told" => Err(SessionError::AlreadyTold(id)),
+        Some((status, reason)) if status == "abandoned" => Err(SessionError::Abandoned {
+            id,
+            reason: reason.unwrap_or_default(),
+        }),
+        Some(_) => Ok(()),
+    }
 }
 
 /// Starts a step: SQLite's write lock, and the learner brought up to date with the store

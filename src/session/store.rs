@@ -441,13 +441,50 @@ pub(crate) fn write_state(
     Ok(())
 }
 
-/// The status of proposal `id`, if it exists.
-pub(crate) fn proposal_status(conn: &Connection, id: u64) -> Result<Option<String>, String> {
+/// The status of proposal `id` and an abandon's reason, if the proposal exists.
+pub(crate) fn proposal_status(
+    conn: &Connection,
+    id: u64,
+) -> Result<Option<(String, Option<String>)>, String> {
     conn.query_row(
-        "SELECT status FROM proposals WHERE id = ?1",
+        "SELECT status, reason FROM proposals WHERE id = ?1",
         [id as i64],
-        |r| r.get(0),
+        |r| Ok((r.get(0)?, r.get(1)?)),
     )
     .optional()
     .map_err(|e| sql_message(&e))
+}
+
+/// Every told trial's id, iteration, exploration, total and policy cost, in id order.
+pub(crate) fn records(conn: &Connection) -> Result<Vec<crate::session::Record>, String> {
+    let sql = |e: rusqlite::Error| sql_message(&e);
+    let mut stmt = conn
+        .prepare_cached(
+            "SELECT t.id, t.iteration, p.exploration, t.total, t.policy_cost
+             FROM trials t JOIN proposals p ON p.id = t.id ORDER BY t.id",
+        )
+        .map_err(sql)?;
+    let rows = stmt
+        .query_map([], |r| {
+            Ok((
+                r.get::<_, i64>(0)?,
+                r.get::<_, i64>(1)?,
+                r.get::<_, String>(2)?,
+                r.get::<_, f64>(3)?,
+                r.get::<_, Option<f64>>(4)?,
+            ))
+        })
+        .map_err(sql)?;
+    let mut out = Vec::new();
+    for row in rows {
+        let (id, iteration, exploration, total, policy_cost) = row.map_err(sql)?;
+        out.push(crate::session::Record {
+            id: id as u64,
+            iteration: iteration as usize,
+            exploration: exploration_of(&exploration)?,
+            total,
+            policy_cost,
+        });
+    }
+    Ok(out)
 }
