@@ -9,7 +9,7 @@
 //! weight at once; the bob's output map C_k gives J = ∂p_p/∂θ, samples × 2 by θ.
 
 use super::sim::{Dynamics, State};
-use nalgebra::{DMatrix, SMatrix};
+use nalgebra::{DMatrix, Dyn, OMatrix, SMatrix, U8};
 
 type Mat8 = SMatrix<f64, 8, 8>;
 type Mat8x2 = SMatrix<f64, 8, 2>;
@@ -72,9 +72,35 @@ fn linearise(model: &Dynamics, s: &State, u: [f64; 2]) -> (Mat8, Mat8x2) {
     (a, b)
 }
 
+/// One classical RK4 step of the linearised dynamics δṡ = A δs + B δu over a sample
+/// interval h, with δu interpolated linearly from δu(t) to δu(t + h), as a discrete map:
+/// δs(t + h) = Φ δs(t) + Γ₀ δu(t) + Γ₁ δu(t + h). RK4 is linear in (δs, δu), so this is
+/// exactly the step taken on each weight's sensitivity, computed once for all weights.
+fn discrete(a: &Mat8, b: &Mat8x2, h: f64) -> (Mat8, Mat8x2, Mat8x2) {
+    let i = Mat8::identity();
+    let k1 = *a;
+    let k2 = a * (i + k1 * (0.5 * h));
+    let k3 = a * (i + k2 * (0.5 * h));
+    let k4 = a * (i + k3 * h);
+    let phi = i + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+    // δu(t) = I, δu(t + h) = 0: the midpoint input is I/2.
+    let k1 = *b;
+    let k2 = a * (k1 * (0.5 * h)) + b * 0.5;
+    let k3 = a * (k2 * (0.5 * h)) + b * 0.5;
+    let k4 = a * (k3 * h);
+    let g0 = (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+    // δu(t) = 0, δu(t + h) = I.
+    let k2 = b * 0.5;
+    let k3 = a * (k2 * (0.5 * h)) + b * 0.5;
+    let k4 = a * (k3 * h) + b;
+    let g1 = (k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+    (phi, g0, g1)
+}
+
 /// J (2n × 2K: x-outputs then y-outputs, by x-weights then y-weights): the bob samples'
-/// response to the kernel weights along the measured trial, by the model. The weights are
-/// propagated eight at a time through fixed-size matrices.
+/// response to the kernel weights along the measured trial, by the model. Each sample
+/// interval's RK4 step is first reduced to its discrete map ([`discrete`]), which then
+/// carries the sensitivities of all weights at once.
 pub(crate) fn jacobian(
     model: &Dynamics,
     l: f64,
@@ -84,58 +110,103 @@ pub(crate) fn jacobian(
     basis: &DMatrix<f64>,
     dt: f64,
 ) -> DMatrix<f64> {
-    type Mat2x8 = SMatrix<f64, 2, 8>;
     let n = wrist.nrows();
     let k = basis.ncols();
     let p = 2 * k;
     let s = states(wrist, bob, l, dt);
-    let lin: Vec<(Mat8, Mat8x2)> = (0..n.saturating_sub(1))
-        .map(|step| linearise(model, &s[step], [command[(step, 0)], command[(step, 1)]]))
-        .collect();
-    let out: Vec<[f64; 4]> = s
-        .iter()
-        .map(|st| {
-            let (sa, ca) = st[2].sin_cos();
-            let (sb, cb) = st[3].sin_cos();
-            [l * ca, -l * sa * sb, l * ca * cb, 0.0]
-        })
-        .collect();
     let mut jac = DMatrix::zeros(2 * n, p);
-    // δu of the weights c0..c0+8 at sample `row`: weight c drives axis c / k with Φ[row, c % k].
-    let du = |row: usize, c0: usize| {
-        let mut d = Mat2x8::zeros();
-        for j in 0..8 {
-            let c = c0 + j;
-            if c < p {
-                d[(c / k, j)] = basis[(row, c % k)];
+    // δs of every weight, 8 × p; weight c drives axis c / k with Φ[row, c % k].
+    let mut ds = OMatrix::<f64, U8, Dyn>::zeros_generic(U8, Dyn(p));
+    for step in 0..n {
+        let (sa, ca) = s[step][2].sin_cos();
+        let (sb, cb) = s[step][3].sin_cos();
+        let o = [l * ca, -l * sa * sb, l * ca * cb];
+        for c in 0..p {
+            let d = ds.column(c);
+            jac[(step, c)] = d[0] + o[0] * d[2];
+            jac[(n + step, c)] = d[1] + o[1] * d[2] + o[2] * d[3];
+        }
+        if step + 1 == n {
+            break;
+        }
+        let (a, b) = linearise(model, &s[step], [command[(step, 0)], command[(step, 1)]]);
+        let (phi, g0, g1) = discrete(&a, &b, dt);
+        let mut next = phi * &ds;
+        for c in 0..p {
+            let (axis, j) = (c / k, c % k);
+            let (u0, u1) = (basis[(step, j)], basis[(step + 1, j)]);
+            for i in 0..8 {
+                next[(i, c)] += g0[(i, axis)] * u0 + g1[(i, axis)] * u1;
             }
         }
-        d
-    };
-    for c0 in (0..p).step_by(8) {
-        let mut ds = Mat8::zeros();
-        let mut du_now = du(0, c0);
-        for step in 0..n {
-            let o = out[step];
-            for j in 0..8.min(p - c0) {
-                let c = c0 + j;
-                jac[(step, c)] = ds[(0, j)] + o[0] * ds[(2, j)];
-                jac[(n + step, c)] = ds[(1, j)] + o[1] * ds[(2, j)] + o[2] * ds[(3, j)];
-            }
-            if step + 1 == n {
-                break;
-            }
-            let (a, b) = &lin[step];
-            let du_next = du(step + 1, c0);
-            let du_mid = (du_now + du_next) * 0.5;
-            let f = |x: &Mat8, d: &Mat2x8| -> Mat8 { a * x + b * d };
-            let k1 = f(&ds, &du_now);
-            let k2 = f(&(ds + k1 * (0.5 * dt)), &du_mid);
-            let k3 = f(&(ds + k2 * (0.5 * dt)), &du_mid);
-            let k4 = f(&(ds + k3 * dt), &du_next);
-            ds += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0);
-            du_now = du_next;
-        }
+        ds = next;
     }
     jac
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pendulum::sim::Physical;
+
+    /// The sensitivities propagated weight by weight through the RK4 stages themselves.
+    fn stagewise(
+        model: &Dynamics,
+        l: f64,
+        wrist: &DMatrix<f64>,
+        bob: &DMatrix<f64>,
+        command: &DMatrix<f64>,
+        basis: &DMatrix<f64>,
+        dt: f64,
+    ) -> DMatrix<f64> {
+        type Vec8 = SMatrix<f64, 8, 1>;
+        type Vec2 = SMatrix<f64, 2, 1>;
+        let (n, k) = (wrist.nrows(), basis.ncols());
+        let s = states(wrist, bob, l, dt);
+        let mut jac = DMatrix::zeros(2 * n, 2 * k);
+        for c in 0..2 * k {
+            let du = |row: usize| {
+                let mut d = Vec2::zeros();
+                d[c / k] = basis[(row, c % k)];
+                d
+            };
+            let mut ds = Vec8::zeros();
+            for step in 0..n {
+                let (sa, ca) = s[step][2].sin_cos();
+                let (sb, cb) = s[step][3].sin_cos();
+                jac[(step, c)] = ds[0] + l * ca * ds[2];
+                jac[(n + step, c)] = ds[1] - l * sa * sb * ds[2] + l * ca * cb * ds[3];
+                if step + 1 == n {
+                    break;
+                }
+                let (a, b) = linearise(model, &s[step], [command[(step, 0)], command[(step, 1)]]);
+                let (u0, u1) = (du(step), du(step + 1));
+                let um = (u0 + u1) * 0.5;
+                let f = |x: &Vec8, u: &Vec2| a * x + b * u;
+                let k1 = f(&ds, &u0);
+                let k2 = f(&(ds + k1 * (0.5 * dt)), &um);
+                let k3 = f(&(ds + k2 * (0.5 * dt)), &um);
+                let k4 = f(&(ds + k3 * dt), &u1);
+                ds += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0);
+            }
+        }
+        jac
+    }
+
+    #[test]
+    fn the_discrete_maps_give_the_stagewise_sensitivities() {
+        let model = Dynamics::new(&Physical::default());
+        let n = 60;
+        let dt = 0.01;
+        let t = |r: usize| r as f64 * dt;
+        let wrist = DMatrix::from_fn(n, 2, |r, c| 0.1 * (t(r) * (2.0 + c as f64)).sin());
+        let bob = DMatrix::from_fn(n, 2, |r, c| wrist[(r, c)] + 0.05 * (3.0 * t(r)).sin());
+        let command = DMatrix::from_fn(n, 2, |r, c| 1.1 * wrist[(r, c)]);
+        let basis = DMatrix::from_fn(n, 5, |r, j| (-(t(r) - 0.1 * j as f64).powi(2) * 50.0).exp());
+        let fast = jacobian(&model, 0.4, &wrist, &bob, &command, &basis, dt);
+        let slow = stagewise(&model, 0.4, &wrist, &bob, &command, &basis, dt);
+        let scale = slow.amax();
+        assert!(scale > 1e-3);
+        assert!((fast - &slow).amax() <= 1e-12 * scale, "{}", scale);
+    }
 }

@@ -111,12 +111,25 @@ pub struct PendulumConfig {
     /// The paper's map: cut-off of a zero-phase first-order low-pass on the correction, Hz
     /// (`null`: none).
     pub ilc_q_cutoff: Option<f64>,
-    /// The norm-optimal map: λ relative to the mean diagonal of (GΦ)ᵀW(GΦ).
-    pub ilc_regularisation: f64,
+    /// The norm-optimal maps: λ relative to the mean diagonal of the weighted normal matrix
+    /// ((GΦ)ᵀW(GΦ), or JᵀWJ for the time-varying map); `null` is the map's own default, 1
+    /// for `norm-optimal` and 0.1 for `norm-optimal-tv` (each tuned for its map, see the
+    /// README).
+    pub ilc_regularisation: Option<f64>,
     /// The norm-optimal map: weight each sample's squared error by 1/(‖e(k)‖ + ε) with this
     /// ε in metres, so that the step lowers Σ‖e‖ (the cost) rather than Σ‖e‖² (iteratively
     /// reweighted least squares); `null` weighs every sample alike.
     pub ilc_l1_epsilon: Option<f64>,
+}
+
+impl PendulumConfig {
+    /// The norm-optimal maps' relative λ: `ilc_regularisation`, or the map's default.
+    pub fn regularisation(&self) -> f64 {
+        self.ilc_regularisation.unwrap_or(match self.ilc_map {
+            PendulumIlcMap::NormOptimalTv => 0.1,
+            _ => 1.0,
+        })
+    }
 }
 
 impl Default for PendulumConfig {
@@ -135,7 +148,7 @@ impl Default for PendulumConfig {
             ilc_map: PendulumIlcMap::NormOptimal,
             ilc_lead: 1,
             ilc_q_cutoff: None,
-            ilc_regularisation: 1.0,
+            ilc_regularisation: None,
             ilc_l1_epsilon: Some(0.01),
         }
     }
@@ -206,7 +219,9 @@ impl Check for PendulumConfig {
         if let Some(f) = self.ilc_q_cutoff {
             positive("ilc_q_cutoff", f)?;
         }
-        positive("ilc_regularisation", self.ilc_regularisation)?;
+        if let Some(r) = self.ilc_regularisation {
+            positive("ilc_regularisation", r)?;
+        }
         if let Some(eps) = self.ilc_l1_epsilon {
             positive("ilc_l1_epsilon", eps)?;
         }
@@ -544,7 +559,7 @@ impl Pendulum {
         let w = self.sample_weights(e);
         let aw = DMatrix::from_fn(n, k, |r, c| a[(r, c)] * w[r]);
         let mut normal = a.transpose() * &aw;
-        let lambda = self.config.ilc_regularisation * normal.trace() / k as f64;
+        let lambda = self.config.regularisation() * normal.trace() / k as f64;
         for i in 0..k {
             normal[(i, i)] += lambda;
         }
@@ -603,8 +618,8 @@ impl Pendulum {
         );
         let w = self.sample_weights(e);
         let jw = DMatrix::from_fn(2 * n, 2 * k, |r, c| jac[(r, c)] * w[r % n]);
-        let mut normal = jac.transpose() * &jw;
-        let lambda = self.config.ilc_regularisation * normal.trace() / (2 * k) as f64;
+        let mut normal = jw.tr_mul(&jac);
+        let lambda = self.config.regularisation() * normal.trace() / (2 * k) as f64;
         for i in 0..2 * k {
             normal[(i, i)] += lambda;
         }
@@ -623,7 +638,7 @@ impl Pendulum {
                     "time-varying ILC: the weighted normal matrix is singular".into(),
                 )
             })?
-            .solve(&(jw.transpose() * stacked));
+            .solve(&jw.tr_mul(&stacked));
         let next = theta + step;
         direx_core::validate::finite("norm-optimal θ", next.as_slice())?;
         Ok(next)
