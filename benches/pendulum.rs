@@ -1,11 +1,11 @@
 //! One pendulum rollout (3000 RK4 steps of the wrist + spherical pendulum, the cost and the
 //! signals; target ≤ 300 µs) and the default Monte Carlo run (10 series × 300 trials of
-//! ILC+PI² and PI² alone on two threads; target ≤ 5 s).
+//! ILC+PI² and PI² alone on two threads; target ≤ 5 s), also with the time-varying ILC map.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use direx_core::{Policy, Purpose, StreamId, Task};
 use direx_tasks::experiment::{RunSpec, run};
-use direx_tasks::pendulum::{Pendulum, PendulumConfig, PendulumExperiment};
+use direx_tasks::pendulum::{Pendulum, PendulumConfig, PendulumExperiment, PendulumIlcMap};
 use std::hint::black_box;
 
 fn rollout(c: &mut Criterion) {
@@ -38,6 +38,18 @@ fn monte_carlo(c: &mut Criterion) {
     };
     group.bench_function("threads 2", |b| {
         b.iter(|| run(&experiment, black_box(&spec), &()).unwrap())
+    });
+    let tv = PendulumExperiment::new(
+        PendulumConfig {
+            ilc_map: PendulumIlcMap::NormOptimalTv,
+            ..PendulumConfig::default()
+        }
+        .check()
+        .unwrap(),
+    )
+    .unwrap();
+    group.bench_function("time-varying ILC, threads 2", |b| {
+        b.iter(|| run(&tv, black_box(&spec), &()).unwrap())
     });
     group.finish();
 }

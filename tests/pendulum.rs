@@ -60,6 +60,34 @@ fn norm_optimal_ilc_works_with_every_plant_parameter_20_percent_off_the_model() 
 }
 
 #[test]
+fn the_time_varying_map_brings_ilc_pi2_to_5_5_within_300_trials() {
+    // Deterministic while ILC directs (it does for all 300 trials), so one series is the mean.
+    let e = experiment(PendulumConfig {
+        ilc_map: PendulumIlcMap::NormOptimalTv,
+        ..PendulumConfig::default()
+    });
+    let spec = RunSpec {
+        learners: vec![LearnerKind::IlcPi2],
+        series: 1,
+        iterations: 300,
+        seed: 1,
+        threads: 1,
+        overrides: Overrides::default(),
+        grid: Vec::new(),
+    };
+    let r = run(&e, &spec, &()).unwrap();
+    let policy = &r.runs[0].mean;
+    assert!(
+        policy[299] <= 5.5,
+        "policy cost at trial 300: {}",
+        policy[299]
+    );
+    let directed = &r.runs[0].costs[0];
+    let best = directed.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(best < 3.0, "best directed trial {best}");
+}
+
+#[test]
 fn the_papers_rule_diverges_and_the_schedule_catches_it() {
     let e = experiment(PendulumConfig {
         ilc_map: PendulumIlcMap::Paper,

@@ -34,9 +34,9 @@
 //! least-squares change that the model predicts corrects η e, regularised by
 //! `ilc_regularisation`. [`PendulumIlcMap::NormOptimalTv`] takes the same step with the
 //! model's equations (nominal parameters) linearised along the measured trial instead,
-//! which follows the swinging pendulum far better but costs a Jacobian per step. The README
-//! reports all three, measured, and the robustness to a plant whose every parameter is off
-//! by ±20 % from the model's.
+//! which follows the swinging pendulum far better at the price of a Jacobian per step, and
+//! is less robust to a mismatched plant. The README reports all three, measured, and the robustness to a plant whose every
+//! parameter is off by ±20 % from the model's.
 
 mod experiment;
 mod ltv;
@@ -51,7 +51,7 @@ use direx_core::validate::{Check, Valid, at_least, non_negative, positive, requi
 use direx_core::{
     IlcModel, LinearBasis, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial, signal,
 };
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use sim::Dynamics;
 use std::sync::Arc;
@@ -70,8 +70,9 @@ pub enum PendulumIlcMap {
     /// The paper's: p_r ← κ p_r + η e(k + lead) on the command samples (optionally
     /// low-pass filtered), then θ by the least-squares fit with the start kept.
     Paper,
-    /// Norm-optimal on the nominal linear model: Δθ minimises ‖η e − G Φ Δθ‖² + λ‖Δθ‖²,
-    /// G the lifted nominal plant (command samples → bob samples), Φ the kernel basis.
+    /// Norm-optimal on the nominal linear model (the default): Δθ minimises
+    /// ‖η e − G Φ Δθ‖² + λ‖Δθ‖², G the lifted nominal plant (command samples → bob samples),
+    /// Φ the kernel basis.
     #[default]
     NormOptimal,
     /// Norm-optimal on the nominal model linearised along the measured trial: the same
@@ -617,13 +618,12 @@ impl Pendulum {
             self.config.sample_dt,
         );
         let w = self.sample_weights(e);
-        let jw = DMatrix::from_fn(2 * n, 2 * k, |r, c| jac[(r, c)] * w[r % n]);
-        let mut normal = jw.tr_mul(&jac);
+        let mut normal = weighted_gram(&jac, &w);
         let lambda = self.config.regularisation() * normal.trace() / (2 * k) as f64;
         for i in 0..2 * k {
             normal[(i, i)] += lambda;
         }
-        let stacked = nalgebra::DVector::from_iterator(
+        let stacked = DVector::from_iterator(
             2 * n,
             delta
                 .column(0)
@@ -638,11 +638,40 @@ impl Pendulum {
                     "time-varying ILC: the weighted normal matrix is singular".into(),
                 )
             })?
-            .solve(&jw.tr_mul(&stacked));
+            .solve(&jac.tr_mul(&DVector::from_fn(2 * n, |r, _| w[r % n] * stacked[r])));
         let next = theta + step;
         direx_core::validate::finite("norm-optimal θ", next.as_slice())?;
         Ok(next)
     }
+}
+
+/// JᵀWJ for W = diag(w) repeated over J's two output blocks (x rows, then y rows): the
+/// lower triangle by faer's triangular product of √W J with itself (a dense product of this
+/// shape is several times slower in nalgebra), mirrored.
+fn weighted_gram(jac: &DMatrix<f64>, w: &[f64]) -> DMatrix<f64> {
+    use faer::linalg::matmul::triangular::{BlockStructure, matmul};
+    let (rows, cols) = jac.shape();
+    let n = w.len();
+    let scaled = faer::Mat::<f64>::from_fn(rows, cols, |r, c| jac[(r, c)] * w[r % n].sqrt());
+    let mut gram = faer::Mat::<f64>::zeros(cols, cols);
+    matmul(
+        gram.as_mut(),
+        BlockStructure::TriangularLower,
+        faer::Accum::Replace,
+        scaled.transpose(),
+        BlockStructure::Rectangular,
+        scaled.as_ref(),
+        BlockStructure::Rectangular,
+        1.0,
+        faer::Par::Seq,
+    );
+    DMatrix::from_fn(
+        cols,
+        cols,
+        |i, j| {
+            if i >= j { gram[(i, j)] } else { gram[(j, i)] }
+        },
+    )
 }
 
 impl Task for Pendulum {
