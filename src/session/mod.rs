@@ -323,8 +323,9 @@ impl Session {
         if path.exists() {
             return Err(SessionError::Exists(dir.to_owned()));
         }
-        // Built under a temporary name and renamed into place complete, so a crash during
-        // creation leaves no half-made session.
+        // Built under a temporary name and linked into place complete, so a crash during
+        // creation leaves no half-made session, and of two processes creating the same
+        // session one gets `Exists` (a hard link, unlike a rename, never replaces a file).
         let temp = dir.join(format!(".tmp-{}-{DATABASE}", std::process::id()));
         let _ = std::fs::remove_file(&temp);
         let result = (|| -> Result<()> {
@@ -343,13 +344,21 @@ impl Session {
             conn.pragma_update(None, "journal_mode", "DELETE")
                 .map_err(store_err)?;
             drop(conn);
-            std::fs::rename(&temp, &path)
-                .map_err(|e| SessionError::Store(format!("{}: {e}", path.display())))
+            std::fs::hard_link(&temp, &path).map_err(|e| {
+                if e.kind() == std::io::ErrorKind::AlreadyExists {
+                    SessionError::Exists(dir.to_owned())
+                } else {
+                    SessionError::Store(format!("{}: {e}", path.display()))
+                }
+            })?;
+            // The new directory entry itself must survive a power cut.
+            if let Ok(d) = std::fs::File::open(dir) {
+                let _ = d.sync_all();
+            }
+            Ok(())
         })();
-        if let Err(e) = result {
-            let _ = std::fs::remove_file(&temp);
-            return Err(e);
-        }
+        let _ = std::fs::remove_file(&temp);
+        result?;
         Self::open_with(dir, registry)
     }
 
