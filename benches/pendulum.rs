@@ -1,6 +1,6 @@
 //! One pendulum rollout (3000 RK4 steps of the wrist + spherical pendulum, the cost and the
 //! signals; target ≤ 300 µs) and the default Monte Carlo run (10 series × 300 trials of
-//! ILC+PI² and PI² alone on two threads; target ≤ 5 s), also with the time-varying ILC map.
+//! ILC+PI² and PI² alone on two threads; target ≤ 5 s), also with the LTI ILC map.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use direx_core::{Policy, Purpose, StreamId, Task};
@@ -39,17 +39,17 @@ fn monte_carlo(c: &mut Criterion) {
     group.bench_function("threads 2", |b| {
         b.iter(|| run(&experiment, black_box(&spec), &()).unwrap())
     });
-    let tv = PendulumExperiment::new(
+    let lti = PendulumExperiment::new(
         PendulumConfig {
-            ilc_map: PendulumIlcMap::NormOptimalTv,
+            ilc_map: PendulumIlcMap::NormOptimal,
             ..PendulumConfig::default()
         }
         .check()
         .unwrap(),
     )
     .unwrap();
-    group.bench_function("time-varying ILC, threads 2", |b| {
-        b.iter(|| run(&tv, black_box(&spec), &()).unwrap())
+    group.bench_function("LTI ILC, threads 2", |b| {
+        b.iter(|| run(&lti, black_box(&spec), &()).unwrap())
     });
     group.finish();
 }

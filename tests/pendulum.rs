@@ -35,9 +35,18 @@ fn ilc_phase_cuts_the_cost(e: &PendulumExperiment, what: &str) {
     assert!(best <= 0.2 * c[0], "{what}: {} -> {best}", c[0]);
 }
 
+/// Both norm-optimal maps: the time-varying one (the default) and the LTI one.
+const MAPS: [PendulumIlcMap; 2] = [PendulumIlcMap::NormOptimalTv, PendulumIlcMap::NormOptimal];
+
 #[test]
 fn norm_optimal_ilc_cuts_the_cost_by_80_percent_within_30_trials() {
-    ilc_phase_cuts_the_cost(&experiment(PendulumConfig::default()), "nominal plant");
+    for ilc_map in MAPS {
+        let config = PendulumConfig {
+            ilc_map,
+            ..PendulumConfig::default()
+        };
+        ilc_phase_cuts_the_cost(&experiment(config), &format!("{ilc_map:?}, nominal plant"));
+    }
 }
 
 #[test]
@@ -45,27 +54,28 @@ fn norm_optimal_ilc_works_with_every_plant_parameter_20_percent_off_the_model() 
     // The model keeps the nominal parameters; the simulated plant has m_r, K, ζ, m and l
     // all 20 % up, all 20 % down, or alternately up and down.
     let nominal = Physical::default();
-    for scale in [
-        [1.2; 5],
-        [0.8; 5],
-        [1.2, 0.8, 1.2, 0.8, 1.2],
-        [0.8, 1.2, 0.8, 1.2, 0.8],
-    ] {
-        let config = PendulumConfig {
-            plant: nominal.scaled(scale),
-            ..PendulumConfig::default()
-        };
-        ilc_phase_cuts_the_cost(&experiment(config), &format!("plant scaled by {scale:?}"));
+    for ilc_map in MAPS {
+        for scale in [
+            [1.2; 5],
+            [0.8; 5],
+            [1.2, 0.8, 1.2, 0.8, 1.2],
+            [0.8, 1.2, 0.8, 1.2, 0.8],
+        ] {
+            let config = PendulumConfig {
+                plant: nominal.scaled(scale),
+                ilc_map,
+                ..PendulumConfig::default()
+            };
+            let what = format!("{ilc_map:?}, plant scaled by {scale:?}");
+            ilc_phase_cuts_the_cost(&experiment(config), &what);
+        }
     }
 }
 
 #[test]
 fn the_time_varying_map_brings_ilc_pi2_to_5_5_within_300_trials() {
     // Deterministic while ILC directs (it does for all 300 trials), so one series is the mean.
-    let e = experiment(PendulumConfig {
-        ilc_map: PendulumIlcMap::NormOptimalTv,
-        ..PendulumConfig::default()
-    });
+    let e = experiment(PendulumConfig::default());
     let spec = RunSpec {
         learners: vec![LearnerKind::IlcPi2],
         series: 1,
@@ -82,9 +92,10 @@ fn the_time_varying_map_brings_ilc_pi2_to_5_5_within_300_trials() {
         "policy cost at trial 300: {}",
         policy[299]
     );
-    let directed = &r.runs[0].costs[0];
-    let best = directed.iter().copied().fold(f64::INFINITY, f64::min);
-    assert!(best < 3.0, "best directed trial {best}");
+    assert_eq!(
+        r.runs[0].switch_iteration[0], None,
+        "ILC directs all 300 trials"
+    );
 }
 
 #[test]

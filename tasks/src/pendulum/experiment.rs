@@ -48,8 +48,8 @@ impl Experiment for PendulumExperiment {
 
     fn title(&self) -> String {
         match self.task.config().ilc_map {
-            PendulumIlcMap::NormOptimal => "pendulum task".into(),
-            PendulumIlcMap::NormOptimalTv => "pendulum task (time-varying ILC)".into(),
+            PendulumIlcMap::NormOptimal => "pendulum task (LTI ILC)".into(),
+            PendulumIlcMap::NormOptimalTv => "pendulum task".into(),
             PendulumIlcMap::Paper => "pendulum task (paper's ILC)".into(),
         }
     }
@@ -96,9 +96,12 @@ impl Experiment for PendulumExperiment {
     /// How the presets were chosen (`direx run pendulum --learner … --sigma … --n-best …
     /// --h …`, 10 series × 300 trials, seed 1; the results are in the README):
     ///
-    /// - ILC+PI² with the norm-optimal map: η = 1 (the full correction the model predicts),
-    ///   κ = 1; swept over σ ∈ {0.3, 0.6, 1, 2} mm, N_b ∈ {3, 5, 10}, h ∈ {10, 30} for the
-    ///   best mean at trial 300: σ = 0.6 mm, N_b = 3, h = 10.
+    /// - ILC+PI² with either norm-optimal map: η = 1 (the full correction the model
+    ///   predicts), κ = 1; the random phase swept on the LTI map (where it starts at trial
+    ///   54) over σ ∈ {0.3, 0.6, 1, 2} mm, N_b ∈ {3, 5, 10}, h ∈ {10, 30} for the best mean
+    ///   at trial 300: σ = 0.6 mm, N_b = 3, h = 10. With the time-varying map (the default)
+    ///   ILC directs all 300 trials, and over N_b ∈ {1, 2, 3, 5}, h ∈ {10, 30} the cost at
+    ///   trial 300 stays within 4.30–4.32.
     /// - ILC+PI² with the paper's map keeps the paper's κ = 1, ν = 0.5 (and its lead of one
     ///   sample) with the same random phase.
     /// - PI² alone was tuned for its own best mean at trial 300 over σ ∈ {2, 5, 10, 20} mm

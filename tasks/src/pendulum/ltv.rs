@@ -98,9 +98,8 @@ fn discrete(a: &Mat8, b: &Mat8x2, h: f64) -> (Mat8, Mat8x2, Mat8x2) {
 }
 
 /// J (2n × 2K: x-outputs then y-outputs, by x-weights then y-weights): the bob samples'
-/// response to the kernel weights along the measured trial, by the model. Each sample
-/// interval's RK4 step is first reduced to its discrete map ([`discrete`]), which then
-/// carries the sensitivities of all weights at once.
+/// response to the kernel weights along the measured trial, by the model, at the states
+/// estimated from the measured wrist and bob paths with the model's rod length `l`.
 pub(crate) fn jacobian(
     model: &Dynamics,
     l: f64,
@@ -110,10 +109,24 @@ pub(crate) fn jacobian(
     basis: &DMatrix<f64>,
     dt: f64,
 ) -> DMatrix<f64> {
-    let n = wrist.nrows();
+    jacobian_along(model, l, &states(wrist, bob, l, dt), command, basis, dt)
+}
+
+/// J as [`jacobian`] gives it, along the states `s` at the samples (measured, or the
+/// model's own response to the command). Each sample interval's RK4 step is first reduced
+/// to its discrete map ([`discrete`]), which then carries the sensitivities of all weights
+/// at once.
+pub(crate) fn jacobian_along(
+    model: &Dynamics,
+    l: f64,
+    s: &[State],
+    command: &DMatrix<f64>,
+    basis: &DMatrix<f64>,
+    dt: f64,
+) -> DMatrix<f64> {
+    let n = s.len();
     let k = basis.ncols();
     let p = 2 * k;
-    let s = states(wrist, bob, l, dt);
     let mut jac = DMatrix::zeros(2 * n, p);
     // δs of every weight, 8 × p; weight c drives axis c / k with Φ[row, c % k].
     let mut ds = OMatrix::<f64, U8, Dyn>::zeros_generic(U8, Dyn(p));

@@ -26,16 +26,16 @@
 //! on this plant: the pendulum mode is barely damped and the update amplifies everything
 //! above the mode's frequency. It stays reachable as [`PendulumIlcMap::Paper`], with the lead
 //! (`ilc_lead` samples) and an optional zero-phase low-pass Q-filter on the correction
-//! (`ilc_q_cutoff`), the corrected command fitted back to θ by least squares. The default,
-//! [`PendulumIlcMap::NormOptimal`], is a norm-optimal ILC on a *nominal* model: the LTI
+//! (`ilc_q_cutoff`), the corrected command fitted back to θ by least squares.
+//! [`PendulumIlcMap::NormOptimal`] is a norm-optimal ILC on a *nominal* model: the LTI
 //! linearisation of wrist + pendulum about the hanging rest, with the nominal parameters of
 //! [`PendulumConfig::model`] (never the simulator itself, whose parameters may differ),
 //! lifted over the 300 samples and composed with the kernel basis. Each step moves θ by the
 //! least-squares change that the model predicts corrects η e, regularised by
-//! `ilc_regularisation`. [`PendulumIlcMap::NormOptimalTv`] takes the same step with the
-//! model's equations (nominal parameters) linearised along the measured trial instead,
-//! which follows the swinging pendulum far better at the price of a Jacobian per step, and
-//! is less robust to a mismatched plant. The README reports all three, measured, and the robustness to a plant whose every
+//! `ilc_regularisation`. The default, [`PendulumIlcMap::NormOptimalTv`], takes the same
+//! step with the model's equations (nominal parameters) linearised along the model's own
+//! response to the trial's command instead, which follows the swinging pendulum far better
+//! at the price of a model rollout and a Jacobian per step. The README reports all three, measured, and the robustness to a plant whose every
 //! parameter is off by ±20 % from the model's.
 
 mod experiment;
@@ -70,15 +70,28 @@ pub enum PendulumIlcMap {
     /// The paper's: p_r ← κ p_r + η e(k + lead) on the command samples (optionally
     /// low-pass filtered), then θ by the least-squares fit with the start kept.
     Paper,
-    /// Norm-optimal on the nominal linear model (the default): Δθ minimises
-    /// ‖η e − G Φ Δθ‖² + λ‖Δθ‖², G the lifted nominal plant (command samples → bob samples),
-    /// Φ the kernel basis.
-    #[default]
+    /// Norm-optimal on the nominal linear model: Δθ minimises ‖η e − G Φ Δθ‖² + λ‖Δθ‖²,
+    /// G the lifted nominal plant (command samples → bob samples), Φ the kernel basis.
     NormOptimal,
-    /// Norm-optimal on the nominal model linearised along the measured trial: the same
-    /// step with the time-varying J = ∂p_p/∂θ of the model's equations (nominal
-    /// parameters) at the states estimated from the measured wrist and bob paths.
+    /// Norm-optimal on the nominal model linearised along the trial (the default): the
+    /// same step with the time-varying J = ∂p_p/∂θ of the model's equations (nominal
+    /// parameters) along the model's response to the trial's command, or along the states
+    /// estimated from the measured paths ([`PendulumConfig::ilc_tv_states`]).
+    #[default]
     NormOptimalTv,
+}
+
+/// Which states the time-varying ILC linearises the nominal model along.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TvStates {
+    /// The nominal model's own response to the trial's command (its states are exact
+    /// and consistent with the model, whatever the plant does).
+    #[default]
+    Model,
+    /// The states estimated from the measured wrist and bob paths, with the model's rod
+    /// length for the angles and central differences for the velocities.
+    Measured,
 }
 
 /// The pendulum task's settings: every number that defines the benchmark.
@@ -114,9 +127,11 @@ pub struct PendulumConfig {
     pub ilc_q_cutoff: Option<f64>,
     /// The norm-optimal maps: λ relative to the mean diagonal of the weighted normal matrix
     /// ((GΦ)ᵀW(GΦ), or JᵀWJ for the time-varying map); `null` is the map's own default, 1
-    /// for `norm-optimal` and 0.1 for `norm-optimal-tv` (each tuned for its map, see the
-    /// README).
+    /// for `norm-optimal`, 0.5 for `norm-optimal-tv` along the model's states and 0.1 along
+    /// the measured ones (each tuned for its map, see the README).
     pub ilc_regularisation: Option<f64>,
+    /// The time-varying map: which states it linearises the model along.
+    pub ilc_tv_states: TvStates,
     /// The norm-optimal map: weight each sample's squared error by 1/(‖e(k)‖ + ε) with this
     /// ε in metres, so that the step lowers Σ‖e‖ (the cost) rather than Σ‖e‖² (iteratively
     /// reweighted least squares); `null` weighs every sample alike.
@@ -126,10 +141,12 @@ pub struct PendulumConfig {
 impl PendulumConfig {
     /// The norm-optimal maps' relative λ: `ilc_regularisation`, or the map's default.
     pub fn regularisation(&self) -> f64 {
-        self.ilc_regularisation.unwrap_or(match self.ilc_map {
-            PendulumIlcMap::NormOptimalTv => 0.1,
-            _ => 1.0,
-        })
+        self.ilc_regularisation
+            .unwrap_or(match (self.ilc_map, self.ilc_tv_states) {
+                (PendulumIlcMap::NormOptimalTv, TvStates::Model) => 0.5,
+                (PendulumIlcMap::NormOptimalTv, TvStates::Measured) => 0.1,
+                _ => 1.0,
+            })
     }
 }
 
@@ -146,10 +163,11 @@ impl Default for PendulumConfig {
             steps_per_sample: 10,
             kernels: 40,
             kernel_width: 1.0,
-            ilc_map: PendulumIlcMap::NormOptimal,
+            ilc_map: PendulumIlcMap::NormOptimalTv,
             ilc_lead: 1,
             ilc_q_cutoff: None,
             ilc_regularisation: None,
+            ilc_tv_states: TvStates::Model,
             ilc_l1_epsilon: Some(0.01),
         }
     }
@@ -608,15 +626,33 @@ impl Pendulum {
                 .into());
             }
         }
-        let jac = ltv::jacobian(
+        let (model, l, dt) = (
             &self.model_dynamics,
             self.config.model.l,
-            wrist,
-            bob,
-            command,
-            self.policy.basis_matrix(),
             self.config.sample_dt,
         );
+        let jac = match self.config.ilc_tv_states {
+            TvStates::Measured => ltv::jacobian(
+                model,
+                l,
+                wrist,
+                bob,
+                command,
+                self.policy.basis_matrix(),
+                dt,
+            ),
+            TvStates::Model => {
+                let rows: Vec<[f64; 2]> =
+                    (0..n).map(|r| [command[(r, 0)], command[(r, 1)]]).collect();
+                let states = sim::simulate_states(
+                    model,
+                    &rows,
+                    dt / self.config.steps_per_sample as f64,
+                    self.config.steps_per_sample,
+                );
+                ltv::jacobian_along(model, l, &states, command, self.policy.basis_matrix(), dt)
+            }
+        };
         let w = self.sample_weights(e);
         let mut normal = weighted_gram(&jac, &w);
         let lambda = self.config.regularisation() * normal.trace() / (2 * k) as f64;

@@ -268,6 +268,36 @@ pub(crate) fn simulate(
     let n = command.len();
     let mut bob = Vec::with_capacity(n);
     let mut wrist = Vec::with_capacity(n);
+    integrate(dynamics, command, h, steps_per_sample, |s| {
+        let r = dynamics.bob(s);
+        bob.push([r[0], r[1]]);
+        wrist.push([s[0], s[1]]);
+    });
+    Response { bob, wrist }
+}
+
+/// The whole state at every t_k of [`simulate`]'s run: what the time-varying ILC
+/// linearises the nominal model along.
+pub(crate) fn simulate_states(
+    dynamics: &Dynamics,
+    command: &[[f64; 2]],
+    h: f64,
+    steps_per_sample: usize,
+) -> Vec<State> {
+    let mut states = Vec::with_capacity(command.len());
+    integrate(dynamics, command, h, steps_per_sample, |s| states.push(*s));
+    states
+}
+
+/// [`simulate`]'s integration, handing the state at every t_k to `record`.
+fn integrate(
+    dynamics: &Dynamics,
+    command: &[[f64; 2]],
+    h: f64,
+    steps_per_sample: usize,
+    mut record: impl FnMut(&State),
+) {
+    let n = command.len();
     let mut s: State = [0.0; 8];
     s[0] = command[0][0];
     s[1] = command[0][1];
@@ -275,9 +305,7 @@ pub(crate) fn simulate(
     let lerp =
         |a: [f64; 2], b: [f64; 2], w: f64| [a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1])];
     for k in 0..n {
-        let r = dynamics.bob(&s);
-        bob.push([r[0], r[1]]);
-        wrist.push([s[0], s[1]]);
+        record(&s);
         if k + 1 == n {
             break;
         }
@@ -292,7 +320,6 @@ pub(crate) fn simulate(
             s = dynamics.rk4(&s, h, pr);
         }
     }
-    Response { bob, wrist }
 }
 
 #[cfg(test)]
