@@ -3,11 +3,11 @@
 use super::{ConfigArgs, OverrideArgs, read_text, report};
 use clap::{Args, Subcommand};
 use direx::io::{Staged, read_demo_csv, write_plan_csv};
-use direx::session::{ExternalSpec, Session, SessionSpec};
+use direx::session::{External, ExternalSpec, Session, SessionSpec};
 use direx_core::validate::Num;
 use direx_core::{Outcome, Proposal, Signal, signal};
 use direx_policies::{DmpFile, FitOptions, fit};
-use direx_tasks::experiment::{LearnerKind, Registry, Results, RunRecord};
+use direx_tasks::experiment::{Experiment, LearnerKind, Registry, Results, RunRecord};
 use nalgebra::DMatrix;
 use std::path::{Path, PathBuf};
 
@@ -178,7 +178,7 @@ fn open(registry: &Registry, dir: &Path) -> Result<Session, String> {
 
 fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
     let overrides = a.learner_flags.overrides();
-    let (config, external) = if a.task == "external" {
+    let (experiment, external) = if a.task == "external" {
         if !a.set.is_empty() || a.config.is_some() {
             return Err("--set and --config are for registered tasks; an external session takes --dmp or --demo".into());
         }
@@ -207,7 +207,8 @@ fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
             speed: a.speed,
             ..ExternalSpec::new(dmp)
         };
-        (serde_json::Value::Null, Some(spec))
+        let experiment: Box<dyn Experiment> = Box::new(External::new(spec.clone())?);
+        (experiment, Some(spec))
     } else {
         if a.dmp.is_some() || a.demo.is_some() || a.speed.is_some() {
             return Err(format!(
@@ -221,17 +222,13 @@ fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
             config: a.config.clone(),
             ku: None,
         };
-        let experiment = super::experiment(registry, &args, &[])?;
-        (experiment.config_json(), None)
+        (super::experiment(registry, &args, &[])?, None)
     };
-    // The learner's preset comes from the experiment itself.
-    let experiment: Box<dyn direx_tasks::experiment::Experiment> = match &external {
-        Some(spec) => Box::new(direx::session::External::new(spec.clone())?),
-        None => registry
-            .get(&a.task)
-            .and_then(|e| e.build(config.clone()))
-            .map_err(|e| e.to_string())?,
+    let config = match external {
+        Some(_) => serde_json::Value::Null,
+        None => experiment.config_json(),
     };
+    // The learner and its preset come from the experiment itself.
     let learner: LearnerKind = match &a.learner {
         Some(name) => name.parse()?,
         None if experiment
@@ -280,7 +277,7 @@ fn proposal_json(p: &Proposal) -> serde_json::Value {
         "iteration": p.iteration,
         "slot": p.slot,
         "attempt": p.attempt,
-        "exploration": format!("{:?}", p.exploration).to_lowercase(),
+        "exploration": p.exploration.name(),
         "theta": p.theta.as_slice(),
         "plan": {
             "time": p.plan.time,
@@ -504,9 +501,8 @@ fn plot(registry: &Registry, a: &PlotArgs) -> Result<(), String> {
     let out = a.out.clone().unwrap_or_else(|| a.dir.clone());
     let mut staged = Staged::new(&out)?;
     let title = format!("session {}: {} trials", spec.task, records.len());
-    let names = direx::plot::write_figures(&mut staged, &results, None, &title)?;
+    direx::plot::write_figures(&mut staged, &results, None, &title)?;
     let written = staged.commit()?;
-    let _ = names;
     let list: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
     report(&format!("wrote {}\n", list.join(", ")))
 }

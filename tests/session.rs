@@ -136,11 +136,19 @@ fn an_abandoned_proposal_is_recorded_and_the_next_ask_is_a_fresh_draw() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The session's whole store, to check that a refused step wrote nothing.
-fn store_bytes(dir: &std::path::Path) -> (usize, Vec<f64>, Option<u64>) {
-    let mut s = Session::open(dir).unwrap();
-    let st = s.status().unwrap();
-    (st.trials, recorded(&s).0, st.pending)
+/// What a refused step must leave unchanged: the store's revision (every committed step
+/// bumps it), its row counts, and the told totals.
+fn store_summary(dir: &std::path::Path) -> (i64, [i64; 3], Vec<f64>) {
+    let c = rusqlite::Connection::open(dir.join("session.db")).unwrap();
+    let count = |table: &str| -> i64 {
+        c.query_row(&format!("SELECT count(*) FROM {table}"), [], |r| r.get(0))
+            .unwrap()
+    };
+    let revision = c
+        .query_row("SELECT revision FROM state", [], |r| r.get(0))
+        .unwrap();
+    let counts = [count("proposals"), count("trials"), count("signals")];
+    (revision, counts, recorded(&Session::open(dir).unwrap()).0)
 }
 
 #[test]
@@ -150,7 +158,7 @@ fn bad_outcomes_are_refused_with_one_clear_error_and_nothing_written() {
     s.run(3, |_| {}).unwrap();
     let p = s.ask().unwrap();
     let good = simulate(&s, &p);
-    let before = store_bytes(&dir);
+    let before = store_summary(&dir);
     let mut nan = good.clone();
     nan.costs[2] = f64::NAN;
     let mut inf = good.clone();
@@ -180,7 +188,7 @@ fn bad_outcomes_are_refused_with_one_clear_error_and_nothing_written() {
         let e = s.tell(id, outcome).unwrap_err().to_string();
         assert!(e.contains(expected), "{e:?} should contain {expected:?}");
         assert!(!e.contains('\n'));
-        assert_eq!(store_bytes(&dir), before, "after `{e}`");
+        assert_eq!(store_summary(&dir), before, "after `{e}`");
     }
     s.tell(p.id.index, good.clone()).unwrap();
     let e = s.tell(p.id.index, good).unwrap_err().to_string();
@@ -325,21 +333,30 @@ fn demo_dmp() -> direx_policies::DmpFile {
     .into()
 }
 
-#[test]
-fn an_external_robot_loop_learns_from_the_told_error() {
-    let dir = scratch("external");
-    let ext = ExternalSpec::new(demo_dmp());
-    let e = direx::session::External::new(ext.clone()).unwrap();
+/// An external ILC+PI² session on `ext` with its preset, `eta` overriding η if given.
+fn external_session(dir: &std::path::Path, ext: ExternalSpec, eta: Option<f64>) -> Session {
+    let preset = direx::session::External::new(ext.clone())
+        .unwrap()
+        .preset(LearnerKind::IlcPi2);
     let spec = SessionSpec {
         task: "external".into(),
         config: serde_json::Value::Null,
         external: Some(ext),
         learner: LearnerKind::IlcPi2,
-        settings: e.preset(LearnerKind::IlcPi2),
+        settings: direx_tasks::experiment::LearnerSettings {
+            eta: eta.unwrap_or(preset.eta),
+            ..preset
+        },
         seed: 1,
         series: 0,
     };
-    let mut s = Session::create(&dir, spec).unwrap();
+    Session::create(dir, spec).unwrap()
+}
+
+#[test]
+fn an_external_robot_loop_learns_from_the_told_error() {
+    let dir = scratch("external");
+    let mut s = external_session(&dir, ExternalSpec::new(demo_dmp()), None);
     let needs = s.status().unwrap().signals;
     assert_eq!(needs.len(), 1);
     assert_eq!(
@@ -409,20 +426,7 @@ fn an_external_speed_session_speeds_up_within_a_told_velocity_limit() {
         nu_max: 2.0,
         ..ExternalSpec::new(demo_dmp())
     };
-    let e = direx::session::External::new(ext.clone()).unwrap();
-    let spec = SessionSpec {
-        task: "external".into(),
-        config: serde_json::Value::Null,
-        external: Some(ext),
-        learner: LearnerKind::IlcPi2,
-        settings: direx_tasks::experiment::LearnerSettings {
-            eta: 0.3,
-            ..e.preset(LearnerKind::IlcPi2)
-        },
-        seed: 1,
-        series: 0,
-    };
-    let mut s = Session::create(&dir, spec).unwrap();
+    let mut s = external_session(&dir, ext, Some(0.3));
     let needs = s.status().unwrap().signals;
     assert_eq!(
         (needs[0].name.as_str(), needs[0].columns),

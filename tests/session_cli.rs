@@ -4,21 +4,12 @@
 //! hundreds of times at random points ends bit for bit where an uninterrupted one does.
 
 mod common;
-use common::direx;
+use common::{direx, ok};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("direx-session-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn ok(args: &[&str]) -> String {
-    let (code, out, err) = direx(args, "");
-    assert_eq!(code, 0, "direx {args:?}: {err}");
-    out
+    common::scratch("session-cli", name)
 }
 
 /// Exit 2 and a one-line message containing `expected`.

@@ -3,20 +3,11 @@
 //! refused with an error naming them.
 
 mod common;
-use common::direx;
+use common::{direx, ok};
 use std::path::{Path, PathBuf};
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("direx-shard-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn ok(args: &[&str]) -> String {
-    let (code, out, err) = direx(args, "");
-    assert_eq!(code, 0, "direx {args:?}: {err}");
-    out
+    common::scratch("shard", name)
 }
 
 /// results.json without the fields that say how it was computed (threads, wall clock).

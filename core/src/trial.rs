@@ -38,6 +38,17 @@ pub enum Exploration {
     Random,
 }
 
+impl Exploration {
+    /// Its lower-case name, as stores and reports spell it: `exploit`, `directed`, `random`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Exploration::Exploit => "exploit",
+            Exploration::Directed => "directed",
+            Exploration::Random => "random",
+        }
+    }
+}
+
 /// What a [`Policy`](crate::Policy) asks to execute: a trajectory sampled at `time`.
 ///
 /// Rows of the matrices are samples, columns are degrees of freedom. `phase` holds the

@@ -16,9 +16,10 @@
 //! `ask` returns it again until it is told or [abandoned](Session::abandon) (recorded with
 //! its reason; the next proposal then draws from a fresh stream).
 //!
-//! **Concurrency.** Each step takes SQLite's write lock first (`BEGIN IMMEDIATE`, 5 s busy
-//! timeout) and, if another process changed the session meanwhile, reloads the learner
-//! before acting, so two processes telling at once are serialised, never interleaved.
+//! **Concurrency.** Each step that writes takes SQLite's write lock first (`BEGIN
+//! IMMEDIATE`, 5 s busy timeout; `status` and `pending` only read) and, if another process
+//! changed the session meanwhile, reloads the learner before acting, so two processes
+//! telling at once are serialised, never interleaved.
 
 mod external;
 mod store;
@@ -27,8 +28,7 @@ pub use external::{External, ExternalSpec, SignalNeed};
 pub use store::SCHEMA_VERSION;
 
 use direx_core::{
-    Exploration, History, Learner, Outcome, Params, PendingSlot, Proposal, ProposalId, Snapshot,
-    Trial,
+    Exploration, History, Learner, Outcome, PendingSlot, Proposal, ProposalId, Snapshot, Trial,
 };
 use direx_tasks::experiment::{Experiment, LearnerKind, LearnerSettings, Registry, assemble};
 use rusqlite::{Connection, OptionalExtension, TransactionBehavior};
@@ -235,17 +235,14 @@ fn load(
             "the session database is corrupted: learner state: {e}"
         ))
     })?;
-    let proposals = store::live_proposals(conn, snap.iteration)?;
+    let proposals = store::live_proposals(conn, snap.iteration, spec.series)?;
     let mut told: std::collections::BTreeMap<u64, Outcome> = Default::default();
     let mut history = History::new();
-    let mut thetas: std::collections::HashMap<u64, (Params, Exploration)> = Default::default();
     for row in store::trials(conn)? {
         if row.iteration >= snap.iteration {
             told.insert(row.id, row.outcome);
             continue;
         }
-        let (theta, exploration) = (row.theta, row.exploration);
-        thetas.insert(row.id, (theta.clone(), exploration));
         history.push(Trial {
             id: ProposalId {
                 series: spec.series,
@@ -253,29 +250,18 @@ fn load(
             },
             iteration: row.iteration,
             total: row.outcome.total(),
-            theta,
+            theta: row.theta,
             base: row.base,
-            exploration,
+            exploration: row.exploration,
             outcome: row.outcome,
         });
     }
     snap.history = history;
     snap.pending = proposals
         .into_iter()
-        .map(|p| PendingSlot {
-            outcome: told.remove(&p.id),
-            proposal: Proposal {
-                id: ProposalId {
-                    series: spec.series,
-                    index: p.id,
-                },
-                iteration: p.iteration,
-                slot: p.slot,
-                theta: p.theta,
-                exploration: p.exploration,
-                plan: p.plan,
-                attempt: p.attempt,
-            },
+        .map(|proposal| PendingSlot {
+            outcome: told.remove(&proposal.id.index),
+            proposal,
         })
         .collect();
     let fresh = assemble(
@@ -288,15 +274,23 @@ fn load(
     Ok((fresh.restored(snap)?, revision))
 }
 
-/// [`begin_step`] on a session's own fields.
+/// [`begin_step`] on a session's own fields: `begin!(self)` for a step that writes (the
+/// write lock first), `begin!(self, read)` for one that only reads.
 macro_rules! begin {
     ($s:ident) => {
+        begin!($s, TransactionBehavior::Immediate)
+    };
+    ($s:ident, read) => {
+        begin!($s, TransactionBehavior::Deferred)
+    };
+    ($s:ident, $behavior:expr) => {
         begin_step(
             &mut $s.conn,
             &mut $s.learner,
             &mut $s.revision,
             $s.experiment.as_ref(),
             &$s.spec,
+            $behavior,
         )
     };
 }
@@ -359,7 +353,8 @@ impl Session {
         })();
         let _ = std::fs::remove_file(&temp);
         result?;
-        Self::open_with(dir, registry)
+        let conn = store::connect(&path, false).map_err(store_err)?;
+        Self::attach(dir, conn, spec, experiment)
     }
 
     /// Opens the session in `dir` (built-in registry) and rebuilds its learner.
@@ -394,6 +389,16 @@ impl Session {
             ))
         })?;
         let experiment = experiment_of(&spec, registry)?;
+        Self::attach(dir, conn, spec, experiment)
+    }
+
+    /// The session over the connection `conn` to its database, its learner loaded.
+    fn attach(
+        dir: &Path,
+        mut conn: Connection,
+        spec: SessionSpec,
+        experiment: Box<dyn Experiment>,
+    ) -> Result<Session> {
         let (learner, revision) = {
             let tx = conn.transaction().map_err(store_err)?;
             let loaded = load(&tx, experiment.as_ref(), &spec)?;
@@ -428,7 +433,7 @@ impl Session {
 
     /// The pending proposal, if any, as of the store now (nothing is written).
     pub fn pending(&mut self) -> Result<Option<Proposal>> {
-        let (tx, _) = begin!(self)?;
+        let (tx, _) = begin!(self, read)?;
         drop(tx);
         Ok(self.learner.pending().first().map(|p| (*p).clone()))
     }
@@ -548,7 +553,7 @@ impl Session {
 
     /// Where the session stands, as of the store now.
     pub fn status(&mut self) -> Result<Status> {
-        let (tx, _) = begin!(self)?;
+        let (tx, _) = begin!(self, read)?;
         let abandoned: i64 = tx
             .query_row(
                 "SELECT count(*) FROM proposals WHERE status = 'abandoned'",
@@ -693,18 +698,19 @@ fn still_pending(conn: &Connection, id: u64) -> Result<()> {
     }
 }
 
-/// Starts a step: SQLite's write lock, and the learner brought up to date with the store
-/// if another process changed it (split borrows, so the transaction and the learner can be
-/// used side by side).
+/// Starts a step: a transaction (`Immediate` takes the write lock at once, for steps that
+/// write), and the learner brought up to date with the store if another process changed
+/// it (split borrows, so the transaction and the learner can be used side by side).
 fn begin_step<'c>(
     conn: &'c mut Connection,
     learner: &mut Learner,
     current: &mut i64,
     experiment: &dyn Experiment,
     spec: &SessionSpec,
+    behavior: TransactionBehavior,
 ) -> Result<(rusqlite::Transaction<'c>, i64)> {
     let tx = conn
-        .transaction_with_behavior(TransactionBehavior::Immediate)
+        .transaction_with_behavior(behavior)
         .map_err(store_err)?;
     let revision = store::revision(&tx)?;
     if revision != *current {

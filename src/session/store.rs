@@ -6,7 +6,7 @@
 //! (exact, and fast to read back when a long session is opened); everything else is
 //! columns or JSON text. The schema version is SQLite's `user_version`.
 
-use direx_core::{CostPart, Exploration, Outcome, Params, Plan, Signal};
+use direx_core::{CostPart, Exploration, Outcome, Params, Plan, Proposal, ProposalId, Signal};
 use nalgebra::DMatrix;
 use rusqlite::{Connection, OptionalExtension, Transaction, params};
 
@@ -157,35 +157,15 @@ fn matrix(bytes: &[u8], rows: usize, what: &str) -> Result<DMatrix<f64>, String>
     Ok(DMatrix::from_vec(rows, v.len() / rows, v))
 }
 
-pub(crate) fn exploration_name(e: Exploration) -> &'static str {
-    match e {
-        Exploration::Directed => "directed",
-        Exploration::Random => "random",
-        _ => "exploit",
-    }
-}
-
 fn exploration_of(name: &str) -> Result<Exploration, String> {
-    match name {
-        "directed" => Ok(Exploration::Directed),
-        "random" => Ok(Exploration::Random),
-        "exploit" => Ok(Exploration::Exploit),
-        other => Err(format!(
-            "the session database is corrupted: unknown exploration `{other}`"
-        )),
-    }
-}
-
-/// A proposal row as stored.
-#[derive(Debug, Clone)]
-pub(crate) struct ProposalRow {
-    pub id: u64,
-    pub iteration: usize,
-    pub slot: usize,
-    pub attempt: u64,
-    pub exploration: Exploration,
-    pub theta: Params,
-    pub plan: Plan,
+    [
+        Exploration::Directed,
+        Exploration::Random,
+        Exploration::Exploit,
+    ]
+    .into_iter()
+    .find(|e| e.name() == name)
+    .ok_or_else(|| format!("the session database is corrupted: unknown exploration `{name}`"))
 }
 
 pub(crate) fn insert_proposal(
@@ -201,7 +181,7 @@ pub(crate) fn insert_proposal(
             p.iteration as i64,
             p.slot as i64,
             p.attempt as i64,
-            exploration_name(p.exploration),
+            p.exploration.name(),
             blob(p.theta.as_slice()),
             blob(&p.plan.time),
             blob(&p.plan.phase),
@@ -213,11 +193,13 @@ pub(crate) fn insert_proposal(
     Ok(())
 }
 
-/// The proposals of `iteration` that are not abandoned, in id order.
+/// The proposals of `iteration` that are not abandoned, in id order, as series `series`
+/// issued them.
 pub(crate) fn live_proposals(
     conn: &Connection,
     iteration: usize,
-) -> Result<Vec<ProposalRow>, String> {
+    series: u64,
+) -> Result<Vec<Proposal>, String> {
     let mut stmt = conn
         .prepare_cached(
             "SELECT id, iteration, slot, attempt, exploration, theta, plan_time, plan_phase,
@@ -248,8 +230,11 @@ pub(crate) fn live_proposals(
             row.map_err(|e| sql_message(&e))?;
         let time = floats(&time, "plan time")?;
         let n = time.len();
-        out.push(ProposalRow {
-            id: id as u64,
+        out.push(Proposal {
+            id: ProposalId {
+                series,
+                index: id as u64,
+            },
             iteration: it as usize,
             slot: slot as usize,
             attempt: attempt as u64,

@@ -67,3 +67,20 @@ fn spawn(args: &[&str], stdin: &str) -> std::process::Child {
         .write_all(stdin.as_bytes());
     child
 }
+
+/// A fresh, empty directory `direx-<suite>-<pid>-<name>` in the system's temp directory.
+#[allow(dead_code)]
+pub fn scratch(suite: &str, name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("direx-{suite}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// [`direx`] with no input that must succeed; returns its stdout.
+#[allow(dead_code)]
+pub fn ok(args: &[&str]) -> String {
+    let (code, out, err) = direx(args, "");
+    assert_eq!(code, 0, "direx {args:?}: {err}");
+    out
+}
