@@ -227,8 +227,17 @@ impl Task for Square {
 }
 
 fn switch_iteration(rule: SwitchRule) -> (Option<usize>, Vec<Exploration>) {
+    switch_on(
+        rule,
+        &[5.0, 4.0, 3.0, 3.5, 2.0, 2.2, 2.1, 1.0, 0.5, 0.4, 0.3, 0.2],
+    )
+}
+
+/// The iteration the schedule switches at and the kinds of the 12 trials, for directed
+/// trials whose costs follow `costs` (the last one repeated).
+fn switch_on(rule: SwitchRule, costs: &[f64]) -> (Option<usize>, Vec<Exploration>) {
     let script = Scripted {
-        costs: vec![5.0, 4.0, 3.0, 3.5, 2.0, 2.2, 2.1, 1.0, 0.5, 0.4, 0.3, 0.2],
+        costs: costs.to_vec(),
     };
     let random = GaussianConfig::isotropic(N, 10.0).check().unwrap();
     let mut l = Learner::builder()
@@ -277,6 +286,297 @@ fn scheduled_switches_exactly_once_where_its_rule_says() {
     }
     assert!(Scheduled::new(Keep2, Keep2, SwitchRule::Patience(0)).is_err());
     assert!(Scheduled::new(Keep2, Keep2, SwitchRule::RelativeImprovement(1.0)).is_err());
+}
+
+#[test]
+fn a_tie_with_the_best_cost_is_no_improvement() {
+    // 4 after 4: not below the best, so the first rule switches after trial 3.
+    let ties = [5.0, 4.0, 4.0, 3.0, 3.0, 3.0, 1.0];
+    assert_eq!(switch_on(SwitchRule::FirstNonDecrease, &ties).0, Some(4));
+    // Patience 2: stale at trial 3, reset at 4, stale at 5 and 6 → after trial 6.
+    assert_eq!(switch_on(SwitchRule::Patience(2), &ties).0, Some(7));
+    // Patience 3: the repeated 1.0 after trial 7 is stale at 8, 9 and 10.
+    assert_eq!(switch_on(SwitchRule::Patience(3), &ties).0, Some(11));
+}
+
+#[test]
+fn the_relative_rule_holds_while_each_trial_reaches_the_threshold() {
+    // Each trial is exactly (1 − 0.75)·best (powers of two, exact through the θ₀² cost):
+    // not above it, so no switch, until 0.05 after 0.0625 (above 0.015625) switches after
+    // trial 6.
+    let quartering = [16.0, 4.0, 1.0, 0.25, 0.0625, 0.05];
+    assert_eq!(
+        switch_on(SwitchRule::RelativeImprovement(0.75), &quartering).0,
+        Some(7)
+    );
+    // With r = 0 a strict improvement or a tie keeps ILC on: the repeated 0.05 is a tie.
+    assert_eq!(
+        switch_on(SwitchRule::RelativeImprovement(0.0), &quartering).0,
+        None
+    );
+    // A threshold the first step misses (4 > 0.2·16) switches at once.
+    assert_eq!(
+        switch_on(SwitchRule::RelativeImprovement(0.8), &quartering).0,
+        Some(3)
+    );
+}
+
+#[test]
+fn only_directed_trials_can_end_the_first_phase() {
+    // The first explorer exploits (θ_i, cost 0 every time: never an improvement), so a
+    // switch would follow at once if its trials counted.
+    let mut l = Learner::builder()
+        .policy(Direct)
+        .explorer(
+            Scheduled::new(
+                Keep2,
+                GaussianConfig::isotropic(N, 1.0).check().unwrap(),
+                SwitchRule::FirstNonDecrease,
+            )
+            .unwrap(),
+        )
+        .updater(Keep)
+        .task(Square)
+        .theta_1(DVector::zeros(N))
+        .build()
+        .unwrap();
+    for _ in 0..4 {
+        l.step().unwrap();
+    }
+    assert!(
+        l.history()
+            .trials()
+            .iter()
+            .all(|t| t.exploration == Exploration::Exploit)
+    );
+    assert_eq!(l.history().switch_iteration(), None);
+}
+
+#[test]
+fn a_schedule_directs_while_its_first_explorer_is_in_force() {
+    let ilc = Ilc::new(
+        IlcConfig::new(1.0, 0.5).check().unwrap(),
+        Arc::new(Identity),
+    )
+    .unwrap();
+    let random = GaussianConfig::isotropic(N, 1.0).check().unwrap();
+    let mut s = Scheduled::new(ilc, random, SwitchRule::FirstNonDecrease).unwrap();
+    assert!(s.directs() && !s.switched());
+    let directed = |index: u64, total: f64| Trial {
+        id: ProposalId { series: 0, index },
+        iteration: index as usize + 1,
+        theta: DVector::zeros(N),
+        base: DVector::zeros(N),
+        exploration: Exploration::Directed,
+        total,
+        outcome: Outcome::new(vec![total], 0.0),
+    };
+    let mut h = History::new();
+    for (i, total) in [2.0, 1.0, 1.5].into_iter().enumerate() {
+        let t = directed(i as u64, total);
+        h.push(t.clone());
+        s.observe(&t, &h).unwrap();
+        assert_eq!(s.switched(), i == 2, "after trial {i}");
+    }
+    assert!(!s.directs());
+}
+
+#[test]
+fn ilc_with_forgetting_and_a_nonzero_control_follows_eq_15_by_hand() {
+    // u(k, j+1) = κ (u(k, j) + η e(k + shift, j)), two channels, κ = 0.8, η = 0.5.
+    let stamps = vec![0.0, 0.1, 0.2, 0.3];
+    let u = DMatrix::from_row_slice(4, 2, &[1.0, -1.0, 2.0, 0.0, 3.0, 1.0, 4.0, 2.0]);
+    let e = DMatrix::from_row_slice(4, 2, &[0.5, 1.0, -1.0, 2.0, 2.0, -0.5, 0.25, 4.0]);
+    let outcome = Outcome::new(vec![1.0; 4], 0.0)
+        .with_signal(signal::ILC_ERROR, Signal::new(stamps.clone(), e))
+        .with_signal(signal::ILC_CONTROL, Signal::new(stamps.clone(), u));
+    let last = Trial {
+        id: ProposalId {
+            series: 0,
+            index: 0,
+        },
+        iteration: 1,
+        theta: DVector::zeros(8),
+        base: DVector::zeros(8),
+        exploration: Exploration::Directed,
+        total: 4.0,
+        outcome,
+    };
+    let corrected = |shift: usize, end: EndRule| {
+        let config = IlcConfig {
+            shift,
+            end,
+            ..IlcConfig::new(0.8, 0.5)
+        };
+        Ilc::new(config.check().unwrap(), Arc::new(Identity))
+            .unwrap()
+            .corrected(&last)
+            .unwrap()
+    };
+    let check = |found: &Signal, rows: [[f64; 2]; 4]| {
+        assert_eq!(found.stamps, stamps);
+        for (k, row) in rows.iter().enumerate() {
+            for (c, expect) in row.iter().enumerate() {
+                let v = found.values[(k, c)];
+                assert!(
+                    (v - expect).abs() < 1e-12,
+                    "u({k}, {c}) = {v}, expected {expect}"
+                );
+            }
+        }
+    };
+    // k = 0: 0.8 (1 + 0.5·(−1)) = 0.4 and 0.8 (−1 + 0.5·2) = 0; … k = 3 has no e(4): 0.8 u.
+    check(
+        &corrected(1, EndRule::Zero),
+        [[0.4, 0.0], [2.4, -0.2], [2.5, 2.4], [3.2, 1.6]],
+    );
+    // Hold: e(3) stands in for e(4): 0.8 (4 + 0.125) and 0.8 (2 + 2).
+    check(
+        &corrected(1, EndRule::Hold),
+        [[0.4, 0.0], [2.4, -0.2], [2.5, 2.4], [3.3, 3.2]],
+    );
+    // Two samples ahead: k = 0 reads e(2): 0.8 (1 + 1) and 0.8 (−1 − 0.25).
+    check(
+        &corrected(2, EndRule::Zero),
+        [[1.6, -1.0], [1.7, 1.6], [2.4, 0.8], [3.2, 1.6]],
+    );
+}
+
+#[test]
+fn ilc_rejects_mismatched_signals_and_a_shift_its_model_forbids() {
+    struct NeedsTwo;
+    impl IlcModel for NeedsTwo {
+        fn to_params(&self, u: &Signal, _trial: &Trial) -> Result<Params> {
+            Ok(DVector::from_column_slice(u.values.as_slice()))
+        }
+        fn required_shift(&self) -> Option<usize> {
+            Some(2)
+        }
+    }
+    let config = || IlcConfig::new(1.0, 0.5).check().unwrap();
+    assert!(matches!(
+        Ilc::new(config(), Arc::new(NeedsTwo)),
+        Err(ExplorerError::ShiftMismatch {
+            required: 2,
+            configured: 1
+        })
+    ));
+    let two = IlcConfig {
+        shift: 2,
+        ..IlcConfig::new(1.0, 0.5)
+    };
+    assert!(Ilc::new(two.check().unwrap(), Arc::new(NeedsTwo)).is_ok());
+    let outcome = Outcome::new(vec![1.0; 3], 0.0)
+        .with_signal(
+            signal::ILC_ERROR,
+            Signal::new(vec![0.0, 1.0, 2.0], DMatrix::zeros(3, 1)),
+        )
+        .with_signal(
+            signal::ILC_CONTROL,
+            Signal::new(vec![0.0, 1.0], DMatrix::zeros(2, 1)),
+        );
+    let last = Trial {
+        id: ProposalId {
+            series: 0,
+            index: 0,
+        },
+        iteration: 1,
+        theta: DVector::zeros(2),
+        base: DVector::zeros(2),
+        exploration: Exploration::Directed,
+        total: 3.0,
+        outcome,
+    };
+    let ilc = Ilc::new(config(), Arc::new(Identity)).unwrap();
+    let err = ilc.corrected(&last).unwrap_err().to_string();
+    assert!(err.contains("3×1") && err.contains("2×1"), "{err}");
+}
+
+#[test]
+fn speed_ilc_follows_eqs_16_to_18_by_hand() {
+    // ν_j at phases (1, 0.8, 0.6, 0.4) = (1, 1.5, 2, 1); b at phases (1, 0.7, 0.4) =
+    // (0, 3, −3), so b at the ν phases = (0, 2, 1, −3) by linear interpolation.
+    // ξ_ν = 2, ξ_d = 0.5, ν_max = 3: e = 2 (3 − ν) − 0.5 b = (4, 2, 1.5, 5.5)      (16)
+    // α_x = 2, τ = 4, δt = 0.1: δx = −0.05 ν x = (−0.05, −0.06, −0.06, −0.02)      (18)
+    // e at x + δx = (0.95, 0.74, 0.54, 0.38) = (3.5, 1.85, 2.7, 5.5 held)
+    // κ = 0.9, η = 0.5: ν_{j+1} = 0.9 ν + 0.5 e = (2.65, 2.275, 3.15, 3.65)          (17)
+    let xs = vec![1.0, 0.8, 0.6, 0.4];
+    let outcome = Outcome::new(vec![1.0; 4], 0.0)
+        .with_signal(
+            signal::ILC_CONTROL,
+            Signal::new(
+                xs.clone(),
+                DMatrix::from_column_slice(4, 1, &[1.0, 1.5, 2.0, 1.0]),
+            ),
+        )
+        .with_signal(
+            signal::ILC_DEVIATION,
+            Signal::new(
+                vec![1.0, 0.7, 0.4],
+                DMatrix::from_column_slice(3, 1, &[0.0, 3.0, -3.0]),
+            ),
+        );
+    let last = Trial {
+        id: ProposalId {
+            series: 0,
+            index: 0,
+        },
+        iteration: 1,
+        theta: DVector::zeros(4),
+        base: DVector::zeros(4),
+        exploration: Exploration::Directed,
+        total: 4.0,
+        outcome,
+    };
+    let config = SpeedIlcConfig {
+        kappa: 0.9,
+        eta: 0.5,
+        xi_nu: 2.0,
+        xi_d: 0.5,
+        nu_max: 3.0,
+        delta_t: 0.1,
+        alpha_x: 2.0,
+        tau: 4.0,
+    };
+    let ilc = SpeedIlc::new(config.check().unwrap(), Arc::new(Identity));
+    let next = ilc.corrected(&last).unwrap();
+    assert_eq!(next.stamps, xs);
+    for (n, expect) in [2.65, 2.275, 3.15, 3.65].iter().enumerate() {
+        let v = next.values[(n, 0)];
+        assert!(
+            (v - expect).abs() < 1e-12,
+            "ν({n}) = {v}, expected {expect}"
+        );
+    }
+    for bad in [
+        SpeedIlcConfig {
+            xi_nu: -1.0,
+            ..config
+        },
+        SpeedIlcConfig {
+            xi_d: -1.0,
+            ..config
+        },
+        SpeedIlcConfig {
+            nu_max: 0.0,
+            ..config
+        },
+        SpeedIlcConfig {
+            delta_t: 0.0,
+            ..config
+        },
+        SpeedIlcConfig {
+            alpha_x: 0.0,
+            ..config
+        },
+        SpeedIlcConfig { tau: 0.0, ..config },
+        SpeedIlcConfig {
+            kappa: 0.0,
+            ..config
+        },
+    ] {
+        assert!(bad.check().is_err(), "{bad:?}");
+    }
 }
 
 #[test]
