@@ -143,4 +143,39 @@ mod tests {
         // An attempt must not alias the next slot's stream.
         assert_ne!(a1, first(StreamId { slot: 1, ..id }, Purpose::Explore));
     }
+
+    /// Results already published (a seed in a paper, a results.json, a robot session) must
+    /// reproduce with later versions: the derivation of a stream from its position is part
+    /// of the interface, so its first words are pinned here.
+    #[test]
+    fn stream_derivation_is_stable_across_versions() {
+        let id = StreamId {
+            seed: 2024,
+            series: 3,
+            iteration: 17,
+            slot: 2,
+        };
+        let words = [
+            id.rng(Purpose::Explore).next_u64(),
+            id.rng(Purpose::Task).next_u64(),
+            id.rng_attempt(Purpose::Explore, 1).next_u64(),
+            StreamId {
+                seed: 0,
+                series: 0,
+                iteration: 0,
+                slot: 0,
+            }
+            .rng(Purpose::Explore)
+            .next_u64(),
+        ];
+        assert_eq!(
+            words,
+            [
+                0xb795_de03_b26e_ea64,
+                0x335a_a578_f43c_1f95,
+                0xc8ac_aed6_6410_6ed2,
+                0x9092_e2e7_2089_2181,
+            ]
+        );
+    }
 }

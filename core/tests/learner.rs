@@ -492,3 +492,77 @@ fn builder_misuse_is_rejected() {
     assert!(matches!(no_task.step(), Err(Error::NoTask)));
     assert!(base().build().is_ok());
 }
+
+/// Terminal cost = the first draw of the trial's task stream, scaled to [0, 1].
+struct Noisy;
+
+impl Task for Noisy {
+    fn run(&self, _plan: &Plan, _theta: &Params, rng: &mut StreamRng) -> Result<Outcome> {
+        Ok(Outcome::new(
+            vec![0.0],
+            rng.next_u64() as f64 / u64::MAX as f64,
+        ))
+    }
+}
+
+#[test]
+fn every_slot_draws_from_the_stream_of_its_own_position() {
+    let (seed, series) = (11, 4);
+    let mut l = Learner::builder()
+        .policy(Line)
+        .explorer(Jitter)
+        .updater(Counting {
+            updates: 0,
+            batch: 3,
+        })
+        .task(Noisy)
+        .theta_1(DVector::zeros(2))
+        .n_best(1)
+        .seed(seed)
+        .series(series)
+        .build()
+        .unwrap();
+    for iteration in 1..=3u64 {
+        let theta_i = l.theta().clone();
+        let stream = |slot: u64| StreamId {
+            seed,
+            series,
+            iteration,
+            slot,
+        };
+        let asked: Vec<Proposal> = (0..3).map(|_| l.ask().unwrap()).collect();
+        for (slot, p) in asked.iter().enumerate() {
+            // The explorer drew from (seed, series, iteration, slot): Jitter's ε by hand.
+            let mut rng = stream(slot as u64).rng(Purpose::Explore);
+            let eps: Vec<f64> = (0..2)
+                .map(|_| (rng.next_u64() as f64 / u64::MAX as f64) - 0.5)
+                .collect();
+            assert_eq!(p.theta, &theta_i + DVector::from_vec(eps), "slot {slot}");
+            assert!(
+                asked[..slot].iter().all(|q| q.theta != p.theta),
+                "slot {slot} repeats a draw"
+            );
+        }
+        for p in asked.iter().rev() {
+            l.cancel(p.id).unwrap();
+        }
+        for _ in 0..3 {
+            l.step().unwrap();
+        }
+        let recorded = &l.history().trials()[l.history().len() - 3..];
+        for (p, t) in asked.iter().zip(recorded) {
+            assert_eq!((p.id, &p.theta), (t.id, &t.theta));
+        }
+        // The task drew from the same position's task stream.
+        for (slot, t) in l.history().trials()[l.history().len() - 3..]
+            .iter()
+            .enumerate()
+        {
+            let expect = stream(slot as u64).rng(Purpose::Task).next_u64() as f64 / u64::MAX as f64;
+            assert_eq!(
+                t.outcome.terminal, expect,
+                "iteration {iteration}, slot {slot}"
+            );
+        }
+    }
+}
