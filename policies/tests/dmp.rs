@@ -456,3 +456,151 @@ fn cached_activations_equal_evaluated_ones() {
         }
     }
 }
+
+/// Eqs. (2)–(6) and (9)–(11) integrated by explicit Euler, written out directly from the
+/// module docs and independently of the library's integrator: (t, x, y, ẏ, ÿ) per step.
+fn reference_euler(
+    dmp: &Dmp,
+    dt: f64,
+    steps_at_nu_1: usize,
+) -> Vec<(f64, f64, Vec<f64>, Vec<f64>, Vec<f64>)> {
+    let Gains {
+        alpha_z,
+        beta_z,
+        alpha_x,
+    } = dmp.gains();
+    let tau = dmp.tau();
+    let (c, h) = (dmp.kernels().centers(), dmp.kernels().widths());
+    let w = dmp.weights();
+    // ν(x) = 1 + Σ v_j Ψ_j/ΣΨ and its slope by the quotient rule.
+    let nu_of = |x: f64| -> (f64, f64) {
+        let Some(s) = dmp.speed() else {
+            return (1.0, 0.0);
+        };
+        let (sc, sh, v) = (s.kernels().centers(), s.kernels().widths(), s.weights());
+        let psi: Vec<f64> = (0..sc.len())
+            .map(|j| (-sh[j] * (x - sc[j]).powi(2)).exp())
+            .collect();
+        let dpsi: Vec<f64> = (0..sc.len())
+            .map(|j| -2.0 * sh[j] * (x - sc[j]) * psi[j])
+            .collect();
+        let (s0, s1): (f64, f64) = (psi.iter().sum(), dpsi.iter().sum());
+        let nu = 1.0 + (0..v.len()).map(|j| v[j] * psi[j] / s0).sum::<f64>();
+        let slope = (0..v.len())
+            .map(|j| v[j] * (dpsi[j] * s0 - psi[j] * s1) / (s0 * s0))
+            .sum::<f64>();
+        (nu, slope)
+    };
+    let mut x_end = 1.0;
+    for _ in 0..steps_at_nu_1 {
+        x_end += dt * (-alpha_x * x_end / tau);
+    }
+    let dof = dmp.dof();
+    let (mut x, mut y, mut z) = (1.0f64, dmp.start().to_vec(), vec![0.0; dof]);
+    let mut out = Vec::new();
+    for n in 0.. {
+        let (nu, slope) = nu_of(x);
+        let xdot = -nu * alpha_x * x / tau;
+        let psi: Vec<f64> = (0..c.len())
+            .map(|i| (-h[i] * (x - c[i]).powi(2)).exp())
+            .collect();
+        let sum: f64 = psi.iter().sum();
+        let mut zdot = vec![0.0; dof];
+        let mut ydot = vec![0.0; dof];
+        let mut ydd = vec![0.0; dof];
+        for d in 0..dof {
+            let f = (0..c.len()).map(|i| w[(d, i)] * psi[i]).sum::<f64>() / sum * x;
+            zdot[d] = nu * (alpha_z * (beta_z * (dmp.goal()[d] - y[d]) - z[d]) + f) / tau;
+            ydot[d] = nu * z[d] / tau;
+            ydd[d] = (nu * zdot[d] + slope * xdot * z[d]) / tau;
+        }
+        out.push((n as f64 * dt, x, y.clone(), ydot.clone(), ydd));
+        let last = match dmp.speed() {
+            None => n == steps_at_nu_1,
+            Some(_) => x <= x_end,
+        };
+        if last {
+            break;
+        }
+        for d in 0..dof {
+            y[d] += dt * ydot[d];
+            z[d] += dt * zdot[d];
+        }
+        x += dt * xdot;
+    }
+    out
+}
+
+fn assert_matches_reference(dmp: &Dmp, dt: f64) {
+    let plan = dmp.rollout(&Sampling::every_step(dt)).unwrap();
+    let steps = (dmp.tau() / dt).round() as usize;
+    let reference = reference_euler(dmp, dt, steps);
+    assert_eq!(plan.len(), reference.len());
+    let close = |a: f64, b: f64, what: &str, n: usize| {
+        assert!(
+            (a - b).abs() <= 1e-10 * (1.0 + b.abs()),
+            "{what} at step {n}: {a} vs {b}"
+        );
+    };
+    for (n, (t, x, y, yd, ydd)) in reference.iter().enumerate() {
+        close(plan.time[n], *t, "t", n);
+        close(plan.phase[n], *x, "x", n);
+        for d in 0..dmp.dof() {
+            close(plan.position[(n, d)], y[d], "y", n);
+            close(plan.velocity[(n, d)], yd[d], "ẏ", n);
+            close(plan.acceleration[(n, d)], ydd[d], "ÿ", n);
+        }
+    }
+}
+
+#[test]
+fn rollout_is_the_explicit_euler_integration_of_the_formulation() {
+    let dmp = fit_n(
+        &smooth_demo(
+            &[0.0, 0.5, -0.25],
+            &[1.0, -0.5, 0.75],
+            &[0.3, -0.2, 0.5],
+            0.8,
+        ),
+        9,
+    );
+    assert_matches_reference(&dmp, 0.002);
+    // With a speed profile: ν, ν̇ in the acceleration, and the stop at the plain end phase.
+    let m = Kernels::spaced(5, dmp.gains().alpha_x).unwrap();
+    let varied = dmp.with_speed(SpeedProfile::new(m, vec![0.8, -0.3, 0.4, -0.2, 0.1]).unwrap());
+    assert_matches_reference(&varied, 0.002);
+}
+
+#[test]
+fn unforced_dmp_follows_the_critically_damped_closed_form_at_first_order() {
+    // f = 0, β_z = α_z/4: τ²ÿ + α_z τ ẏ + α_z β_z (y − g) = 0, ẏ(0) = 0, so
+    // y(t) = g + (y₀ − g)(1 + ω t) e^(−ω t) with ω = α_z/(2τ).
+    let (tau, y0, g) = (1.5, 0.25, -1.0);
+    let gains = Gains::default();
+    let k = Kernels::spaced(4, gains.alpha_x).unwrap();
+    let dmp = Dmp::zero(
+        tau,
+        gains,
+        k,
+        DVector::from_vec(vec![y0]),
+        DVector::from_vec(vec![g]),
+    )
+    .unwrap();
+    let omega = gains.alpha_z / (2.0 * tau);
+    let max_error = |dt: f64| {
+        let plan = dmp.rollout(&Sampling::every_step(dt)).unwrap();
+        plan.time
+            .iter()
+            .zip(plan.position.column(0).iter())
+            .map(|(t, y)| (y - (g + (y0 - g) * (1.0 + omega * t) * (-omega * t).exp())).abs())
+            .fold(0.0, f64::max)
+    };
+    let (coarse, fine) = (max_error(4e-4), max_error(2e-4));
+    // Explicit Euler's global error: small, and halved with the step.
+    assert!(coarse < 2e-3 * (y0 - g).abs(), "error {coarse}");
+    let ratio = coarse / fine;
+    assert!(
+        (ratio - 2.0).abs() < 0.05,
+        "error ratio {ratio} ({coarse} / {fine})"
+    );
+}
