@@ -566,3 +566,57 @@ fn every_slot_draws_from_the_stream_of_its_own_position() {
         }
     }
 }
+
+#[test]
+fn the_learner_reports_how_it_was_built_and_what_is_pending() {
+    let mut l = Learner::builder()
+        .policy(Line)
+        .boxed_explorer(Box::new(Jitter))
+        .boxed_updater(Box::new(Counting {
+            updates: 0,
+            batch: 3,
+        }))
+        .task(Target)
+        .theta_1(DVector::from_vec(vec![0.5, -0.5]))
+        .n_best(4)
+        .seed(21)
+        .series(6)
+        .build()
+        .unwrap();
+    assert_eq!((l.n_best(), l.batch(), l.seed(), l.series()), (4, 3, 21, 6));
+    assert_eq!(l.theta_1().as_slice(), &[0.5, -0.5]);
+    let (a, b) = (l.ask().unwrap(), l.ask().unwrap());
+    assert_eq!(l.pending().len(), 2);
+    assert!(l.told_pending().is_empty());
+    let outcome = Outcome::new(vec![0.25, 0.5], 2.0);
+    l.tell(b.id, outcome.clone()).unwrap();
+    assert_eq!(l.told_pending(), vec![&outcome]);
+    assert_eq!(
+        l.pending().iter().map(|p| p.id).collect::<Vec<_>>(),
+        vec![a.id]
+    );
+}
+
+#[test]
+fn a_proposal_asked_before_an_abandoned_one_cannot_be_cancelled() {
+    // Cancelling hands the id back to the next ask; after an abandon that would reuse the
+    // abandoned proposal's id, which must never happen.
+    let mut l = Learner::builder()
+        .policy(Line)
+        .explorer(Jitter)
+        .updater(Counting {
+            updates: 0,
+            batch: 2,
+        })
+        .task(Target)
+        .theta_1(DVector::zeros(2))
+        .build()
+        .unwrap();
+    let first = l.ask().unwrap();
+    let second = l.ask().unwrap();
+    l.abandon(second.id).unwrap();
+    assert!(matches!(l.cancel(first.id), Err(Error::NotCancellable(id)) if id == first.id));
+    let again = l.ask().unwrap();
+    assert!(again.id.index > second.id.index);
+    assert!(matches!(l.cancel(first.id), Err(Error::NotCancellable(_))));
+}
