@@ -179,11 +179,21 @@ fn eval_scores_each_line_and_reports_bad_ones() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(lines.len(), 4);
+    // The independent implementation's figures, within the README's 0.005 % (total) and
+    // 0.02 % (parts); the parts add up to the total.
     let total = lines[0]["total"].as_f64().unwrap();
-    assert!((total - 7.3544e6).abs() < 0.01 * 7.3544e6, "{total}");
-    for key in ["acceleration", "parameter", "via_point"] {
-        assert!(lines[0][key].as_f64().is_some(), "{key}");
+    assert!((total - 7.3544e6).abs() < 5e-5 * 7.3544e6, "{total}");
+    let mut sum = 0.0;
+    for (key, expect) in [
+        ("acceleration", 234.8),
+        ("parameter", 1.3810e6),
+        ("via_point", 5.9732e6),
+    ] {
+        let v = lines[0][key].as_f64().unwrap();
+        assert!((v - expect).abs() < 2e-4 * expect, "{key}: {v}");
+        sum += v;
     }
+    assert!((sum - total).abs() <= 1e-9 * total, "{sum} vs {total}");
     assert_eq!(lines[1]["line"], 2);
     assert!(lines[1]["error"].as_str().unwrap().contains("expected 50"));
     assert_eq!(lines[2]["line"], 3);
@@ -196,7 +206,8 @@ fn eval_scores_each_line_and_reports_bad_ones() {
     assert_eq!(lines[3]["total"], lines[0]["total"]);
     let (_, out, _) = direx(&["eval", "viapoint", "--ku", "0"], &format!("{good}\n"));
     let free: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
-    assert!((free["total"].as_f64().unwrap() - 5.9734e6).abs() < 0.01 * 5.9734e6);
+    assert!((free["total"].as_f64().unwrap() - 5.9734e6).abs() < 5e-5 * 5.9734e6);
+    assert_eq!(free["parameter"], 0.0);
 }
 
 #[test]

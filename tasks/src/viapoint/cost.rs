@@ -120,3 +120,87 @@ impl Task for ViaPoint {
             ))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::viapoint::ViaPointConfig;
+
+    /// The tip of a planar arm with relative joint angles and links of `link` metres.
+    fn tip(q: &[f64], link: f64) -> [f64; 2] {
+        let mut phi = 0.0;
+        let (mut x, mut y) = (0.0, 0.0);
+        for qi in q {
+            phi += qi;
+            x += link * phi.cos();
+            y += link * phi.sin();
+        }
+        [x, y]
+    }
+
+    #[test]
+    fn per_sample_costs_are_eq_19_with_the_via_point_term_at_the_sample_of_t_vp() {
+        let task = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
+        let c = task.config().clone();
+        // θ₁ nudged, so that no weight is special.
+        let theta = task.theta_1().map(|v| v * 1.1 + 3.0);
+        let plan = task.policy().plan(&theta).unwrap();
+        let outcome = task
+            .run(
+                &plan,
+                &theta,
+                &mut direx_core::StreamId {
+                    seed: 0,
+                    series: 0,
+                    iteration: 1,
+                    slot: 0,
+                }
+                .rng(direx_core::Purpose::Task),
+            )
+            .unwrap();
+        // Samples at t = 0.01 … 0.50: t_vp = 0.3 s is the 30th, index 29.
+        assert_eq!(plan.len(), 50);
+        assert_eq!(task.via_index(), 29);
+        assert!((plan.time[29] - 0.3).abs() < 1e-12, "{}", plan.time[29]);
+        let (d, k) = (c.dof, c.kernels);
+        let w: Vec<f64> = (1..=d).map(|i| (d + 1 - i) as f64).collect();
+        let wsum: f64 = w.iter().sum();
+        let param: f64 = (0..d)
+            .map(|i| w[i] * c.k_u * (0..k).map(|j| theta[i * k + j].powi(2)).sum::<f64>())
+            .sum::<f64>()
+            / wsum;
+        let q_via: Vec<f64> = plan.position.row(29).iter().copied().collect();
+        let x = tip(&q_via, c.link);
+        let via = c.k_vp * ((c.via[0] - x[0]).powi(2) + (c.via[1] - x[1]).powi(2));
+        let mut acceleration = 0.0;
+        for s in 0..50 {
+            let a = (0..d)
+                .map(|i| w[i] * c.k_a * plan.acceleration[(s, i)].powi(2))
+                .sum::<f64>()
+                / wsum;
+            acceleration += a;
+            let expect = a + param + if s == 29 { via } else { 0.0 };
+            let found = outcome.costs[s];
+            assert!(
+                (found - expect).abs() <= 1e-12 * expect,
+                "sample {s}: {found} vs {expect}"
+            );
+        }
+        assert_eq!(outcome.terminal, 0.0);
+        let part = |name: &str| outcome.part(name).unwrap();
+        assert!((part("acceleration") - acceleration).abs() <= 1e-12 * acceleration);
+        assert!((part("parameter") - 50.0 * param).abs() <= 1e-12 * 50.0 * param);
+        assert!((part("via_point") - via).abs() <= 1e-12 * via);
+        // ILC's error, eq. (21): the miss weighted by exp(−(t − t_vp)²/σ) at every sample.
+        let e = outcome.signals.get(signal::ILC_ERROR).unwrap();
+        for s in [0, 20, 29, 35, 49] {
+            let q: Vec<f64> = plan.position.row(s).iter().copied().collect();
+            let x = tip(&q, c.link);
+            let g = (-(plan.time[s] - c.t_via).powi(2) / c.ilc_sigma).exp();
+            for a in 0..2 {
+                let expect = (c.via[a] - x[a]) * g;
+                assert!((e.values[(s, a)] - expect).abs() <= 1e-12, "e({s}, {a})");
+            }
+        }
+    }
+}

@@ -201,16 +201,18 @@ mod tests {
 
     #[test]
     fn cost_of_theta_1_matches_the_independent_cross_check() {
-        // An independent implementation of the same definition gives 7.3544e6 in all (acceleration
-        // 234.8, parameter 1.3810e6, via-point 5.9732e6); with K_u = 0, 5.9734e6.
+        // An independent implementation of the same definition gives, to five digits,
+        // 7.3544e6 in all (acceleration 234.8, parameter 1.3810e6, via-point 5.9732e6) and
+        // 5.9734e6 with K_u = 0. The README states the agreement: 0.005 % for the totals,
+        // 0.02 % for each part.
         let task = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
         let c = task.cost(task.theta_1()).unwrap();
-        let near = |a: f64, b: f64| (a - b).abs() <= 0.01 * b;
-        assert!(near(c.total, 7.3544e6), "{c:?}");
+        let within = |a: f64, b: f64, fraction: f64| (a - b).abs() <= fraction * b;
+        assert!(within(c.total, 7.3544e6, 5e-5), "{c:?}");
         assert!(
-            near(c.acceleration, 234.8)
-                && near(c.parameter, 1.3810e6)
-                && near(c.via_point, 5.9732e6),
+            within(c.acceleration, 234.8, 2e-4)
+                && within(c.parameter, 1.3810e6, 2e-4)
+                && within(c.via_point, 5.9732e6, 2e-4),
             "{c:?}"
         );
         let free = ViaPoint::new(
@@ -222,7 +224,8 @@ mod tests {
             .unwrap(),
         )
         .unwrap();
-        assert!(near(free.cost(free.theta_1()).unwrap().total, 5.9734e6));
+        let free_total = free.cost(free.theta_1()).unwrap().total;
+        assert!(within(free_total, 5.9734e6, 5e-5), "{free_total}");
     }
 
     /// The tip path and joint path of θ, as a trial records them.
