@@ -539,6 +539,7 @@ fn speed_ilc_follows_eqs_16_to_18_by_hand() {
         tau: 4.0,
     };
     let ilc = SpeedIlc::new(config.check().unwrap(), Arc::new(Identity));
+    assert!(ilc.directs());
     let next = ilc.corrected(&last).unwrap();
     assert_eq!(next.stamps, xs);
     for (n, expect) in [2.65, 2.275, 3.15, 3.65].iter().enumerate() {
@@ -547,6 +548,18 @@ fn speed_ilc_follows_eqs_16_to_18_by_hand() {
             (v - expect).abs() < 1e-12,
             "ν({n}) = {v}, expected {expect}"
         );
+    }
+    // ν and b are scalar per sample: a second column of either is refused.
+    for name in [signal::ILC_CONTROL, signal::ILC_DEVIATION] {
+        let mut wide = last.clone();
+        let s = wide.outcome.signals.get(name).unwrap().clone();
+        let n = s.values.nrows();
+        let values = DMatrix::from_fn(n, 2, |r, _| s.values[(r, 0)]);
+        wide.outcome = wide
+            .outcome
+            .with_signal(name, Signal::new(s.stamps.clone(), values));
+        let err = ilc.corrected(&wide).unwrap_err().to_string();
+        assert!(err.contains("scalar"), "{name}: {err}");
     }
     for bad in [
         SpeedIlcConfig {
