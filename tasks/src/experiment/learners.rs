@@ -5,7 +5,7 @@ use direx_core::{Explorer, IlcModel, Learner, Params, Policy, Task};
 use direx_explorers::{GaussianConfig, Ilc, IlcConfig, Scheduled, SwitchRule};
 use direx_updaters::{
     CmaEs, CmaEsConfig, CovarianceUpdate, Pi2BatchConfig, Pi2Config, PiBbConfig, PowerConfig,
-    RwrConfig, Temperature,
+    PowerForm, Returns, RwrConfig, Temperature,
 };
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
@@ -25,7 +25,10 @@ pub enum LearnerKind {
     Pi2Batch,
     /// PI-BB (K = 10) with decaying exploration noise.
     PiBb,
-    /// PoWER (episodic, N_b best).
+    /// PoWER in Kober & Peters' per-step form over the N_b best trials: the cost-to-go of
+    /// each step turned into returns exp(−h (S − min S)/(max S − min S)), weighted by the
+    /// per-step matrices W_n = g_n g_nᵀ/(g_nᵀ g_n). (The episodic form with these returns
+    /// is exactly reward-weighted regression, [`LearnerKind::Rwr`].)
     Power,
     /// Reward-weighted regression (N_b best).
     Rwr,
@@ -289,7 +292,13 @@ pub(crate) fn assemble_shared(
             .build(),
         LearnerKind::Power => builder
             .explorer(gaussian)
-            .updater(PowerConfig::default().check()?)
+            .updater(
+                PowerConfig {
+                    returns: Returns::Exponential(settings.h),
+                    form: PowerForm::PerStep,
+                }
+                .check()?,
+            )
             .build(),
         LearnerKind::Rwr => builder
             .explorer(gaussian)
