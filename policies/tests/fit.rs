@@ -1,0 +1,255 @@
+//! The fit of eq. (8) and its inputs against values worked out by hand: the finite
+//! differences, the regression targets and phases, the errors that name a bad sample.
+
+use direx_policies::*;
+use nalgebra::DMatrix;
+
+#[test]
+fn second_order_differences_are_exact_for_quadratics_on_an_uneven_grid() {
+    // y = 3t² − 2t + 1 and y = −t² + 4: the three-point formulas (interior and both
+    // one-sided ends) differentiate any quadratic exactly, whatever the spacing.
+    let t = vec![0.0, 0.1, 0.25, 0.3, 0.6, 0.65, 1.0];
+    let y = DMatrix::from_fn(t.len(), 2, |i, c| {
+        let s = t[i];
+        if c == 0 {
+            3.0 * s * s - 2.0 * s + 1.0
+        } else {
+            -s * s + 4.0
+        }
+    });
+    let d = derivative(&t, &y);
+    for (i, s) in t.iter().enumerate() {
+        for (c, expect) in [6.0 * s - 2.0, -2.0 * s].iter().enumerate() {
+            assert!(
+                (d[(i, c)] - expect).abs() < 1e-12,
+                "sample {i}, column {c}: {} vs {expect}",
+                d[(i, c)]
+            );
+        }
+    }
+    // Two samples: the plain difference at both.
+    let two = derivative(&[1.0, 1.5], &DMatrix::from_column_slice(2, 1, &[2.0, 3.0]));
+    assert_eq!(two.as_slice(), &[2.0, 2.0]);
+    // One sample: no slope.
+    let one = derivative(&[1.0], &DMatrix::from_column_slice(1, 1, &[2.0]));
+    assert_eq!(one.as_slice(), &[0.0]);
+}
+
+#[test]
+fn sample_times_must_be_finite_strictly_increasing_and_at_least_two() {
+    assert!(check_time(&[0.0, 0.1, 0.3]).is_ok());
+    assert!(matches!(
+        check_time(&[]),
+        Err(PolicyError::TooFewSamples { samples: 0, .. })
+    ));
+    assert!(matches!(check_time(&[0.5]), Err(PolicyError::ZeroDuration)));
+    // A repeated stamp is not an increase.
+    match check_time(&[0.0, 0.1, 0.1, 0.2]) {
+        Err(PolicyError::NonIncreasingTime {
+            index,
+            previous,
+            value,
+        }) => assert_eq!((index, previous, value), (2, 0.1, 0.1)),
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(
+        check_time(&[0.0, f64::NAN]),
+        Err(PolicyError::NotFinite { what: "t", .. })
+    ));
+}
+
+#[test]
+fn a_non_finite_demo_value_is_named_by_sample_and_dof() {
+    // 5 samples × 2 DOFs, NaN at sample 3, DOF 1: row-major index 3·2 + 1 = 7.
+    let t = vec![0.0, 0.1, 0.2, 0.3, 0.4];
+    let mut y = DMatrix::from_element(5, 2, 0.5);
+    y[(3, 1)] = f64::NAN;
+    match Demo::from_positions(t.clone(), y) {
+        Err(PolicyError::NotFinite { what, index, .. }) => assert_eq!((what, index), ("demo.y", 7)),
+        other => panic!("{other:?}"),
+    }
+    let y = DMatrix::from_element(5, 2, 0.5);
+    let mut ydd = DMatrix::zeros(5, 2);
+    ydd[(4, 0)] = f64::INFINITY;
+    match Demo::new(t.clone(), y.clone(), DMatrix::zeros(5, 2), ydd) {
+        Err(PolicyError::NotFinite { what, index, .. }) => {
+            assert_eq!((what, index), ("demo.ydd", 8))
+        }
+        other => panic!("{other:?}"),
+    }
+    // Shapes: no DOF, rows or columns that do not match the times.
+    assert!(matches!(
+        Demo::new(
+            t.clone(),
+            DMatrix::zeros(5, 0),
+            DMatrix::zeros(5, 0),
+            DMatrix::zeros(5, 0)
+        ),
+        Err(PolicyError::InvalidSetting { name: "dof", .. })
+    ));
+    assert!(matches!(
+        Demo::new(
+            t.clone(),
+            y.clone(),
+            DMatrix::zeros(4, 2),
+            DMatrix::zeros(5, 2)
+        ),
+        Err(PolicyError::DimensionMismatch {
+            what: "demo.yd",
+            ..
+        })
+    ));
+    assert!(matches!(
+        Demo::new(t, y, DMatrix::zeros(5, 2), DMatrix::zeros(5, 1)),
+        Err(PolicyError::DimensionMismatch { .. })
+    ));
+}
+
+/// y = t² over [t0, t0 + 1] with its exact derivatives, sampled every 10 ms.
+fn parabola(t0: f64) -> Demo {
+    let t: Vec<f64> = (0..=100).map(|k| t0 + k as f64 * 0.01).collect();
+    let s: Vec<f64> = t.iter().map(|v| v - t0).collect();
+    let n = t.len();
+    Demo::new(
+        t,
+        DMatrix::from_fn(n, 1, |i, _| s[i] * s[i]),
+        DMatrix::from_fn(n, 1, |i, _| 2.0 * s[i]),
+        DMatrix::from_element(n, 1, 2.0),
+    )
+    .unwrap()
+}
+
+/// With one kernel the regressor is x itself (Ψ/ΣΨ = 1), so eq. (8) has the closed form
+/// w = Σ x_k f_k / Σ x_k², f_k = τ²ÿ_k + α_z τ ẏ_k − α_z β_z (g − y_k).
+fn one_kernel_weight(phase: impl Fn(f64) -> f64) -> f64 {
+    let Gains {
+        alpha_z, beta_z, ..
+    } = Gains::default();
+    let (tau, g) = (1.0, 1.0);
+    let (mut num, mut den) = (0.0, 0.0);
+    for k in 0..=100 {
+        let s = k as f64 * 0.01;
+        let f = tau * tau * 2.0 + alpha_z * tau * 2.0 * s - alpha_z * beta_z * (g - s * s);
+        let x = phase(s);
+        num += x * f;
+        den += x * x;
+    }
+    num / den
+}
+
+#[test]
+fn eq_8_with_one_kernel_is_the_closed_form_regression() {
+    let gains = Gains::default();
+    let options = |phase| FitOptions {
+        kernels: Kernels::new(vec![0.5], vec![1.0]).unwrap(),
+        phase,
+        solver: Solver::Direct,
+        ..FitOptions::with_kernels(1).unwrap()
+    };
+    // The demo starts at t = 2.5: τ, the phase and the weights count from its first sample.
+    let demo = parabola(2.5);
+    let dmp = fit(&demo, &options(PhaseModel::Analytic)).unwrap();
+    assert!((dmp.tau() - 1.0).abs() < 1e-12);
+    assert_eq!((dmp.start(), dmp.goal()), (&[0.0][..], &[1.0][..]));
+    let analytic = one_kernel_weight(|s| (-gains.alpha_x * s).exp());
+    let w = dmp.weights()[(0, 0)];
+    assert!(
+        (w - analytic).abs() < 1e-9 * analytic.abs(),
+        "{w} vs {analytic}"
+    );
+    // The Euler phase (1 − α_x dt/τ)^(t/dt).
+    let dt = 0.001;
+    let euler = fit(&demo, &options(PhaseModel::Euler { dt })).unwrap();
+    let expect = one_kernel_weight(|s| (1.0 - gains.alpha_x * dt).powf(s / dt));
+    let w = euler.weights()[(0, 0)];
+    assert!((w - expect).abs() < 1e-9 * expect.abs(), "{w} vs {expect}");
+    assert!((expect - analytic).abs() > 1e-6 * analytic.abs());
+    // A step the phase cannot take is refused.
+    for bad in [0.0, -0.001, f64::NAN, 1.0] {
+        assert!(
+            matches!(
+                fit(&demo, &options(PhaseModel::Euler { dt: bad })),
+                Err(PolicyError::InvalidSetting { name: "dt", .. })
+            ),
+            "dt = {bad}"
+        );
+    }
+}
+
+#[test]
+fn refit_reproduces_a_rollouts_weights_and_checks_its_trajectory() {
+    let demo = parabola(0.0);
+    let dmp = fit(&demo, &FitOptions::with_kernels(6).unwrap()).unwrap();
+    let dt = 0.001;
+    let plan = dmp.rollout(&Sampling::every_step(dt)).unwrap();
+    // The Euler phase regression on the rollout's own positions gives weights whose
+    // rollout retraces them (the derivatives are finite differences, so not bit for bit).
+    let theta = dmp
+        .refit(&plan.time, &plan.position, PhaseModel::Euler { dt })
+        .unwrap();
+    let mut again = dmp.clone();
+    again.set_theta(theta.as_slice()).unwrap();
+    let retraced = again.rollout(&Sampling::every_step(dt)).unwrap();
+    let gap = (&retraced.position - &plan.position).amax();
+    assert!(gap < 1e-3, "refit rollout off by {gap}");
+    // A different trajectory gives different weights.
+    let shifted = plan.position.map(|v| v * 0.5);
+    let other = dmp
+        .refit(&plan.time, &shifted, PhaseModel::Euler { dt })
+        .unwrap();
+    assert!((&other - &theta).amax() > 1.0);
+    assert!(matches!(
+        dmp.refit(&plan.time[1..], &plan.position, PhaseModel::Analytic),
+        Err(PolicyError::DimensionMismatch { .. })
+    ));
+    let mut bad = plan.position.clone();
+    bad[(7, 0)] = f64::NAN;
+    assert!(matches!(
+        dmp.refit(&plan.time, &bad, PhaseModel::Analytic),
+        Err(PolicyError::NotFinite {
+            what: "trajectory",
+            index: 7,
+            ..
+        })
+    ));
+}
+
+#[test]
+fn invalid_gains_are_refused() {
+    let k = Kernels::spaced(3, Gains::default().alpha_x).unwrap();
+    for (name, gains) in [
+        (
+            "alpha_z",
+            Gains {
+                alpha_z: 0.0,
+                ..Gains::default()
+            },
+        ),
+        (
+            "beta_z",
+            Gains {
+                beta_z: -1.0,
+                ..Gains::default()
+            },
+        ),
+        (
+            "alpha_x",
+            Gains {
+                alpha_x: f64::NAN,
+                ..Gains::default()
+            },
+        ),
+    ] {
+        let r = Dmp::zero(
+            1.0,
+            gains,
+            k.clone(),
+            nalgebra::DVector::from_vec(vec![0.0]),
+            nalgebra::DVector::from_vec(vec![1.0]),
+        );
+        assert!(
+            matches!(r, Err(PolicyError::InvalidSetting { name: n, .. }) if n == name),
+            "{name}: {r:?}"
+        );
+    }
+}
