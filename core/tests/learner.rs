@@ -620,3 +620,73 @@ fn a_proposal_asked_before_an_abandoned_one_cannot_be_cancelled() {
     assert!(again.id.index > second.id.index);
     assert!(matches!(l.cancel(first.id), Err(Error::NotCancellable(_))));
 }
+
+#[test]
+fn a_snapshot_whose_pending_proposals_do_not_fit_its_iteration_is_refused() {
+    let build = || {
+        Learner::builder()
+            .policy(Line)
+            .explorer(Jitter)
+            .updater(Counting {
+                updates: 0,
+                batch: 3,
+            })
+            .task(Target)
+            .theta_1(DVector::zeros(2))
+            .n_best(1)
+            .seed(2)
+            .series(1)
+    };
+    let mut l = build().build().unwrap();
+    for _ in 0..3 {
+        l.step().unwrap();
+    }
+    // Iteration 2, all three proposals out: a full batch is a valid snapshot.
+    for _ in 0..3 {
+        l.ask().unwrap();
+    }
+    let good = l.snapshot();
+    assert_eq!(good.pending.len(), 3);
+    assert!(build().restore(good.clone()).build().is_ok());
+    let refused = |edit: &dyn Fn(&mut Snapshot), why: &str| {
+        let mut s = good.clone();
+        edit(&mut s);
+        let r = build().restore(s).build();
+        assert!(matches!(r, Err(Error::Snapshot(_))), "{why}: {:?}", r.err());
+    };
+    refused(
+        &|s| {
+            let extra = s.pending[2].clone();
+            s.pending.push(extra);
+        },
+        "more pending than the batch",
+    );
+    refused(&|s| s.pending.swap(0, 1), "slots out of order");
+    refused(
+        &|s| s.pending[1].proposal.iteration = 1,
+        "another iteration",
+    );
+    refused(&|s| s.pending[0].proposal.id.series = 9, "another series");
+    refused(
+        &|s| s.pending[2].proposal.id.index = s.next_index,
+        "an id not yet handed out",
+    );
+    refused(
+        &|s| {
+            s.pending[1].proposal.id.index = s.pending[0].proposal.id.index;
+        },
+        "a repeated id",
+    );
+    let mut s = good.clone();
+    s.n_best = 0;
+    assert!(matches!(
+        build().restore(s).build().err(),
+        Some(Error::InvalidSetting { name: "N_b", .. })
+    ));
+    let mut s = good.clone();
+    s.theta = DVector::zeros(3);
+    assert!(matches!(
+        build().restore(s).build().err(),
+        Some(Error::DimensionMismatch { .. })
+    ));
+}
