@@ -542,7 +542,15 @@ fn assert_matches_reference(dmp: &Dmp, dt: f64) {
             "{what} at step {n}: {a} vs {b}"
         );
     };
+    let mut state = dmp.initial_state();
     for (n, (t, x, y, yd, ydd)) in reference.iter().enumerate() {
+        // Stepping by hand walks the same states.
+        close(state.t, *t, "stepped t", n);
+        close(state.x, *x, "stepped x", n);
+        for d in 0..dmp.dof() {
+            close(state.y[d], y[d], "stepped y", n);
+        }
+        dmp.step(&mut state, dt);
         close(plan.time[n], *t, "t", n);
         close(plan.phase[n], *x, "x", n);
         for d in 0..dmp.dof() {
@@ -603,4 +611,87 @@ fn unforced_dmp_follows_the_critically_damped_closed_form_at_first_order() {
         (ratio - 2.0).abs() < 0.05,
         "error ratio {ratio} ({coarse} / {fine})"
     );
+}
+
+#[test]
+fn sparse_sampling_records_every_kth_step_of_the_same_integration() {
+    let dmp = fit_n(
+        &smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &[0.3, -0.2], 0.8),
+        7,
+    );
+    let dt = 0.001;
+    let all = dmp.rollout(&Sampling::every_step(dt)).unwrap();
+    for include_start in [false, true] {
+        let sparse = dmp
+            .rollout(&Sampling {
+                every: 10,
+                include_start,
+                ..Sampling::every_step(dt)
+            })
+            .unwrap();
+        let first = if include_start { 0 } else { 10 };
+        assert_eq!(
+            sparse.len(),
+            (all.len() - 1) / 10 + usize::from(include_start)
+        );
+        for r in 0..sparse.len() {
+            let n = first + 10 * r;
+            assert_eq!(sparse.time[r], n as f64 * dt);
+            assert_eq!(sparse.phase[r], all.phase[n]);
+            assert_eq!(sparse.position.row(r), all.position.row(n), "row {r}");
+            assert_eq!(
+                sparse.acceleration.row(r),
+                all.acceleration.row(n),
+                "row {r}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_euler_stability_check_uses_dt_over_tau() {
+    let k = Kernels::spaced(3, Gains::default().alpha_x).unwrap();
+    let dmp = |tau: f64| {
+        Dmp::zero(
+            tau,
+            Gains::default(),
+            k.clone(),
+            DVector::from_vec(vec![0.0]),
+            DVector::from_vec(vec![1.0]),
+        )
+        .unwrap()
+    };
+    // α_z dt/τ = 25 · 0.005/0.1 = 1.25 > 1: refused; 25 · 0.05/10 = 0.125: fine.
+    assert!(matches!(
+        dmp(0.1).rollout(&Sampling::every_step(0.005)),
+        Err(PolicyError::InvalidSetting {
+            name: "nu * dt / tau",
+            ..
+        })
+    ));
+    assert!(dmp(10.0).rollout(&Sampling::every_step(0.05)).is_ok());
+}
+
+#[test]
+fn at_the_speed_floor_the_run_lasts_tau_over_nu_min() {
+    // ν = 1 − 0.9 = 0.1 everywhere, floored at ν_min = 0.5: twice as long, and the run still
+    // reaches the plain DMP's end phase.
+    let dmp = fit_n(&smooth_demo(&[0.0], &[1.0], &[0.2], 1.0), 6);
+    let m = Kernels::spaced(4, dmp.gains().alpha_x).unwrap();
+    let floored = dmp.clone().with_speed(
+        SpeedProfile::new(m, vec![-0.9; 4])
+            .unwrap()
+            .with_nu_min(0.5)
+            .unwrap(),
+    );
+    let dt = 0.001;
+    let plain = dmp.rollout(&Sampling::every_step(dt)).unwrap();
+    let slow = floored.rollout(&Sampling::every_step(dt)).unwrap();
+    // Euler's phase at half speed needs a relative ≈ α_x dt/4 more steps than twice the
+    // plain run's.
+    let tol = dmp.gains().alpha_x * dt + 2.0 * dt;
+    assert!((slow.duration() - 2.0).abs() <= tol, "{}", slow.duration());
+    let end = plain.phase[plain.len() - 1];
+    assert!(slow.phase[slow.len() - 1] <= end);
+    assert!(slow.phase[slow.len() - 2] > end);
 }
