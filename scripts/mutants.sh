@@ -5,6 +5,7 @@
 #
 #   scripts/mutants.sh                      # every algorithm file
 #   scripts/mutants.sh --file updaters/src/pi2.rs   # extra arguments go to cargo mutants
+#   scripts/mutants.sh --iterate            # only what the last run did not catch
 #
 # Prints, per file, the mutants tried, caught, missed, timed out and unviable, and the
 # score (caught + timed out over the viable ones); the survivors are listed in
@@ -32,7 +33,11 @@ elapsed=$(( $(date +%s) - start ))
 dir="$out/mutants.out"
 # Each outcome file lists one mutant per line as `path:line:col: description`.
 awk -v elapsed="$elapsed" '
-    FNR == 1 { kind = FILENAME; sub(/.*\//, "", kind); sub(/\.txt$/, "", kind) }
+    FNR == 1 {
+        kind = FILENAME; sub(/.*\//, "", kind); sub(/\.txt$/, "", kind)
+        # An --iterate run keeps what earlier runs caught in previously_caught.txt.
+        if (kind == "previously_caught") kind = "caught"
+    }
     {
         file = $0; sub(/:.*/, "", file)
         n[file, kind]++; files[file] = 1; total[kind]++
@@ -61,4 +66,5 @@ awk -v elapsed="$elapsed" '
             100 * (c + t) / (c + s + t)
         printf "\nwall time %d min %d s\n", elapsed / 60, elapsed % 60
     }
-' "$dir/caught.txt" "$dir/missed.txt" "$dir/timeout.txt" "$dir/unviable.txt"
+' "$dir/caught.txt" "$dir/missed.txt" "$dir/timeout.txt" "$dir/unviable.txt" \
+    $( [ -f "$dir/previously_caught.txt" ] && echo "$dir/previously_caught.txt" )
