@@ -466,3 +466,117 @@ fn power_per_step_solves_the_weighted_normal_equations_by_hand() {
         1e-12,
     );
 }
+
+/// A policy without a linear basis (e.g. a black box).
+struct Opaque;
+
+impl Policy for Opaque {
+    fn n_params(&self) -> usize {
+        2
+    }
+    fn plan(&self, _theta: &Params) -> Result<Plan> {
+        unreachable!("the updaters never plan")
+    }
+}
+
+#[test]
+fn updates_that_cannot_be_computed_are_typed_errors() {
+    let (theta, _, h) = two_trials(1);
+    let theta = DVector::from_vec(theta);
+    let ctx = |h: &History, policy: &dyn Policy| {
+        let mut pi2 = Pi2Config::default().check().unwrap();
+        pi2.update(&UpdateContext {
+            theta: &theta,
+            history: h,
+            policy,
+            n_best: 2,
+            iteration: 2,
+        })
+    };
+    let err = |r: Result<Params>| r.unwrap_err().to_string();
+    // PI² and per-step PoWER need the basis; every updater needs a trial.
+    assert!(err(ctx(&h, &Opaque)).contains("PI²"));
+    assert!(err(ctx(&History::new(), &Table { blocks: 1 })).contains("trial"));
+    let mut per_step = PowerConfig {
+        returns: Returns::Range,
+        form: PowerForm::PerStep,
+    }
+    .check()
+    .unwrap();
+    let opaque_ctx = UpdateContext {
+        theta: &theta,
+        history: &h,
+        policy: &Opaque,
+        n_best: 2,
+        iteration: 2,
+    };
+    assert!(
+        per_step
+            .update(&opaque_ctx)
+            .unwrap_err()
+            .to_string()
+            .contains("per-step PoWER")
+    );
+    // The episodic updaters need no basis.
+    for mut u in [
+        Box::new(RwrConfig::default().check().unwrap()) as Box<dyn Updater>,
+        Box::new(PowerConfig::default().check().unwrap()),
+        Box::new(PiBbConfig::default().check().unwrap()),
+    ] {
+        assert!(u.update(&opaque_ctx).is_ok());
+        let empty = History::new();
+        let none = UpdateContext {
+            history: &empty,
+            ..opaque_ctx
+        };
+        assert!(u.update(&none).is_err());
+    }
+    // A trial without phase stamps for its costs cannot be aligned.
+    let mut no_phase = h.trials()[1].clone();
+    no_phase.outcome.phase.clear();
+    let broken = history(vec![h.trials()[0].clone(), no_phase]);
+    assert!(err(ctx(&broken, &Table { blocks: 1 })).contains("phase"));
+    let mut per_step_broken = per_step;
+    let c = UpdateContext {
+        history: &broken,
+        policy: &Table { blocks: 1 },
+        ..opaque_ctx
+    };
+    assert!(
+        per_step_broken
+            .update(&c)
+            .unwrap_err()
+            .to_string()
+            .contains("phase")
+    );
+}
+
+#[test]
+fn range_returns_of_equal_costs_weigh_every_trial_alike() {
+    // Equal totals: Q = 1 for each, so PoWER moves to the plain mean of the exploration.
+    let theta = [0.0, 0.0];
+    let h = history(vec![
+        trial(0, &[1.0, 2.0], [1.0, 1.0, 1.0], 0.0),
+        trial(1, &[3.0, -2.0], [1.0, 1.0, 1.0], 0.0),
+    ]);
+    let mut range = PowerConfig {
+        returns: Returns::Range,
+        form: PowerForm::Episodic,
+    }
+    .check()
+    .unwrap();
+    assert_close(&update(&mut range, 1, &theta, &h, 2), &[2.0, 0.0], 1e-12);
+    // And PI² with a fixed λ does not underflow for huge costs: only differences count.
+    let far = history(vec![
+        trial(0, &[1.0, 2.0], [1e6, 1e6, 1e6], 0.0),
+        trial(1, &[3.0, -2.0], [1e6, 1e6, 1e6], 0.0),
+    ]);
+    let mut pi2 = Pi2Config {
+        temperature: Temperature::Fixed(1.0),
+    }
+    .check()
+    .unwrap();
+    let t = update(&mut pi2, 1, &theta, &far, 2);
+    let expect = hand_pi2([1.0, 2.0], [3.0, -2.0], [0.5; 3]);
+    assert_close(&t, &expect, 1e-12);
+}
