@@ -369,6 +369,85 @@ mod tests {
         assert!(e.to_string().contains("trial theta"), "{e}");
     }
 
+    /// A recorded trial of `theta` on `task`, with the signals the ILC model reads.
+    fn trial_of(task: &ViaPoint, theta: &Params) -> Trial {
+        let plan = task.policy().plan(theta).unwrap();
+        let mut rng = direx_core::StreamId {
+            seed: 0,
+            series: 0,
+            iteration: 1,
+            slot: 0,
+        }
+        .rng(direx_core::Purpose::Task);
+        let outcome = direx_core::Task::run(task, &plan, theta, &mut rng).unwrap();
+        Trial {
+            id: direx_core::ProposalId {
+                series: 0,
+                index: 0,
+            },
+            iteration: 1,
+            theta: theta.clone(),
+            base: theta.clone(),
+            exploration: direx_core::Exploration::Directed,
+            total: outcome.total(),
+            outcome,
+        }
+    }
+
+    #[test]
+    fn the_refit_map_returns_a_trials_own_path_and_follows_a_correction() {
+        let task = ViaPoint::new(
+            ViaPointConfig {
+                ilc_map: IlcMap::Refit,
+                ..Default::default()
+            }
+            .check()
+            .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(task.required_shift(), None);
+        assert_eq!(task.ilc_shift(), 1);
+        let theta = task.theta_1().clone();
+        let trial = trial_of(&task, &theta);
+        let tip = trial
+            .signal(direx_core::signal::ILC_CONTROL)
+            .unwrap()
+            .clone();
+        // Its own tip path: IK stays on the joint path, and the refit retraces it as well as
+        // five kernels fitted to 10 ms samples by finite differences can (about 1 cm).
+        let same = task.to_params(&tip, &trial).unwrap();
+        let (retraced, _) = paths(&task, &same);
+        let gap = (&retraced.values - &tip.values).amax();
+        assert!(gap < 0.02, "own path retraced within {gap} m");
+        // The path moved 2 cm towards +x around t_vp: the new θ's tip moves that way there.
+        let v = task.via_index();
+        let mut moved = tip.clone();
+        for s in 0..moved.len() {
+            let w = (-(moved.stamps[s] - 0.3f64).powi(2) / 0.005).exp();
+            moved.values[(s, 0)] += 0.02 * w;
+        }
+        let next = task.to_params(&moved, &trial).unwrap();
+        let (after, _) = paths(&task, &next);
+        let shift = after.values[(v, 0)] - retraced.values[(v, 0)];
+        assert!(
+            shift > 0.01 && shift < 0.03,
+            "tip moved {shift} m in x at t_vp"
+        );
+        // The signals must fit the trial.
+        let wrong = Signal::new(tip.stamps.clone(), DMatrix::zeros(tip.len(), 3));
+        assert!(task.to_params(&wrong, &trial).is_err());
+        let mut bare = trial.clone();
+        bare.outcome.signals = Default::default();
+        let e = task.to_params(&tip, &bare).unwrap_err();
+        assert!(e.to_string().contains(JOINT_PATH), "{e}");
+        // The norm-optimal map reads the correction at t_vp itself.
+        let norm = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
+        assert_eq!(norm.required_shift(), Some(0));
+        assert_eq!(norm.ilc_shift(), 0);
+        let e = task.norm_optimal(&tip, &tip, &theta).unwrap_err();
+        assert!(e.to_string().contains("ilc_map = norm-optimal"), "{e}");
+    }
+
     #[test]
     fn norm_optimal_ilc_needs_a_metric() {
         let e = ViaPointConfig {
