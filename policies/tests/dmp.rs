@@ -695,3 +695,45 @@ fn at_the_speed_floor_the_run_lasts_tau_over_nu_min() {
     assert!(slow.phase[slow.len() - 1] <= end);
     assert!(slow.phase[slow.len() - 2] > end);
 }
+
+#[test]
+fn the_euler_check_accepts_exactly_the_stable_resolved_steps() {
+    use direx_policies::dmp::check_euler;
+    let g = Gains::default();
+    // Critically damped α_z = 25: b α_z = 1 (b = 0.04) is the largest step allowed, with
+    // a double eigenvalue 1/2 of the step matrix; beyond it the step is refused.
+    assert!(check_euler(0.04, g).is_ok());
+    assert!(check_euler(0.0401, g).is_err());
+    assert!(check_euler(f64::NAN, g).is_err());
+    // The phase's own step: b α_x < 1, whatever the transformation system allows.
+    let slow_z = Gains {
+        alpha_z: 1.0,
+        beta_z: 0.25,
+        alpha_x: 10.0,
+    };
+    assert!(check_euler(0.099, slow_z).is_ok());
+    let e = check_euler(0.1, slow_z).unwrap_err().to_string();
+    assert!(e.contains("phase"), "{e}");
+    // Under-damped α_z = 1, β_z = 2 at b = 0.5: det = 1 − b α_z + b² α_z β_z = 1, complex
+    // eigenvalues on the unit circle: not stable. At b = 0.49 they are inside.
+    let under = Gains {
+        alpha_z: 1.0,
+        beta_z: 2.0,
+        alpha_x: 0.1,
+    };
+    let e = check_euler(0.5, under).unwrap_err().to_string();
+    assert!(e.contains("stable"), "{e}");
+    assert!(check_euler(0.49, under).is_ok());
+    // Over-damped α_z = 4, β_z = 0.1 at b α_z = 1: real eigenvalues inside the unit circle.
+    assert!(
+        check_euler(
+            0.25,
+            Gains {
+                alpha_z: 4.0,
+                beta_z: 0.1,
+                alpha_x: 0.1
+            }
+        )
+        .is_ok()
+    );
+}
