@@ -248,6 +248,10 @@ pub(crate) fn pi2_update(
             found: basis_len,
         });
     }
+    if n_params == 0 {
+        // No parameters, nothing to move.
+        return Ok(ctx.theta.clone());
+    }
     let mut eps = vec![0.0; n_trials * n_params];
     for (e, trial) in eps.chunks_exact_mut(n_params).zip(trials) {
         if trial.theta.len() != n_params {

@@ -1,7 +1,7 @@
 //! PI-BB (Stulp & Sigaud 2013): PI² reduced to black-box search over whole-trial costs.
 
 use crate::error::{Result, UpdaterError};
-use crate::weights::eliteness;
+use crate::weights::{eliteness, explorations};
 use direx_core::validate::{at_least, positive, require};
 use direx_core::{Params, UpdateContext, Updater};
 use nalgebra::DMatrix;
@@ -122,9 +122,10 @@ impl Updater for PiBb {
         let w = eliteness(&costs, self.config.h);
         let n = ctx.theta.len();
         // θ_i + Σ w_k (θ_k − θ_i) = Σ w_k θ_k, exact when every θ_k = θ_i.
+        let eps = explorations(ctx.theta, batch)?;
         let mut theta = ctx.theta.clone();
-        for (t, wk) in batch.iter().zip(&w) {
-            theta.axpy(*wk, &(&t.theta - ctx.theta), 1.0);
+        for (e, wk) in eps.iter().zip(&w) {
+            theta.axpy(*wk, e, 1.0);
         }
         let initial = |s0: f64| DMatrix::identity(n, n) * (s0 * s0);
         match self.config.covariance {
@@ -140,9 +141,8 @@ impl Updater for PiBb {
             } => {
                 let old = self.sigma.take().unwrap_or_else(|| initial(sigma0));
                 let mut est = DMatrix::zeros(n, n);
-                for (t, wk) in batch.iter().zip(&w) {
-                    let d = &t.theta - ctx.theta;
-                    est.ger(*wk, &d, &d, 1.0);
+                for (d, wk) in eps.iter().zip(&w) {
+                    est.ger(*wk, d, d, 1.0);
                 }
                 let mut sigma = old * (1.0 - blend) + est * blend;
                 for i in 0..n {

@@ -3,7 +3,7 @@
 
 use crate::error::{Result, UpdaterError};
 use crate::pi2::cost_to_go;
-use crate::weights::eliteness;
+use crate::weights::{eliteness, explorations};
 use direx_core::validate::positive;
 use direx_core::{Params, Trial, UpdateContext, Updater};
 use nalgebra::DMatrix;
@@ -103,9 +103,10 @@ impl Updater for Power {
                 let costs: Vec<f64> = elite.iter().map(|t| t.total).collect();
                 let q = self.config.returns.of(&costs);
                 let total: f64 = q.iter().sum();
+                let eps = explorations(ctx.theta, elite.iter().copied())?;
                 let mut step = Params::zeros(ctx.theta.len());
-                for (t, qk) in elite.iter().zip(&q) {
-                    step.axpy(qk / total, &(&t.theta - ctx.theta), 1.0);
+                for (e, qk) in eps.iter().zip(&q) {
+                    step.axpy(qk / total, e, 1.0);
                 }
                 ctx.theta + step
             }
@@ -121,6 +122,17 @@ impl Power {
             .basis()
             .ok_or(UpdaterError::NeedsBasis("per-step PoWER"))?;
         let (blocks, k) = (basis.blocks(), basis.per_block());
+        if blocks * k != ctx.theta.len() {
+            return Err(UpdaterError::DimensionMismatch {
+                what: "the policy basis",
+                expected: ctx.theta.len(),
+                found: blocks * k,
+            });
+        }
+        if blocks * k == 0 {
+            // No parameters, nothing to move (and no system to solve).
+            return Ok(ctx.theta.clone());
+        }
         let grid = &elite[0].outcome.phase;
         if grid.len() != elite[0].outcome.costs.len() {
             return Err(UpdaterError::MissingPhase {
@@ -131,7 +143,7 @@ impl Power {
             .iter()
             .map(|t| cost_to_go(t, grid))
             .collect::<Result<_>>()?;
-        let eps: Vec<Params> = elite.iter().map(|t| &t.theta - ctx.theta).collect();
+        let eps = explorations(ctx.theta, elite.iter().copied())?;
         let mut a = DMatrix::zeros(k, k);
         let mut b = DMatrix::zeros(k, blocks);
         let mut g = vec![0.0; k];

@@ -1,7 +1,7 @@
 //! Episodic reward-weighted regression (Peters & Schaal 2007; Kober & Peters 2011, eRWR).
 
 use crate::error::{Result, UpdaterError};
-use crate::weights::eliteness;
+use crate::weights::{eliteness, explorations};
 use direx_core::validate::positive;
 use direx_core::{Params, UpdateContext, Updater};
 use serde::{Deserialize, Serialize};
@@ -56,9 +56,10 @@ impl Updater for RewardWeighted {
         let w = eliteness(&costs, self.config.h);
         // θ_i + Σ w_k (θ_k − θ_i) equals Σ w_k θ_k (Σ w = 1) and is exactly θ_i when every
         // θ_k = θ_i.
+        let eps = explorations(ctx.theta, elite.iter().copied())?;
         let mut theta = ctx.theta.clone();
-        for (t, wk) in elite.iter().zip(&w) {
-            theta.axpy(*wk, &(&t.theta - ctx.theta), 1.0);
+        for (e, wk) in eps.iter().zip(&w) {
+            theta.axpy(*wk, e, 1.0);
         }
         Ok(theta)
     }

@@ -1,4 +1,29 @@
-//! Cost → weight transforms shared by the updaters.
+//! Cost → weight transforms shared by the updaters, and the explorations they weigh.
+
+use crate::error::{Result, UpdaterError};
+use direx_core::{Params, Trial};
+
+/// The explorations ε_k = θ_k − θ_i of `trials`, after checking that every θ_k has θ_i's
+/// length (a history from elsewhere, e.g. a hand-made snapshot, may not).
+pub(crate) fn explorations<'a>(
+    theta: &Params,
+    trials: impl IntoIterator<Item = &'a Trial>,
+) -> Result<Vec<Params>> {
+    trials
+        .into_iter()
+        .map(|t| {
+            if t.theta.len() == theta.len() {
+                Ok(&t.theta - theta)
+            } else {
+                Err(UpdaterError::DimensionMismatch {
+                    what: "a trial's theta",
+                    expected: theta.len(),
+                    found: t.theta.len(),
+                })
+            }
+        })
+        .collect()
+}
 
 /// Eliteness weights P_k = exp(−h (S_k − min S)/(max S − min S)), normalised to sum 1.
 ///
@@ -53,6 +78,22 @@ mod tests {
         assert!((w[0] - 1.0 / z).abs() < 1e-15);
         assert!((w[1] - (-10.0f64).exp() / z).abs() < 1e-15);
         assert!((w[2] - (-5.0f64).exp() / z).abs() < 1e-15);
+    }
+
+    #[test]
+    fn weights_that_cannot_be_normalised_become_uniform() {
+        let mut w = [f64::NAN, 1.0, 0.5];
+        normalise(&mut w);
+        assert_eq!(w, [1.0 / 3.0; 3]);
+        let mut zero = [0.0, 0.0];
+        normalise(&mut zero);
+        assert_eq!(zero, [0.5, 0.5]);
+        let mut fine = [2.0, 1.0, 1.0];
+        normalise(&mut fine);
+        assert_eq!(fine, [0.5, 0.25, 0.25]);
+        normalise(&mut []);
+        // A NaN cost gives no ranking: every weight is equal and finite.
+        assert_eq!(eliteness(&[f64::NAN, 1.0], 10.0), vec![0.5, 0.5]);
     }
 
     #[test]

@@ -567,16 +567,211 @@ fn range_returns_of_equal_costs_weigh_every_trial_alike() {
     .unwrap();
     assert_close(&update(&mut range, 1, &theta, &h, 2), &[2.0, 0.0], 1e-12);
     // And PI² with a fixed λ does not underflow for huge costs: only differences count.
+    // S₁ − S₂ = (3, 2, 1) on top of 3e6, λ = 2.
     let far = history(vec![
-        trial(0, &[1.0, 2.0], [1e6, 1e6, 1e6], 0.0),
+        trial(0, &[1.0, 2.0], [1e6 + 1.0, 1e6 + 1.0, 1e6 + 1.0], 0.0),
         trial(1, &[3.0, -2.0], [1e6, 1e6, 1e6], 0.0),
     ]);
     let mut pi2 = Pi2Config {
-        temperature: Temperature::Fixed(1.0),
+        temperature: Temperature::Fixed(2.0),
     }
     .check()
     .unwrap();
     let t = update(&mut pi2, 1, &theta, &far, 2);
-    let expect = hand_pi2([1.0, 2.0], [3.0, -2.0], [0.5; 3]);
-    assert_close(&t, &expect, 1e-12);
+    let p1 = [1.5f64, 1.0, 0.5].map(|d| 1.0 / (1.0 + d.exp()));
+    let expect = hand_pi2([1.0, 2.0], [3.0, -2.0], p1);
+    assert_close(&t, &expect, 1e-9);
+}
+
+#[test]
+fn past_the_end_of_a_shorter_trial_its_cost_to_go_is_its_terminal_cost() {
+    // The best trial sets the grid (0.9, 0.5, 0.2); the other stopped at phase 0.5 with
+    // costs (3, 2) and terminal 4: its cost-to-go at the grid is (9, 6, 4) against the
+    // best's (7, 5, 3), so with λ = 2, p₁ = 1/(1 + exp((2, 1, 1)/2)).
+    let (theta, e, h) = two_trials(1);
+    let best = h.trials()[1].clone();
+    let mut short = h.trials()[0].clone();
+    short.outcome = Outcome::new(vec![3.0, 2.0], 4.0).with_phase(vec![0.9, 0.5]);
+    short.total = short.outcome.total();
+    let mut pi2 = Pi2Config {
+        temperature: Temperature::Fixed(2.0),
+    }
+    .check()
+    .unwrap();
+    let found = update(&mut pi2, 1, &theta, &history(vec![short, best]), 2);
+    let p1 = [1.0f64, 0.5, 0.5].map(|d| 1.0 / (1.0 + d.exp()));
+    assert_close(&found, &expect_one_block(&theta, &e, p1), 1e-12);
+}
+
+fn expect_one_block(theta: &[f64], e: &[Vec<f64>; 2], p1: [f64; 3]) -> Vec<f64> {
+    expected_pi2(theta, e, p1)
+}
+
+/// Two kernels of which the second is never active on the grid: g = (1, 0) everywhere.
+struct Dead;
+
+impl LinearBasis for Dead {
+    fn blocks(&self) -> usize {
+        1
+    }
+    fn per_block(&self) -> usize {
+        2
+    }
+    fn activations_into(&self, _x: f64, out: &mut [f64]) {
+        out.copy_from_slice(&[1.0, 0.0]);
+    }
+}
+
+impl Policy for Dead {
+    fn n_params(&self) -> usize {
+        2
+    }
+    fn plan(&self, _theta: &Params) -> Result<Plan> {
+        unreachable!("the updaters never plan")
+    }
+    fn basis(&self) -> Option<&dyn LinearBasis> {
+        Some(self)
+    }
+}
+
+#[test]
+fn a_kernel_never_active_keeps_its_weight_and_no_kernels_is_no_step() {
+    let (theta, e, h) = two_trials(1);
+    let theta_v = DVector::from_vec(theta.clone());
+    let mut pi2 = Pi2Config {
+        temperature: Temperature::Fixed(2.0),
+    }
+    .check()
+    .unwrap();
+    let found = pi2
+        .update(&UpdateContext {
+            theta: &theta_v,
+            history: &h,
+            policy: &Dead,
+            n_best: 2,
+            iteration: 2,
+        })
+        .unwrap();
+    // Kernel 1: M = [[1, 0], [0, 0]] at every step, so δθ₁ = Σ_n w_n ε̄₁(n)/Σ_n w_n with
+    // w = (3, 2, 1); kernel 2 gets no information and stays.
+    let p1 = [1.5f64, 2.0, 2.0].map(|d| 1.0 / (1.0 + d.exp()));
+    let mean = |n: usize| p1[n] * e[0][0] + (1.0 - p1[n]) * e[1][0];
+    let d0 = (3.0 * mean(0) + 2.0 * mean(1) + mean(2)) / 6.0;
+    assert_close(&found, &[theta[0] + d0, theta[1]], 1e-12);
+    // A policy with no parameters: nothing to update, and no panic.
+    struct Nothing;
+    impl LinearBasis for Nothing {
+        fn blocks(&self) -> usize {
+            1
+        }
+        fn per_block(&self) -> usize {
+            0
+        }
+        fn activations_into(&self, _x: f64, _out: &mut [f64]) {}
+    }
+    impl Policy for Nothing {
+        fn n_params(&self) -> usize {
+            0
+        }
+        fn plan(&self, _theta: &Params) -> Result<Plan> {
+            unreachable!("the updaters never plan")
+        }
+        fn basis(&self) -> Option<&dyn LinearBasis> {
+            Some(self)
+        }
+    }
+    let mut empty = h.trials().to_vec();
+    for t in &mut empty {
+        t.theta = DVector::zeros(0);
+    }
+    let empty = history(empty);
+    let ctx = UpdateContext {
+        theta: &DVector::zeros(0),
+        history: &empty,
+        policy: &Nothing,
+        n_best: 2,
+        iteration: 2,
+    };
+    assert_eq!(pi2.update(&ctx).unwrap().len(), 0);
+    let mut per_step = PowerConfig {
+        returns: Returns::Range,
+        form: PowerForm::PerStep,
+    }
+    .check()
+    .unwrap();
+    assert_eq!(per_step.update(&ctx).unwrap().len(), 0);
+}
+
+#[test]
+fn temperatures_weigh_one_steps_costs_as_documented() {
+    // Fixed λ = 2 over S = (1, 3, 2): ∝ (1, e⁻¹, e^(−1/2)); spread h = 4: ∝ (1, e⁻⁴, e⁻²).
+    let z = 1.0 + (-1.0f64).exp() + (-0.5f64).exp();
+    let fixed = Temperature::Fixed(2.0).weights(&[1.0, 3.0, 2.0]);
+    assert_close(
+        &DVector::from_vec(fixed),
+        &[1.0 / z, (-1.0f64).exp() / z, (-0.5f64).exp() / z],
+        1e-15,
+    );
+    let z = 1.0 + (-4.0f64).exp() + (-2.0f64).exp();
+    let spread = Temperature::Spread(4.0).weights(&[1.0, 3.0, 2.0]);
+    assert_close(
+        &DVector::from_vec(spread),
+        &[1.0 / z, (-4.0f64).exp() / z, (-2.0f64).exp() / z],
+        1e-15,
+    );
+    assert_eq!(Temperature::default(), Temperature::Spread(10.0));
+    assert_eq!(
+        RwrConfig { h: 3.0 }.check().unwrap().config(),
+        RwrConfig { h: 3.0 }
+    );
+}
+
+#[test]
+fn a_trial_whose_theta_has_another_length_is_a_typed_error_for_every_updater() {
+    let (theta, _, h) = two_trials(1);
+    let mut trials = h.trials().to_vec();
+    trials[0].theta = DVector::zeros(3);
+    let bad = history(trials);
+    let theta = DVector::from_vec(theta);
+    let ctx = UpdateContext {
+        theta: &theta,
+        history: &bad,
+        policy: &Table { blocks: 1 },
+        n_best: 2,
+        iteration: 2,
+    };
+    let updaters: Vec<Box<dyn Updater>> = vec![
+        Box::new(Pi2Config::default().check().unwrap()),
+        Box::new(PiBbConfig::default().check().unwrap()),
+        Box::new(RwrConfig::default().check().unwrap()),
+        Box::new(PowerConfig::default().check().unwrap()),
+        Box::new(
+            PowerConfig {
+                returns: Returns::Range,
+                form: PowerForm::PerStep,
+            }
+            .check()
+            .unwrap(),
+        ),
+    ];
+    for mut u in updaters {
+        let e = u.update(&ctx).unwrap_err().to_string();
+        assert!(e.contains("has 3 parameters, expected 2"), "{e}");
+    }
+    // Per-step PoWER also checks the basis against θ_i.
+    let mut per_step = PowerConfig {
+        returns: Returns::Range,
+        form: PowerForm::PerStep,
+    }
+    .check()
+    .unwrap();
+    let e = per_step
+        .update(&UpdateContext {
+            history: &h,
+            policy: &Table { blocks: 2 },
+            ..ctx
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("the policy basis"), "{e}");
 }
