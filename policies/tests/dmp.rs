@@ -577,6 +577,24 @@ fn rollout_is_the_explicit_euler_integration_of_the_formulation() {
     let m = Kernels::spaced(5, dmp.gains().alpha_x).unwrap();
     let varied = dmp.with_speed(SpeedProfile::new(m, vec![0.8, -0.3, 0.4, -0.2, 0.1]).unwrap());
     assert_matches_reference(&varied, 0.002);
+    // Two DOFs (one full chunk of lanes) and gains other than the defaults.
+    let gains = Gains {
+        alpha_z: 16.0,
+        beta_z: 3.0,
+        alpha_x: 3.0,
+    };
+    let options = FitOptions {
+        gains,
+        kernels: Kernels::spaced(6, gains.alpha_x).unwrap(),
+        ..FitOptions::with_kernels(6).unwrap()
+    };
+    let two = fit(
+        &smooth_demo(&[0.2, -0.4], &[0.9, 0.1], &[0.25, -0.3], 1.2),
+        &options,
+    )
+    .unwrap();
+    assert_eq!(two.gains(), gains);
+    assert_matches_reference(&two, 0.002);
 }
 
 #[test]
@@ -714,16 +732,16 @@ fn the_euler_check_accepts_exactly_the_stable_resolved_steps() {
     assert!(check_euler(0.099, slow_z).is_ok());
     let e = check_euler(0.1, slow_z).unwrap_err().to_string();
     assert!(e.contains("phase"), "{e}");
-    // Under-damped α_z = 1, β_z = 2 at b = 0.5: det = 1 − b α_z + b² α_z β_z = 1, complex
-    // eigenvalues on the unit circle: not stable. At b = 0.49 they are inside.
+    // Under-damped α_z = 2, β_z = 4 at b = 0.25: det = 1 − b α_z + b² α_z β_z = 1, complex
+    // eigenvalues on the unit circle: not stable. At b = 0.24 they are inside.
     let under = Gains {
-        alpha_z: 1.0,
-        beta_z: 2.0,
+        alpha_z: 2.0,
+        beta_z: 4.0,
         alpha_x: 0.1,
     };
-    let e = check_euler(0.5, under).unwrap_err().to_string();
+    let e = check_euler(0.25, under).unwrap_err().to_string();
     assert!(e.contains("stable"), "{e}");
-    assert!(check_euler(0.49, under).is_ok());
+    assert!(check_euler(0.24, under).is_ok());
     // Over-damped α_z = 4, β_z = 0.1 at b α_z = 1: real eigenvalues inside the unit circle.
     assert!(
         check_euler(
@@ -735,5 +753,57 @@ fn the_euler_check_accepts_exactly_the_stable_resolved_steps() {
             }
         )
         .is_ok()
+    );
+}
+
+#[test]
+fn runs_are_bounded_before_integrating_and_an_overflow_is_named() {
+    let k = Kernels::spaced(3, Gains::default().alpha_x).unwrap();
+    let one = |w: f64| {
+        Dmp::new(
+            1.0,
+            Gains::default(),
+            k.clone(),
+            DMatrix::from_element(1, 3, w),
+            DVector::from_vec(vec![0.0]),
+            DVector::from_vec(vec![1.0]),
+        )
+        .unwrap()
+    };
+    // A speed floor so low that the longest run would exceed the step limit.
+    let m = Kernels::spaced(3, Gains::default().alpha_x).unwrap();
+    let crawling = one(0.0).with_speed(
+        SpeedProfile::new(m, vec![0.0; 3])
+            .unwrap()
+            .with_nu_min(1e-6)
+            .unwrap(),
+    );
+    assert!(matches!(
+        crawling.rollout(&Sampling::every_step(0.001)),
+        Err(PolicyError::InvalidSetting { name: "nu_min", .. })
+    ));
+    // A million steps recorded every thousandth: well inside every table limit.
+    let long = one(1.0)
+        .rollout(&Sampling {
+            every: 1000,
+            ..Sampling::every_step(1e-6)
+        })
+        .unwrap();
+    assert_eq!(long.len(), 1001);
+    // A start and goal so far apart that the spring force overflows: an error naming the
+    // sample.
+    let far = Dmp::zero(
+        1.0,
+        Gains::default(),
+        k.clone(),
+        DVector::from_vec(vec![-1e308]),
+        DVector::from_vec(vec![1e308]),
+    )
+    .unwrap();
+    let e = far.rollout(&Sampling::every_step(0.001)).err();
+    assert!(
+        matches!(e, Some(PolicyError::NonFiniteRollout { .. })),
+        "{:?}",
+        e.map(|e| e.to_string())
     );
 }

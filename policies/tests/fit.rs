@@ -43,13 +43,17 @@ fn sample_times_must_be_finite_strictly_increasing_and_at_least_two() {
         Err(PolicyError::TooFewSamples { samples: 0, .. })
     ));
     assert!(matches!(check_time(&[0.5]), Err(PolicyError::ZeroDuration)));
-    // A repeated stamp is not an increase.
-    match check_time(&[0.0, 0.1, 0.1, 0.2]) {
+    // A repeated stamp is not an increase; a step back names both stamps.
+    assert!(matches!(
+        check_time(&[0.0, 0.1, 0.1, 0.2]),
+        Err(PolicyError::NonIncreasingTime { index: 2, .. })
+    ));
+    match check_time(&[0.0, 0.2, 0.1]) {
         Err(PolicyError::NonIncreasingTime {
             index,
             previous,
             value,
-        }) => assert_eq!((index, previous, value), (2, 0.1, 0.1)),
+        }) => assert_eq!((index, previous, value), (2, 0.2, 0.1)),
         other => panic!("{other:?}"),
     }
     assert!(matches!(
@@ -105,9 +109,9 @@ fn a_non_finite_demo_value_is_named_by_sample_and_dof() {
     ));
 }
 
-/// y = t² over [t0, t0 + 1] with its exact derivatives, sampled every 10 ms.
-fn parabola(t0: f64) -> Demo {
-    let t: Vec<f64> = (0..=100).map(|k| t0 + k as f64 * 0.01).collect();
+/// y = t² over [t0, t0 + τ] with its exact derivatives, 101 samples.
+fn parabola(t0: f64, tau: f64) -> Demo {
+    let t: Vec<f64> = (0..=100).map(|k| t0 + k as f64 * tau / 100.0).collect();
     let s: Vec<f64> = t.iter().map(|v| v - t0).collect();
     let n = t.len();
     Demo::new(
@@ -121,14 +125,14 @@ fn parabola(t0: f64) -> Demo {
 
 /// With one kernel the regressor is x itself (Ψ/ΣΨ = 1), so eq. (8) has the closed form
 /// w = Σ x_k f_k / Σ x_k², f_k = τ²ÿ_k + α_z τ ẏ_k − α_z β_z (g − y_k).
-fn one_kernel_weight(phase: impl Fn(f64) -> f64) -> f64 {
+fn one_kernel_weight(tau: f64, phase: impl Fn(f64) -> f64) -> f64 {
     let Gains {
         alpha_z, beta_z, ..
     } = Gains::default();
-    let (tau, g) = (1.0, 1.0);
+    let g = tau * tau;
     let (mut num, mut den) = (0.0, 0.0);
     for k in 0..=100 {
-        let s = k as f64 * 0.01;
+        let s = k as f64 * tau / 100.0;
         let f = tau * tau * 2.0 + alpha_z * tau * 2.0 * s - alpha_z * beta_z * (g - s * s);
         let x = phase(s);
         num += x * f;
@@ -147,24 +151,32 @@ fn eq_8_with_one_kernel_is_the_closed_form_regression() {
         ..FitOptions::with_kernels(1).unwrap()
     };
     // The demo starts at t = 2.5: τ, the phase and the weights count from its first sample.
-    let demo = parabola(2.5);
-    let dmp = fit(&demo, &options(PhaseModel::Analytic)).unwrap();
-    assert!((dmp.tau() - 1.0).abs() < 1e-12);
-    assert_eq!((dmp.start(), dmp.goal()), (&[0.0][..], &[1.0][..]));
-    let analytic = one_kernel_weight(|s| (-gains.alpha_x * s).exp());
-    let w = dmp.weights()[(0, 0)];
-    assert!(
-        (w - analytic).abs() < 1e-9 * analytic.abs(),
-        "{w} vs {analytic}"
-    );
-    // The Euler phase (1 − α_x dt/τ)^(t/dt).
-    let dt = 0.001;
-    let euler = fit(&demo, &options(PhaseModel::Euler { dt })).unwrap();
-    let expect = one_kernel_weight(|s| (1.0 - gains.alpha_x * dt).powf(s / dt));
-    let w = euler.weights()[(0, 0)];
-    assert!((w - expect).abs() < 1e-9 * expect.abs(), "{w} vs {expect}");
-    assert!((expect - analytic).abs() > 1e-6 * analytic.abs());
-    // A step the phase cannot take is refused.
+    for tau in [1.0, 0.5] {
+        let demo = parabola(2.5, tau);
+        assert_eq!(demo.time()[0], 2.5);
+        assert_eq!(demo.time().len(), 101);
+        let dmp = fit(&demo, &options(PhaseModel::Analytic)).unwrap();
+        assert!((dmp.tau() - tau).abs() < 1e-12);
+        assert_eq!((dmp.start(), dmp.goal()[0]), (&[0.0][..], tau * tau));
+        let analytic = one_kernel_weight(tau, |s| (-gains.alpha_x * s / tau).exp());
+        let w = dmp.weights()[(0, 0)];
+        assert!(
+            (w - analytic).abs() < 1e-9 * analytic.abs(),
+            "τ {tau}: {w} vs {analytic}"
+        );
+        // The Euler phase (1 − α_x dt/τ)^(t/dt).
+        let dt = 0.001;
+        let euler = fit(&demo, &options(PhaseModel::Euler { dt })).unwrap();
+        let expect = one_kernel_weight(tau, |s| (1.0 - gains.alpha_x * dt / tau).powf(s / dt));
+        let w = euler.weights()[(0, 0)];
+        assert!(
+            (w - expect).abs() < 1e-9 * expect.abs(),
+            "τ {tau}: {w} vs {expect}"
+        );
+        assert!((expect - analytic).abs() > 1e-6 * analytic.abs());
+    }
+    // A step the phase cannot take is refused, down to a factor 1 − α_x dt/τ of exactly 0.
+    let demo = parabola(2.5, 1.0);
     for bad in [0.0, -0.001, f64::NAN, 1.0] {
         assert!(
             matches!(
@@ -174,11 +186,64 @@ fn eq_8_with_one_kernel_is_the_closed_form_regression() {
             "dt = {bad}"
         );
     }
+    let quarter = FitOptions {
+        gains: Gains {
+            alpha_x: 4.0,
+            ..Gains::default()
+        },
+        ..options(PhaseModel::Euler { dt: 0.25 })
+    };
+    assert!(matches!(
+        fit(&demo, &quarter),
+        Err(PolicyError::InvalidSetting { name: "dt", .. })
+    ));
+    assert!(
+        fit(
+            &demo,
+            &FitOptions {
+                phase: PhaseModel::Euler { dt: 0.2 },
+                ..quarter
+            }
+        )
+        .is_ok()
+    );
+}
+
+#[test]
+fn a_fit_needs_a_sample_per_kernel_and_a_table_within_the_limit() {
+    let demo = |n: usize| {
+        let t: Vec<f64> = (0..n).map(|k| k as f64 * 0.1).collect();
+        let y = DMatrix::from_fn(n, 1, |i, _| (i as f64 * 0.3).sin());
+        Demo::from_positions(t, y).unwrap()
+    };
+    let five = FitOptions::with_kernels(5).unwrap();
+    assert!(fit(&demo(5), &five).is_ok());
+    assert!(matches!(
+        fit(&demo(4), &five),
+        Err(PolicyError::TooFewSamples {
+            samples: 4,
+            kernels: 5
+        })
+    ));
+    assert!(matches!(
+        fit(&demo(2), &five),
+        Err(PolicyError::TooFewSamples { samples: 2, .. })
+    ));
+    // 10⁴ samples × 10⁴ kernels is past the 5·10⁷ table limit: refused before allocating.
+    let many = FitOptions::with_kernels(10_000).unwrap();
+    match fit(&demo(10_000), &many) {
+        Err(PolicyError::InvalidSetting {
+            name: "samples × kernels",
+            value,
+            ..
+        }) => assert_eq!(value, 1e8),
+        other => panic!("{:?}", other.map(|_| ())),
+    }
 }
 
 #[test]
 fn refit_reproduces_a_rollouts_weights_and_checks_its_trajectory() {
-    let demo = parabola(0.0);
+    let demo = parabola(0.0, 1.0);
     let dmp = fit(&demo, &FitOptions::with_kernels(6).unwrap()).unwrap();
     let dt = 0.001;
     let plan = dmp.rollout(&Sampling::every_step(dt)).unwrap();

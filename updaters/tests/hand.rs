@@ -326,17 +326,18 @@ fn pi_bb_covariance_decays_geometrically_and_adapts_to_the_weighted_exploration(
         rollouts: 3,
         h: 1.0,
         covariance: CovarianceUpdate::Decay {
-            sigma0: 2.0,
+            sigma0: 3.0,
             gamma: 0.5,
         },
     }
     .check()
     .unwrap();
-    // Σ₁ = (σ₀ γ)² I = 1, Σ₂ = (σ₀ γ²)² I = 0.25.
+    assert_eq!(decay.batch(), 3);
+    // Σ₁ = (σ₀ γ)² I = 2.25, Σ₂ = (σ₀ γ²)² I = 0.5625.
     update(&mut decay, 1, &theta, &h, 3);
-    assert_eq!(decay.covariance(), Some(DMatrix::identity(2, 2)));
+    assert_eq!(decay.covariance(), Some(DMatrix::identity(2, 2) * 2.25));
     update(&mut decay, 1, &theta, &h, 3);
-    assert_eq!(decay.covariance(), Some(DMatrix::identity(2, 2) * 0.25));
+    assert_eq!(decay.covariance(), Some(DMatrix::identity(2, 2) * 0.5625));
 
     let blend = 0.25;
     let mut adapt = PiBbConfig {
@@ -774,4 +775,106 @@ fn a_trial_whose_theta_has_another_length_is_a_typed_error_for_every_updater() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("the policy basis"), "{e}");
+}
+
+#[test]
+fn pi_bb_keeps_its_adapted_covariance_positive_definite_and_checks_its_settings() {
+    // One rollout exploring along (1, 1): Σ = ε εᵀ = [[1, 1], [1, 1]] with blend 1, whose
+    // diagonal already clears the floor 0.5 but which is singular, so the floor is added
+    // to the whole diagonal: [[1.5, 1], [1, 1.5]].
+    let theta = [0.0, 0.0];
+    let h = history(vec![trial(0, &[1.0, 1.0], [1.0, 1.0, 1.0], 0.0)]);
+    let mut adapt = PiBbConfig {
+        rollouts: 1,
+        h: 1.0,
+        covariance: CovarianceUpdate::Adapt {
+            sigma0: 1.0,
+            blend: 1.0,
+            floor: 0.5,
+        },
+    }
+    .check()
+    .unwrap();
+    update(&mut adapt, 1, &theta, &h, 1);
+    assert_eq!(
+        adapt.covariance(),
+        Some(DMatrix::from_row_slice(2, 2, &[1.5, 1.0, 1.0, 1.5]))
+    );
+    let with = |covariance| {
+        PiBbConfig {
+            rollouts: 2,
+            h: 1.0,
+            covariance,
+        }
+        .check()
+    };
+    for (name, covariance) in [
+        (
+            "sigma0",
+            CovarianceUpdate::Decay {
+                sigma0: 0.0,
+                gamma: 0.5,
+            },
+        ),
+        (
+            "gamma",
+            CovarianceUpdate::Decay {
+                sigma0: 1.0,
+                gamma: 0.0,
+            },
+        ),
+        (
+            "blend",
+            CovarianceUpdate::Adapt {
+                sigma0: 1.0,
+                blend: 0.0,
+                floor: 0.1,
+            },
+        ),
+        (
+            "blend",
+            CovarianceUpdate::Adapt {
+                sigma0: 1.0,
+                blend: 1.5,
+                floor: 0.1,
+            },
+        ),
+        (
+            "floor",
+            CovarianceUpdate::Adapt {
+                sigma0: 1.0,
+                blend: 0.5,
+                floor: f64::INFINITY,
+            },
+        ),
+    ] {
+        assert!(
+            matches!(with(covariance), Err(UpdaterError::InvalidSetting { name: n, .. }) if n == name),
+            "{name}: {covariance:?}"
+        );
+    }
+    // The edges that are allowed: γ = 1 (no decay), blend = 1 (the estimate alone).
+    assert!(
+        with(CovarianceUpdate::Decay {
+            sigma0: 1.0,
+            gamma: 1.0
+        })
+        .is_ok()
+    );
+    assert!(
+        with(CovarianceUpdate::Adapt {
+            sigma0: 1.0,
+            blend: 1.0,
+            floor: 0.1
+        })
+        .is_ok()
+    );
+    assert!(matches!(
+        PiBbConfig {
+            h: 0.0,
+            ..Default::default()
+        }
+        .check(),
+        Err(UpdaterError::InvalidSetting { name: "h", .. })
+    ));
 }

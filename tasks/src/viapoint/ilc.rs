@@ -359,6 +359,7 @@ mod tests {
             .norm_optimal(&short(&tip), &short(&q_path), &theta)
             .unwrap_err();
         assert!(e.to_string().contains("must reach t_vp"), "{e}");
+        assert!(e.to_string().contains("has length 10, expected 30"), "{e}");
         let mut bad = tip.clone();
         bad.values[(task.via_index(), 1)] = f64::NAN;
         let e = task.norm_optimal(&bad, &q_path, &theta).unwrap_err();
@@ -367,6 +368,7 @@ mod tests {
             .norm_optimal(&tip, &q_path, &DVector::zeros(3))
             .unwrap_err();
         assert!(e.to_string().contains("trial theta"), "{e}");
+        assert!(e.to_string().contains("has length 3, expected 50"), "{e}");
     }
 
     /// A recorded trial of `theta` on `task`, with the signals the ILC model reads.
