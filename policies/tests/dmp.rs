@@ -457,13 +457,14 @@ fn cached_activations_equal_evaluated_ones() {
     }
 }
 
+/// One step of [`reference_euler`]: t, x, y, ẏ, ÿ.
+type Sample = (f64, f64, Vec<f64>, Vec<f64>, Vec<f64>);
+
 /// Eqs. (2)–(6) and (9)–(11) integrated by explicit Euler, written out directly from the
 /// module docs and independently of the library's integrator: (t, x, y, ẏ, ÿ) per step.
-fn reference_euler(
-    dmp: &Dmp,
-    dt: f64,
-    steps_at_nu_1: usize,
-) -> Vec<(f64, f64, Vec<f64>, Vec<f64>, Vec<f64>)> {
+// Indices d (DOF), i (kernel), j (speed kernel) as in the equations.
+#[allow(clippy::needless_range_loop)]
+fn reference_euler(dmp: &Dmp, dt: f64, steps_at_nu_1: usize) -> Vec<Sample> {
     let Gains {
         alpha_z,
         beta_z,
@@ -531,6 +532,7 @@ fn reference_euler(
     out
 }
 
+#[allow(clippy::needless_range_loop)]
 fn assert_matches_reference(dmp: &Dmp, dt: f64) {
     let plan = dmp.rollout(&Sampling::every_step(dt)).unwrap();
     let steps = (dmp.tau() / dt).round() as usize;

@@ -138,6 +138,8 @@ mod tests {
         [x, y]
     }
 
+    // Indices i (joint), a (axis), s (sample) as in eqs. (19)–(21).
+    #[allow(clippy::needless_range_loop)]
     #[test]
     fn per_sample_costs_are_eq_19_with_the_via_point_term_at_the_sample_of_t_vp() {
         let task = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
