@@ -744,6 +744,14 @@ fn the_euler_check_accepts_exactly_the_stable_resolved_steps() {
     let e = check_euler(0.25, under).unwrap_err().to_string();
     assert!(e.contains("stable"), "{e}");
     assert!(check_euler(0.24, under).is_ok());
+    // Slow and stiff, α_z = 0.5, β_z = 4 at b = 0.59: det = 1.4012, complex eigenvalues of
+    // modulus 1.18 (the discriminant is negative by a margin of 2.7).
+    let stiff = Gains {
+        alpha_z: 0.5,
+        beta_z: 4.0,
+        alpha_x: 0.1,
+    };
+    assert!(check_euler(0.59, stiff).is_err());
     // Over-damped α_z = 4, β_z = 0.1 at b α_z = 1: real eigenvalues inside the unit circle.
     assert!(
         check_euler(
@@ -784,6 +792,15 @@ fn runs_are_bounded_before_integrating_and_an_overflow_is_named() {
         crawling.rollout(&Sampling::every_step(0.001)),
         Err(PolicyError::InvalidSetting { name: "nu_min", .. })
     ));
+    // At the default floor ν_min = 0.05 a 10⁵-step run may last up to 2·10⁶ steps: inside
+    // the 10⁷-step limit, so it runs.
+    let m = Kernels::spaced(3, Gains::default().alpha_x).unwrap();
+    let profiled = one(0.0).with_speed(SpeedProfile::new(m, vec![0.0; 3]).unwrap());
+    let plan = profiled.rollout(&Sampling {
+        every: 100,
+        ..Sampling::every_step(1e-5)
+    });
+    assert_eq!(plan.map(|p| p.len()).ok(), Some(1001));
     // A million steps recorded every thousandth: well inside every table limit.
     let long = one(1.0)
         .rollout(&Sampling {
