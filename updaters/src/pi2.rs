@@ -136,12 +136,8 @@ impl Pi2BatchConfig {
     /// Validates K ≥ 1 and λ or h.
     pub fn check(self) -> Result<Pi2Batch> {
         at_least("rollouts", self.rollouts, 1)?;
-        Ok(Pi2Batch {
-            config: Pi2BatchConfig {
-                temperature: self.temperature.check()?,
-                ..self
-            },
-        })
+        self.temperature.check()?;
+        Ok(Pi2Batch { config: self })
     }
 }
 
@@ -294,6 +290,18 @@ enum Order {
     Cheaper,
 }
 
+/// Which evaluation order of [`projected_average`] needs fewer multiplications for these
+/// sizes (both compute the same sum; this only decides the speed).
+fn cheaper_order(n_steps: usize, n_trials: usize, blocks: usize, k: usize) -> Order {
+    let mean_first = n_steps * n_trials * blocks * k + 2 * n_steps * blocks * k;
+    let projection_first = (n_steps + blocks) * n_trials * k * k + n_steps * k * k;
+    if projection_first < mean_first {
+        Order::ProjectionFirst
+    } else {
+        Order::MeanFirst
+    }
+}
+
 /// Steps 2–4 of the module docs: per-step weights, projection, time averaging, for `s`
 /// step-major (N × T, N ≥ 1) and `eps` trial-major (T × parameters).
 ///
@@ -324,15 +332,7 @@ fn projected_average(
         temperature.weights_into(sn, pn);
     }
     let order = match order {
-        Order::Cheaper => {
-            let mean_first = n_steps * n_trials * blocks * k + 2 * n_steps * blocks * k;
-            let projection_first = (n_steps + blocks) * n_trials * k * k + n_steps * k * k;
-            if projection_first < mean_first {
-                Order::ProjectionFirst
-            } else {
-                Order::MeanFirst
-            }
-        }
+        Order::Cheaper => cheaper_order(n_steps, n_trials, blocks, k),
         o => o,
     };
     let mut acts = vec![0.0; n_steps * k];
