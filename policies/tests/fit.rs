@@ -8,7 +8,7 @@ use nalgebra::DMatrix;
 fn second_order_differences_are_exact_for_quadratics_on_an_uneven_grid() {
     // y = 3t² − 2t + 1 and y = −t² + 4: the three-point formulas (interior and both
     // one-sided ends) differentiate any quadratic exactly, whatever the spacing.
-    let t = vec![0.0, 0.1, 0.25, 0.3, 0.6, 0.65, 1.0];
+    let t = vec![0.5, 0.6, 0.75, 0.8, 1.1, 1.15, 1.5];
     let y = DMatrix::from_fn(t.len(), 2, |i, c| {
         let s = t[i];
         if c == 0 {

@@ -774,7 +774,7 @@ fn a_trial_whose_theta_has_another_length_is_a_typed_error_for_every_updater() {
         })
         .unwrap_err()
         .to_string();
-    assert!(e.contains("the policy basis"), "{e}");
+    assert!(e.contains("the policy basis has 4 parameters, expected 2"), "{e}");
 }
 
 #[test]
