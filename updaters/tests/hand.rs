@@ -769,12 +769,16 @@ fn a_trial_whose_theta_has_another_length_is_a_typed_error_for_every_updater() {
     let e = per_step
         .update(&UpdateContext {
             history: &h,
-            policy: &Table { blocks: 2 },
+            policy: &Table { blocks: 3 },
             ..ctx
         })
         .unwrap_err()
         .to_string();
-    assert!(e.contains("the policy basis has 4 parameters, expected 2"), "{e}");
+    // 3 blocks × 2 kernels (a product that is not also the sum).
+    assert!(
+        e.contains("the policy basis has 6 parameters, expected 2"),
+        "{e}"
+    );
 }
 
 #[test]
