@@ -17,9 +17,11 @@
 //!   `hold` (t ≥ 2 s) and `max_error` (the largest ‖e(k)‖).
 //! - Policy: per axis p_r(t_k) = p_r(0) + Σ_i w_i (φ_i(t_k) − φ_i(0)), with φ_i normalised
 //!   Gaussians in time (40 per axis, centres evenly spaced over the command's span, width
-//!   one spacing as the standard deviation). Subtracting φ_i(0) keeps the start p_r(0)
-//!   fixed exactly for every θ. θ = the 80 weights, x-axis first. θ₁ is the least-squares
-//!   fit of p_r = p_d ("initially the robot reference was the desired pendulum path").
+//!   one spacing as the standard deviation; normalised values below 1e-100 are taken as 0,
+//!   which changes no command and keeps the arithmetic out of the slow subnormal range).
+//!   Subtracting φ_i(0) keeps the start p_r(0) fixed exactly for every θ. θ = the 80
+//!   weights, x-axis first. θ₁ is the least-squares fit of p_r = p_d ("initially the
+//!   robot reference was the desired pendulum path").
 //!
 //! # ILC ([`PendulumIlcMap`])
 //! The paper's rule, p_r(k, j+1) = κ p_r(k, j) + ν e(k + 1, j) with κ = 1, ν = 0.5, diverges
@@ -267,6 +269,12 @@ pub fn reference(side: f64, speed: f64, t: f64) -> [f64; 2] {
     }
 }
 
+/// Normalised activations below this are set to 0. They change no command by even an ulp,
+/// but their products (the ILC's sensitivities and Gram entries, PI²'s projections) would
+/// reach the subnormal range, where each arithmetic operation is about a hundred times
+/// slower.
+const NEGLIGIBLE: f64 = 1e-100;
+
 /// The kernel basis of the command: normalised Gaussians in time, minus their value at 0.
 #[derive(Debug, Clone)]
 pub struct PendulumPolicy {
@@ -319,6 +327,9 @@ impl PendulumPolicy {
         let inv = if sum > 0.0 { 1.0 / sum } else { 0.0 };
         for o in out.iter_mut() {
             *o *= inv;
+            if *o < NEGLIGIBLE {
+                *o = 0.0;
+            }
         }
     }
 
@@ -688,7 +699,8 @@ fn weighted_gram(jac: &DMatrix<f64>, w: &[f64]) -> DMatrix<f64> {
     use faer::linalg::matmul::triangular::{BlockStructure, matmul};
     let (rows, cols) = jac.shape();
     let n = w.len();
-    let scaled = faer::Mat::<f64>::from_fn(rows, cols, |r, c| jac[(r, c)] * w[r % n].sqrt());
+    let root: Vec<f64> = (0..rows).map(|r| w[r % n].sqrt()).collect();
+    let scaled = faer::Mat::<f64>::from_fn(rows, cols, |r, c| jac[(r, c)] * root[r]);
     let mut gram = faer::Mat::<f64>::zeros(cols, cols);
     matmul(
         gram.as_mut(),
@@ -883,6 +895,10 @@ mod ltv_tests {
         });
         let error = (&predicted - &actual).norm() / actual.norm();
         assert!(error < 0.05, "relative error {error}");
+        // Kernels far from a sample contribute exact zeros, never subnormal numbers.
+        let subnormal = |m: &DMatrix<f64>| m.iter().filter(|v| v.is_subnormal()).count();
+        assert_eq!(subnormal(t.policy.basis_matrix()), 0);
+        assert_eq!(subnormal(&jac), 0);
         // The nominal LTI model, by contrast, is off by far more along this swinging trial.
         let lti = nalgebra::DVector::from_fn(600, |r, _| {
             let (k, a) = (r % 300, r / 300);
