@@ -14,7 +14,10 @@
 //!
 //! i.e. M(q) q̈ = f(q, q̇, p_r) with the 4 × 4 mass matrix
 //! M = [[(m_r + m) I, B], [Bᵀ, C]], B = m [e_a,xy e_b,xy], C = m diag(l², l² cos² a),
-//! solved at every stage by eliminating p̈ (a 2 × 2 Schur complement).
+//! solved at every stage by eliminating p̈ (a 2 × 2 Schur complement, written out in
+//! `Dynamics::accel_with`; a test checks it against the 4 × 4 system solved as it stands).
+//! Each RK4 step evaluates the angles' sines and cosines once; its later stages advance
+//! them by the stage's small angle increment.
 
 use serde::{Deserialize, Serialize};
 
@@ -118,93 +121,190 @@ fn sin_cos(x: f64) -> (f64, f64) {
 /// The state (x, y, a, b, ẋ, ẏ, ȧ, ḃ).
 pub type State = [f64; 8];
 
+/// sin and cos of the two angles (a, b).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Trig {
+    /// (sin a, sin b).
+    sin: [f64; 2],
+    /// (cos a, cos b).
+    cos: [f64; 2],
+}
+
+/// The largest angle increment [`Trig::advanced`] takes by its short series: there the
+/// series' truncation is below 2e-18.
+const SMALL_STEP: f64 = 0.01;
+
+impl Trig {
+    /// [`Trig::of`] out of line: the rare large increment of [`Trig::advanced`].
+    #[cold]
+    #[inline(never)]
+    fn anew(angles: [f64; 2]) -> Self {
+        Self::of(angles)
+    }
+
+    /// sin and cos of `angles`.
+    #[inline]
+    fn of(angles: [f64; 2]) -> Self {
+        let (sa, ca) = sin_cos(angles[0]);
+        let (sb, cb) = sin_cos(angles[1]);
+        Self {
+            sin: [sa, sb],
+            cos: [ca, cb],
+        }
+    }
+
+    /// sin and cos of the angles advanced by `delta` to `angles`: by the angle-addition
+    /// formulas with sin δ and cos δ from their series to δ⁵ and δ⁶ when both |δ| ≤ 0.01 (an
+    /// RK4 stage moves the angles by h times their rate), anew otherwise.
+    #[inline(always)]
+    fn advanced(&self, delta: [f64; 2], angles: [f64; 2]) -> Self {
+        if delta[0].abs() > SMALL_STEP || delta[1].abs() > SMALL_STEP {
+            return Self::anew(angles);
+        }
+        let lane = |i: usize| {
+            let (d, z) = (delta[i], delta[i] * delta[i]);
+            let sd = d * (1.0 - z * (1.0 / 6.0 - z * (1.0 / 120.0)));
+            let cd = 1.0 - z * (0.5 - z * (1.0 / 24.0 - z * (1.0 / 720.0)));
+            (
+                self.sin[i] * cd + self.cos[i] * sd,
+                self.cos[i] * cd - self.sin[i] * sd,
+            )
+        };
+        let ((sa, ca), (sb, cb)) = (lane(0), lane(1));
+        Self {
+            sin: [sa, sb],
+            cos: [ca, cb],
+        }
+    }
+}
+
+/// s + f k.
+#[inline(always)]
+fn stage_state(s: &State, k: &State, f: f64) -> State {
+    let mut o = *s;
+    for i in 0..8 {
+        o[i] += f * k[i];
+    }
+    o
+}
+
 /// The constants of the dynamics, computed once.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Dynamics {
-    m: f64,
     l: f64,
     g: f64,
-    k: f64,
-    d: f64,
-    /// 1/(m_r + m).
-    inv_mt: f64,
-    /// m l².
-    ml2: f64,
+    /// 1/l.
+    inv_l: f64,
+    /// μ = m/(m_r + m).
+    mu: f64,
+    /// K/(m_r + m).
+    k_t: f64,
+    /// D/(m_r + m).
+    d_t: f64,
+    /// m l/(m_r + m).
+    ml_t: f64,
 }
 
 impl Dynamics {
     pub(crate) fn new(p: &Physical) -> Self {
+        let inv_mt = 1.0 / (p.m_r + p.m);
         Self {
-            m: p.m,
             l: p.l,
             g: p.g,
-            k: p.k,
-            d: p.damping(),
-            inv_mt: 1.0 / (p.m_r + p.m),
-            ml2: p.m * p.l * p.l,
+            inv_l: 1.0 / p.l,
+            mu: p.m * inv_mt,
+            k_t: p.k * inv_mt,
+            d_t: p.damping() * inv_mt,
+            ml_t: p.m * p.l * inv_mt,
         }
     }
 
-    /// q̈ for state `s` under the command `pr`.
-    #[inline]
-    pub(crate) fn accel(&self, s: &State, pr: [f64; 2]) -> [f64; 4] {
-        let (l, m) = (self.l, self.m);
-        let (sa, ca) = sin_cos(s[2]);
-        let (sb, cb) = sin_cos(s[3]);
+    /// q̈ for state `s` under the command `pr`, with the angles' sines and cosines given.
+    ///
+    /// With the scaled angular accelerations A = l ä and B = l cos a b̈, μ = m/(m_r + m)
+    /// and u = sin a sin b, the wrist's two equations divided by m_r + m and the angles'
+    /// divided by m l and m l cos a are
+    ///
+    /// ```text
+    /// ẍ + μ cos a A = X,            X = (F_x + m l sin a ȧ²)/(m_r + m)
+    /// ÿ + μ (cos b B − u A) = Y,    Y = (F_y + m l (cos a sin b (ȧ² + ḃ²) + 2 sin a cos b ȧḃ))/(m_r + m)
+    /// cos a ẍ − u ÿ + A = P,        P = −g sin a cos b − l sin a cos a ḃ²
+    /// cos b ÿ + B = Q,              Q = −g sin b + 2 l sin a ȧḃ
+    /// ```
+    ///
+    /// with F = K (p_r − p) − D ṗ (the module's M(q) q̈ = f, with e_a·h = l² sin a cos a ḃ²
+    /// and e_b·h = −2 l² sin a cos a ȧḃ worked out). Eliminating ẍ and ÿ leaves the 2 × 2
+    /// system in (A, B) solved here by its determinant.
+    #[inline(always)]
+    fn accel_with(&self, s: &State, pr: [f64; 2], trig: Trig) -> [f64; 4] {
+        let ([sa, sb], [ca, cb]) = (trig.sin, trig.cos);
+        let mu = self.mu;
+        // Everything that depends on the angles only: off the velocities' critical path.
+        let u = sa * sb;
+        let (sacb, saca) = (sa * cb, sa * ca);
+        let m11 = 1.0 - mu * (ca * ca + u * u);
+        let m12 = mu * u * cb;
+        let m22 = 1.0 - mu * cb * cb;
+        // r = 1/(det cos a): one division gives both 1/det and b̈'s 1/(l cos a).
+        let det = m11 * m22 - m12 * m12;
+        let r = 1.0 / (det * ca);
+        let inv_det = r * ca;
+        // S⁻¹ and T = S⁻¹ V, V = [[cos a, −u], [0, cos b]].
+        let (i11, i12, i22) = (m22 * inv_det, -m12 * inv_det, m11 * inv_det);
+        let (t11, t12, t21, t22) = (i11 * ca, i12 * cb - i11 * u, i12 * ca, i22 * cb - i12 * u);
+        let (c_x, c_sum, c_ab) = (
+            self.ml_t * sa,
+            self.ml_t * (ca * sb),
+            2.0 * self.ml_t * sacb,
+        );
+        let (p0, c_p) = (-self.g * sacb, -self.l * saca);
+        let (q0, c_q) = (-self.g * sb, 2.0 * self.l * sa);
+        // The velocities' terms, each sum as a balanced tree.
         let (va, vb) = (s[6], s[7]);
-        let ea = [l * ca, -l * sa * sb, l * sa * cb];
-        let eb = [0.0, l * ca * cb, l * ca * sb];
-        // h = ȧ² ∂e_a/∂a + 2 ȧ ḃ ∂e_a/∂b + ḃ² ∂e_b/∂b
-        let (sum, ab) = (va * va + vb * vb, 2.0 * va * vb);
-        let (lsa, lca) = (l * sa, l * ca);
-        let h = [
-            -lsa * va * va,
-            -(lca * sb * sum + lsa * cb * ab),
-            lca * cb * sum - lsa * sb * ab,
-        ];
-        let fx = self.k * (pr[0] - s[0]) - self.d * s[4];
-        let fy = self.k * (pr[1] - s[1]) - self.d * s[5];
-        // B = m [[ea_x, eb_x], [ea_y, eb_y]] with eb_x = 0.
-        let (b11, b21, b22) = (m * ea[0], m * ea[1], m * eb[1]);
-        let r1 = [fx - m * h[0], fy - m * h[1]];
-        let eah = ea[0] * h[0] + ea[1] * h[1] + ea[2] * h[2];
-        let ebh = eb[1] * h[1] + eb[2] * h[2];
-        let r2 = [-m * (self.g * ea[2] + eah), -m * (self.g * eb[2] + ebh)];
-        // S = C − Bᵀ B / mt, rhs = r2 − Bᵀ r1 / mt
-        let inv = self.inv_mt;
-        let s11 = self.ml2 - (b11 * b11 + b21 * b21) * inv;
-        let s12 = -(b21 * b22) * inv;
-        let s22 = self.ml2 * ca * ca - (b22 * b22) * inv;
-        let q1 = r2[0] - (b11 * r1[0] + b21 * r1[1]) * inv;
-        let q2 = r2[1] - (b22 * r1[1]) * inv;
-        let inv_det = 1.0 / (s11 * s22 - s12 * s12);
-        let aa_dd = (s22 * q1 - s12 * q2) * inv_det;
-        let bb_dd = (s11 * q2 - s12 * q1) * inv_det;
-        let xdd = (r1[0] - b11 * aa_dd) * inv;
-        let ydd = (r1[1] - b21 * aa_dd - b22 * bb_dd) * inv;
-        [xdd, ydd, aa_dd, bb_dd]
+        let (va2, vb2, vab) = (va * va, vb * vb, va * vb);
+        let fx = self.k_t * (pr[0] - s[0]) - self.d_t * s[4];
+        let fy = self.k_t * (pr[1] - s[1]) - self.d_t * s[5];
+        let x = fx + c_x * va2;
+        let y = (fy + c_ab * vab) + (c_sum * va2 + c_sum * vb2);
+        let p = p0 + c_p * vb2;
+        let q = q0 + c_q * vab;
+        let a_scaled = (i11 * p + i12 * q) - (t11 * x + t12 * y);
+        let b_scaled = (i12 * p + i22 * q) - (t21 * x + t22 * y);
+        [
+            x - (mu * ca) * a_scaled,
+            y + ((mu * u) * a_scaled - (mu * cb) * b_scaled),
+            a_scaled * self.inv_l,
+            b_scaled * (self.inv_l * det * r),
+        ]
     }
 
     #[inline]
     pub(crate) fn derivative(&self, s: &State, pr: [f64; 2]) -> State {
-        let a = self.accel(s, pr);
+        self.derivative_with(s, pr, Trig::of([s[2], s[3]]))
+    }
+
+    #[inline(always)]
+    fn derivative_with(&self, s: &State, pr: [f64; 2], trig: Trig) -> State {
+        let a = self.accel_with(s, pr, trig);
         [s[4], s[5], s[6], s[7], a[0], a[1], a[2], a[3]]
     }
 
-    /// One classical RK4 step of length `h`, with the command at t, t + h/2 and t + h.
+    /// One classical RK4 step of length `h`, with the command at t, t + h/2 and t + h. The
+    /// angles' sines and cosines are evaluated once, at the step's start; each later stage
+    /// advances them by its own angle increment ([`Trig::advanced`]).
     #[inline]
     pub(crate) fn rk4(&self, s: &State, h: f64, pr: [[f64; 2]; 3]) -> State {
-        let add = |s: &State, k: &State, f: f64| -> State {
-            let mut o = *s;
-            for i in 0..8 {
-                o[i] += f * k[i];
-            }
-            o
-        };
-        let k1 = self.derivative(s, pr[0]);
-        let k2 = self.derivative(&add(s, &k1, 0.5 * h), pr[1]);
-        let k3 = self.derivative(&add(s, &k2, 0.5 * h), pr[1]);
-        let k4 = self.derivative(&add(s, &k3, h), pr[2]);
+        let base = Trig::of([s[2], s[3]]);
+        let k1 = self.derivative_with(s, pr[0], base);
+        let s2 = stage_state(s, &k1, 0.5 * h);
+        let t2 = base.advanced([0.5 * h * k1[2], 0.5 * h * k1[3]], [s2[2], s2[3]]);
+        let k2 = self.derivative_with(&s2, pr[1], t2);
+        let s3 = stage_state(s, &k2, 0.5 * h);
+        let t3 = base.advanced([0.5 * h * k2[2], 0.5 * h * k2[3]], [s3[2], s3[3]]);
+        let k3 = self.derivative_with(&s3, pr[1], t3);
+        let s4 = stage_state(s, &k3, h);
+        let t4 = base.advanced([h * k3[2], h * k3[3]], [s4[2], s4[3]]);
+        let k4 = self.derivative_with(&s4, pr[2], t4);
         let mut o = *s;
         for i in 0..8 {
             o[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
@@ -221,28 +321,6 @@ impl Dynamics {
             s[1] + self.l * ca * sb,
             -self.l * ca * cb,
         ]
-    }
-
-    /// Total energy (kinetic + potential) and horizontal momentum of the system.
-    #[cfg(test)]
-    pub(crate) fn invariants(&self, s: &State) -> (f64, [f64; 2]) {
-        let (l, m) = (self.l, self.m);
-        let (sa, ca) = s[2].sin_cos();
-        let (sb, cb) = s[3].sin_cos();
-        let (va, vb) = (s[6], s[7]);
-        let rd = [
-            s[4] + l * ca * va,
-            s[5] - l * sa * sb * va + l * ca * cb * vb,
-            l * sa * cb * va + l * ca * sb * vb,
-        ];
-        let m_r = 1.0 / self.inv_mt - m;
-        let kinetic = 0.5 * m_r * (s[4] * s[4] + s[5] * s[5])
-            + 0.5 * m * (rd[0] * rd[0] + rd[1] * rd[1] + rd[2] * rd[2]);
-        let potential = m * self.g * (-l * ca * cb);
-        (
-            kinetic + potential,
-            [m_r * s[4] + m * rd[0], m_r * s[5] + m * rd[1]],
-        )
     }
 }
 
@@ -326,6 +404,119 @@ fn integrate(
 mod tests {
     use super::*;
 
+    /// q̈ from M(q) q̈ = f as the module states it: e_a, e_b and h by their definitions, the
+    /// 4 × 4 system solved by LU.
+    fn accel_by_the_mass_matrix(p: &Physical, s: &State, pr: [f64; 2]) -> [f64; 4] {
+        let (l, m, mt) = (p.l, p.m, p.m_r + p.m);
+        let (sa, ca) = s[2].sin_cos();
+        let (sb, cb) = s[3].sin_cos();
+        let (va, vb) = (s[6], s[7]);
+        let ea = [l * ca, -l * sa * sb, l * sa * cb];
+        let eb = [0.0, l * ca * cb, l * ca * sb];
+        // h = ȧ² ∂²r/∂a² + 2ȧḃ ∂²r/∂a∂b + ḃ² ∂²r/∂b².
+        let daa = [-l * sa, -l * ca * sb, l * ca * cb];
+        let dab = [0.0, -l * sa * cb, -l * sa * sb];
+        let dbb = [0.0, -l * ca * sb, l * ca * cb];
+        let h: Vec<f64> = (0..3)
+            .map(|i| va * va * daa[i] + 2.0 * va * vb * dab[i] + vb * vb * dbb[i])
+            .collect();
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        let mass = nalgebra::Matrix4::new(
+            mt,
+            0.0,
+            m * ea[0],
+            m * eb[0],
+            0.0,
+            mt,
+            m * ea[1],
+            m * eb[1],
+            m * ea[0],
+            m * ea[1],
+            m * dot(&ea, &ea),
+            m * dot(&ea, &eb),
+            m * eb[0],
+            m * eb[1],
+            m * dot(&eb, &ea),
+            m * dot(&eb, &eb),
+        );
+        let force = [
+            p.k * (pr[0] - s[0]) - p.damping() * s[4],
+            p.k * (pr[1] - s[1]) - p.damping() * s[5],
+        ];
+        let f = nalgebra::Vector4::new(
+            force[0] - m * h[0],
+            force[1] - m * h[1],
+            -m * (p.g * ea[2] + dot(&ea, &h)),
+            -m * (p.g * eb[2] + dot(&eb, &h)),
+        );
+        let q = mass.lu().solve(&f).unwrap();
+        [q[0], q[1], q[2], q[3]]
+    }
+
+    #[test]
+    fn the_eliminated_equations_solve_the_mass_matrix_system() {
+        let plants = [
+            Physical::default(),
+            Physical::default().scaled([1.2, 0.8, 1.2, 0.8, 1.2]),
+            Physical {
+                m: 1.5,
+                ..Physical::default()
+            },
+        ];
+        let mut worst = 0.0f64;
+        for (n, p) in plants.iter().enumerate() {
+            let d = Dynamics::new(p);
+            for k in 0..200 {
+                let w = |i: usize| ((k * 8 + i + 31 * n) as f64 * 0.737).sin();
+                let s: State = [
+                    0.3 * w(0),
+                    0.3 * w(1),
+                    1.2 * w(2),
+                    1.2 * w(3),
+                    w(4),
+                    w(5),
+                    4.0 * w(6),
+                    4.0 * w(7),
+                ];
+                let pr = [0.2 * w(8), -0.1 * w(9)];
+                let want = accel_by_the_mass_matrix(p, &s, pr);
+                let got = &d.derivative(&s, pr)[4..];
+                let scale = want.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+                for (g, w) in got.iter().zip(want) {
+                    worst = worst.max((g - w).abs() / scale);
+                }
+            }
+        }
+        assert!(worst < 1e-12, "largest relative difference {worst}");
+    }
+
+    #[test]
+    fn advanced_angles_have_the_sine_and_cosine_of_the_sum() {
+        for k in -200..=200 {
+            let angles = [k as f64 * 7e-3, -(k as f64) * 4e-3 + 0.3];
+            let base = Trig::of(angles);
+            for delta in [
+                [1e-3, -2e-3],
+                [0.01, -0.01],
+                [-0.004, 0.0099],
+                [0.02, 0.0],
+                [0.5, -0.3],
+            ] {
+                let moved = [angles[0] + delta[0], angles[1] + delta[1]];
+                let t = base.advanced(delta, moved);
+                for i in 0..2 {
+                    let (s, c) = (angles[i] + delta[i]).sin_cos();
+                    assert!(
+                        (t.sin[i] - s).abs() < 4e-16 && (t.cos[i] - c).abs() < 4e-16,
+                        "{angles:?} + {delta:?}: {:?} {:?}",
+                        t.sin[i] - s,
+                        t.cos[i] - c
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn the_fast_sine_and_cosine_agree_with_the_library() {
         for k in -1000..=1000 {
@@ -368,6 +559,26 @@ mod tests {
         assert!((period / expect - 1.0).abs() < 5e-3, "{period} vs {expect}");
     }
 
+    /// Total energy (kinetic + potential) and horizontal momentum of the system.
+    fn invariants(p: &Physical, s: &State) -> (f64, [f64; 2]) {
+        let (l, m, m_r) = (p.l, p.m, p.m_r);
+        let (sa, ca) = s[2].sin_cos();
+        let (sb, cb) = s[3].sin_cos();
+        let (va, vb) = (s[6], s[7]);
+        let rd = [
+            s[4] + l * ca * va,
+            s[5] - l * sa * sb * va + l * ca * cb * vb,
+            l * sa * cb * va + l * ca * sb * vb,
+        ];
+        let kinetic = 0.5 * m_r * (s[4] * s[4] + s[5] * s[5])
+            + 0.5 * m * (rd[0] * rd[0] + rd[1] * rd[1] + rd[2] * rd[2]);
+        let potential = m * p.g * (-l * ca * cb);
+        (
+            kinetic + potential,
+            [m_r * s[4] + m * rd[0], m_r * s[5] + m * rd[1]],
+        )
+    }
+
     #[test]
     fn without_impedance_energy_and_horizontal_momentum_are_conserved() {
         let p = Physical {
@@ -377,11 +588,11 @@ mod tests {
         };
         let d = Dynamics::new(&p);
         let mut s: State = [0.1, -0.2, 0.5, -0.3, 0.2, 0.1, 1.0, -0.5];
-        let (e0, p0) = d.invariants(&s);
+        let (e0, p0) = invariants(&p, &s);
         for _ in 0..10_000 {
             s = d.rk4(&s, 1e-3, [[0.0; 2]; 3]);
         }
-        let (e1, p1) = d.invariants(&s);
+        let (e1, p1) = invariants(&p, &s);
         assert!((e1 - e0).abs() < 1e-6, "energy {e0} -> {e1}");
         assert!(
             (p1[0] - p0[0]).abs() < 1e-6 && (p1[1] - p0[1]).abs() < 1e-6,
