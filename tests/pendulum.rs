@@ -156,14 +156,19 @@ fn eval_scores_theta_and_raw_commands_and_names_bad_lines() {
     let theta = serde_json::to_string(e.theta_1().as_slice()).unwrap();
     let desired: Vec<[f64; 2]> = e.task().desired().to_vec();
     let raw = serde_json::json!({ "p_r": desired }).to_string();
-    let input = format!("{theta}\n{raw}\n{{\"p_r\": [[0, 0]]}}\nnot json\n{theta}\n");
+    // A command so large that the simulation overflows: an error, never a null cost.
+    let wild: Vec<[f64; 2]> = (0..300)
+        .map(|k| [if k > 0 { 1e200 } else { 0.0 }, 0.0])
+        .collect();
+    let wild = serde_json::json!({ "p_r": wild }).to_string();
+    let input = format!("{theta}\n{raw}\n{{\"p_r\": [[0, 0]]}}\nnot json\n{theta}\n{wild}\n");
     let (code, out, err) = direx(&["eval", "pendulum"], &input);
     assert_eq!(code, 0, "{err}");
     let lines: Vec<serde_json::Value> = out
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    assert_eq!(lines.len(), 5);
+    assert_eq!(lines.len(), 6);
     for key in ["total", "square", "hold", "max_error"] {
         assert!(lines[0][key].is_number(), "{key}: {}", lines[0]);
     }
@@ -178,4 +183,10 @@ fn eval_scores_theta_and_raw_commands_and_names_bad_lines() {
     );
     assert_eq!(lines[3]["line"], 4);
     assert_eq!(lines[4]["total"], lines[0]["total"]);
+    assert_eq!(lines[5]["line"], 6);
+    assert!(
+        lines[5]["error"].as_str().unwrap().contains("not finite"),
+        "{}",
+        lines[5]
+    );
 }

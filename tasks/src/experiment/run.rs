@@ -380,7 +380,12 @@ pub fn evaluate(experiment: &dyn Experiment, theta: &Params) -> Result<Outcome> 
         slot: 0,
     }
     .rng(Purpose::Task);
-    let outcome = experiment.task().run(&plan, theta, &mut rng)?;
+    checked(experiment.task().run(&plan, theta, &mut rng)?)
+}
+
+/// `outcome` if it is well formed and finite ([`Outcome::check`]), else the error naming
+/// what is wrong.
+fn checked(outcome: Outcome) -> Result<Outcome> {
     outcome
         .check()
         .map_err(|problem| direx_core::Error::InvalidOutcome {
@@ -403,7 +408,7 @@ pub fn score_line(
     let value: serde_json::Value =
         serde_json::from_str(line).map_err(|e| format!("not JSON: {e}"))?;
     let outcome = match experiment.evaluate_input(&value) {
-        Some(scored) if !value.is_array() => scored?,
+        Some(scored) if !value.is_array() => checked(scored?).map_err(|e| e.to_string())?,
         _ => {
             let values: Vec<f64> = serde_json::from_value(value)
                 .map_err(|e| format!("not a JSON array of numbers: {e}"))?;
