@@ -503,7 +503,9 @@ impl Pendulum {
             ];
             error[(k, 0)] = e[0];
             error[(k, 1)] = e[1];
-            let c = e[0].hypot(e[1]);
+            // ‖e‖ without hypot's overflow guard: an error near 1e154 m overflows to a
+            // non-finite cost, which the outcome's check rejects.
+            let c = (e[0] * e[0] + e[1] * e[1]).sqrt();
             costs.push(c);
             worst = worst.max(c);
             if (k as f64) * self.config.sample_dt < square_end - 1e-9 {

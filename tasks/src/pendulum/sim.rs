@@ -314,8 +314,8 @@ impl Dynamics {
 
     /// The bob's position r.
     pub(crate) fn bob(&self, s: &State) -> [f64; 3] {
-        let (sa, ca) = s[2].sin_cos();
-        let (sb, cb) = s[3].sin_cos();
+        let (sa, ca) = sin_cos(s[2]);
+        let (sb, cb) = sin_cos(s[3]);
         [
             s[0] + self.l * sa,
             s[1] + self.l * ca * sb,
