@@ -284,6 +284,9 @@ pub struct PendulumPolicy {
     h: f64,
     /// Φ, samples × kernels: φ_i(t_k) − φ_i(0).
     basis: DMatrix<f64>,
+    /// φ(t_k) at every sample, row-major samples × kernels: what PI² projects on along
+    /// every trial (whose phase stamps are these times).
+    activations: Vec<f64>,
     /// p_r(0).
     start: [f64; 2],
 }
@@ -301,20 +304,22 @@ impl PendulumPolicy {
             centers,
             h: 0.5 / (sigma * sigma),
             basis: DMatrix::zeros(0, 0),
+            activations: vec![],
             start,
         };
-        let mut g0 = vec![0.0; kernels];
-        policy.normalised(policy.times[0], &mut g0);
         let n = policy.times.len();
-        let mut basis = DMatrix::zeros(n, kernels);
-        let mut g = vec![0.0; kernels];
-        for k in 0..n {
-            policy.normalised(policy.times[k], &mut g);
-            for i in 0..kernels {
-                basis[(k, i)] = g[i] - g0[i];
-            }
+        let mut activations = vec![0.0; n * kernels];
+        for (t, g) in policy
+            .times
+            .iter()
+            .zip(activations.chunks_exact_mut(kernels))
+        {
+            policy.normalised(*t, g);
         }
-        policy.basis = basis;
+        policy.basis = DMatrix::from_fn(n, kernels, |k, i| {
+            activations[k * kernels + i] - activations[i]
+        });
+        policy.activations = activations;
         policy
     }
 
@@ -368,6 +373,20 @@ impl LinearBasis for PendulumPolicy {
     /// The normalised activations φ(t) at time t (the plan's phase stamps are times).
     fn activations_into(&self, phase: f64, out: &mut [f64]) {
         self.normalised(phase, out);
+    }
+
+    /// A grid equal to the command's sample times (every trial's phase stamps) is copied
+    /// from the activations cached at construction, the same numbers; any other grid is
+    /// evaluated.
+    fn activations_grid_into(&self, grid: &[f64], out: &mut [f64]) {
+        if grid == self.times.as_slice() && out.len() == self.activations.len() {
+            out.copy_from_slice(&self.activations);
+        } else {
+            let k = self.kernels();
+            for (t, o) in grid.iter().zip(out.chunks_exact_mut(k)) {
+                self.normalised(*t, o);
+            }
+        }
     }
 }
 
@@ -846,6 +865,25 @@ mod tests {
         }
         for (got, want) in costs.iter().zip([58.9466, 86.266, 98.121]) {
             assert!((got / want - 1.0).abs() < 5e-3, "{costs:?}");
+        }
+    }
+
+    #[test]
+    fn cached_activations_are_the_evaluated_ones() {
+        let t = task();
+        let policy = t.policy();
+        let k = policy.kernels();
+        let per_phase = |grid: &[f64]| -> Vec<f64> {
+            grid.iter()
+                .flat_map(|x| policy.activations(*x).as_slice().to_vec())
+                .collect()
+        };
+        let times: Vec<f64> = (0..300).map(|s| s as f64 * 0.01).collect();
+        let shifted: Vec<f64> = times.iter().map(|x| x + 0.004).collect();
+        for grid in [times, shifted] {
+            let mut out = vec![f64::NAN; grid.len() * k];
+            policy.activations_grid_into(&grid, &mut out);
+            assert_eq!(out, per_phase(&grid));
         }
     }
 
