@@ -4,15 +4,17 @@
 //! From the trial's measured wrist p(t_k) and bob p_p(t_k) the pendulum's angles follow from
 //! p_p − p = (l sin a, l cos a sin b) with the *model's* l, and the velocities from central
 //! differences. The model's dynamics (nominal parameters, never the plant's) are linearised
-//! at each sample by finite differences, δṡ = A_k δs + B_k δu, and integrated over each
+//! at each sample, δṡ = A_k δs + B_k δu (central differences where the dependence is not
+//! known in closed form, see `linearise`), and integrated over each
 //! sample interval (one RK4 step, the command change interpolated linearly) for every kernel
 //! weight at once; the bob's output map C_k gives J = ∂p_p/∂θ, samples × 2 by θ.
 
 use super::sim::{Dynamics, State};
-use nalgebra::{DMatrix, Dyn, OMatrix, SMatrix, U8};
+use nalgebra::{DMatrix, SMatrix};
 
 type Mat8 = SMatrix<f64, 8, 8>;
 type Mat8x2 = SMatrix<f64, 8, 2>;
+type Vec8 = SMatrix<f64, 8, 1>;
 
 /// The states (x, y, a, b, ẋ, ẏ, ȧ, ḃ) at the samples, estimated from the measured wrist
 /// and bob paths with rod length `l`.
@@ -44,32 +46,54 @@ fn states(wrist: &DMatrix<f64>, bob: &DMatrix<f64>, l: f64, dt: f64) -> Vec<Stat
         .collect()
 }
 
-/// A = ∂f/∂s and B = ∂f/∂u of the model's state derivative at (s, u), by central
-/// differences.
+/// A = ∂f/∂s and B = ∂f/∂u of the model's state derivative at (s, u). The positions'
+/// rows are the identity on the velocities; the accelerations' partials in the angles, the
+/// angular rates and u are central differences; and since the wrist's force is
+/// K (u − p) − D ṗ, the partials in p and ṗ are −∂/∂u and −(D/K) ∂/∂u.
 fn linearise(model: &Dynamics, s: &State, u: [f64; 2]) -> (Mat8, Mat8x2) {
     let mut a = Mat8::zeros();
     let mut b = Mat8x2::zeros();
-    for j in 0..8 {
+    for i in 0..4 {
+        a[(i, 4 + i)] = 1.0;
+    }
+    for j in [2, 3, 6, 7] {
         let h = 1e-6 * s[j].abs().max(1.0);
         let (mut p, mut m) = (*s, *s);
         p[j] += h;
         m[j] -= h;
         let (fp, fm) = (model.derivative(&p, u), model.derivative(&m, u));
-        for i in 0..8 {
+        for i in 4..8 {
             a[(i, j)] = (fp[i] - fm[i]) / (2.0 * h);
         }
     }
+    let ratio = model.damping_per_stiffness();
     for j in 0..2 {
         let h = 1e-6 * u[j].abs().max(1.0);
         let (mut p, mut m) = (u, u);
         p[j] += h;
         m[j] -= h;
         let (fp, fm) = (model.derivative(s, p), model.derivative(s, m));
-        for i in 0..8 {
-            b[(i, j)] = (fp[i] - fm[i]) / (2.0 * h);
+        for i in 4..8 {
+            let d = (fp[i] - fm[i]) / (2.0 * h);
+            b[(i, j)] = d;
+            a[(i, j)] = -d;
+            a[(i, 4 + j)] = -ratio * d;
         }
     }
     (a, b)
+}
+
+/// A X for the state matrix A = [[0, I], [A₂₁, A₂₂]] given by its lower rows `lower`: the
+/// upper rows of the product are X's lower rows.
+fn times_a<const C: usize>(
+    lower: &SMatrix<f64, 4, 8>,
+    x: &SMatrix<f64, 8, C>,
+) -> SMatrix<f64, 8, C> {
+    let bottom = lower * x;
+    let mut out = SMatrix::<f64, 8, C>::zeros();
+    out.fixed_rows_mut::<4>(0).copy_from(&x.fixed_rows::<4>(4));
+    out.fixed_rows_mut::<4>(4).copy_from(&bottom);
+    out
 }
 
 /// One classical RK4 step of the linearised dynamics δṡ = A δs + B δu over a sample
@@ -77,22 +101,23 @@ fn linearise(model: &Dynamics, s: &State, u: [f64; 2]) -> (Mat8, Mat8x2) {
 /// δs(t + h) = Φ δs(t) + Γ₀ δu(t) + Γ₁ δu(t + h). RK4 is linear in (δs, δu), so this is
 /// exactly the step taken on each weight's sensitivity, computed once for all weights.
 fn discrete(a: &Mat8, b: &Mat8x2, h: f64) -> (Mat8, Mat8x2, Mat8x2) {
+    let lower: SMatrix<f64, 4, 8> = a.fixed_rows::<4>(4).into_owned();
     let i = Mat8::identity();
     let k1 = *a;
-    let k2 = a * (i + k1 * (0.5 * h));
-    let k3 = a * (i + k2 * (0.5 * h));
-    let k4 = a * (i + k3 * h);
+    let k2 = times_a(&lower, &(i + k1 * (0.5 * h)));
+    let k3 = times_a(&lower, &(i + k2 * (0.5 * h)));
+    let k4 = times_a(&lower, &(i + k3 * h));
     let phi = i + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
     // δu(t) = I, δu(t + h) = 0: the midpoint input is I/2.
     let k1 = *b;
-    let k2 = a * (k1 * (0.5 * h)) + b * 0.5;
-    let k3 = a * (k2 * (0.5 * h)) + b * 0.5;
-    let k4 = a * (k3 * h);
+    let k2 = times_a(&lower, &(k1 * (0.5 * h))) + b * 0.5;
+    let k3 = times_a(&lower, &(k2 * (0.5 * h))) + b * 0.5;
+    let k4 = times_a(&lower, &(k3 * h));
     let g0 = (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
     // δu(t) = 0, δu(t + h) = I.
     let k2 = b * 0.5;
-    let k3 = a * (k2 * (0.5 * h)) + b * 0.5;
-    let k4 = a * (k3 * h) + b;
+    let k3 = times_a(&lower, &(k2 * (0.5 * h))) + b * 0.5;
+    let k4 = times_a(&lower, &(k3 * h)) + b;
     let g1 = (k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
     (phi, g0, g1)
 }
@@ -128,14 +153,13 @@ pub(crate) fn jacobian_along(
     let k = basis.ncols();
     let p = 2 * k;
     let mut jac = DMatrix::zeros(2 * n, p);
-    // δs of every weight, 8 × p; weight c drives axis c / k with Φ[row, c % k].
-    let mut ds = OMatrix::<f64, U8, Dyn>::zeros_generic(U8, Dyn(p));
+    // δs of every weight; weight c drives axis c / k with Φ[row, c % k].
+    let mut ds = vec![Vec8::zeros(); p];
     for step in 0..n {
         let (sa, ca) = s[step][2].sin_cos();
         let (sb, cb) = s[step][3].sin_cos();
         let o = [l * ca, -l * sa * sb, l * ca * cb];
-        for c in 0..p {
-            let d = ds.column(c);
+        for (c, d) in ds.iter().enumerate() {
             jac[(step, c)] = d[0] + o[0] * d[2];
             jac[(n + step, c)] = d[1] + o[1] * d[2] + o[2] * d[3];
         }
@@ -144,15 +168,15 @@ pub(crate) fn jacobian_along(
         }
         let (a, b) = linearise(model, &s[step], [command[(step, 0)], command[(step, 1)]]);
         let (phi, g0, g1) = discrete(&a, &b, dt);
-        let mut next = phi * &ds;
-        for c in 0..p {
+        for (c, d) in ds.iter_mut().enumerate() {
             let (axis, j) = (c / k, c % k);
             let (u0, u1) = (basis[(step, j)], basis[(step + 1, j)]);
-            for i in 0..8 {
-                next[(i, c)] += g0[(i, axis)] * u0 + g1[(i, axis)] * u1;
+            // A weight whose kernel has not started yet has no sensitivity to carry.
+            if u0 == 0.0 && u1 == 0.0 && *d == Vec8::zeros() {
+                continue;
             }
+            *d = phi * *d + (g0.column(axis) * u0 + g1.column(axis) * u1);
         }
-        ds = next;
     }
     jac
 }
@@ -172,7 +196,6 @@ mod tests {
         basis: &DMatrix<f64>,
         dt: f64,
     ) -> DMatrix<f64> {
-        type Vec8 = SMatrix<f64, 8, 1>;
         type Vec2 = SMatrix<f64, 2, 1>;
         let (n, k) = (wrist.nrows(), basis.ncols());
         let s = states(wrist, bob, l, dt);
@@ -204,6 +227,51 @@ mod tests {
             }
         }
         jac
+    }
+
+    #[test]
+    fn the_structured_linearisation_matches_differences_in_every_direction() {
+        let model = Dynamics::new(&Physical::default());
+        for k in 0..20 {
+            let w = |i: usize| ((k * 10 + i) as f64 * 0.61).sin();
+            let s: State = [
+                0.2 * w(0),
+                0.2 * w(1),
+                0.7 * w(2),
+                0.7 * w(3),
+                w(4),
+                w(5),
+                3.0 * w(6),
+                3.0 * w(7),
+            ];
+            let u = [0.3 * w(8), 0.1 * w(9)];
+            let (a, b) = linearise(&model, &s, u);
+            let diff = |f: &dyn Fn(f64) -> State| {
+                let h = 1e-6;
+                let (p, m) = (f(h), f(-h));
+                Vec8::from_fn(|i, _| (p[i] - m[i]) / (2.0 * h))
+            };
+            for j in 0..8 {
+                let col = diff(&|h| {
+                    let mut p = s;
+                    p[j] += h;
+                    model.derivative(&p, u)
+                });
+                let scale = col.amax().max(1.0);
+                assert!((a.column(j) - col).amax() < 1e-6 * scale, "A column {j}");
+            }
+            for j in 0..2 {
+                let col = diff(&|h| {
+                    let mut p = u;
+                    p[j] += h;
+                    model.derivative(&s, p)
+                });
+                assert!(
+                    (b.column(j) - col).amax() < 1e-6 * col.amax().max(1.0),
+                    "B column {j}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -278,6 +278,11 @@ impl Dynamics {
         ]
     }
 
+    /// D/K of the wrist's impedance: how ṗ enters the force relative to p_r − p.
+    pub(crate) fn damping_per_stiffness(&self) -> f64 {
+        self.d_t / self.k_t
+    }
+
     #[inline]
     pub(crate) fn derivative(&self, s: &State, pr: [f64; 2]) -> State {
         self.derivative_with(s, pr, Trig::of([s[2], s[3]]))
