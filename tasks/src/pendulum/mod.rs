@@ -686,7 +686,15 @@ impl Pendulum {
             }
         };
         let w = self.sample_weights(e);
-        let mut normal = weighted_gram(&jac, &w);
+        // √W J, in place: JᵀWJ is its Gram matrix, and JᵀW δ = (√W J)ᵀ √W δ.
+        let mut jac = jac;
+        let root: Vec<f64> = (0..2 * n).map(|r| w[r % n].sqrt()).collect();
+        for mut column in jac.column_iter_mut() {
+            for (v, s) in column.iter_mut().zip(&root) {
+                *v *= s;
+            }
+        }
+        let mut normal = gram(&jac);
         let lambda = self.config.regularisation() * normal.trace() / (2 * k) as f64;
         for i in 0..2 * k {
             normal[(i, i)] += lambda;
@@ -706,22 +714,20 @@ impl Pendulum {
                     "time-varying ILC: the weighted normal matrix is singular".into(),
                 )
             })?
-            .solve(&jac.tr_mul(&DVector::from_fn(2 * n, |r, _| w[r % n] * stacked[r])));
+            .solve(&jac.tr_mul(&DVector::from_fn(2 * n, |r, _| root[r] * stacked[r])));
         let next = theta + step;
         direx_core::validate::finite("norm-optimal θ", next.as_slice())?;
         Ok(next)
     }
 }
 
-/// JᵀWJ for W = diag(w) repeated over J's two output blocks (x rows, then y rows): the
-/// lower triangle by faer's triangular product of √W J with itself (a dense product of this
-/// shape is several times slower in nalgebra), mirrored.
-fn weighted_gram(jac: &DMatrix<f64>, w: &[f64]) -> DMatrix<f64> {
+/// AᵀA (the time-varying step's JᵀWJ for A = √W J): the lower triangle by faer's
+/// triangular product on A's own storage (a dense product of this shape is several times
+/// slower in nalgebra), mirrored.
+fn gram(a: &DMatrix<f64>) -> DMatrix<f64> {
     use faer::linalg::matmul::triangular::{BlockStructure, matmul};
-    let (rows, cols) = jac.shape();
-    let n = w.len();
-    let root: Vec<f64> = (0..rows).map(|r| w[r % n].sqrt()).collect();
-    let scaled = faer::Mat::<f64>::from_fn(rows, cols, |r, c| jac[(r, c)] * root[r]);
+    let (rows, cols) = a.shape();
+    let scaled = faer::MatRef::from_column_major_slice(a.as_slice(), rows, cols);
     let mut gram = faer::Mat::<f64>::zeros(cols, cols);
     matmul(
         gram.as_mut(),
@@ -729,7 +735,7 @@ fn weighted_gram(jac: &DMatrix<f64>, w: &[f64]) -> DMatrix<f64> {
         faer::Accum::Replace,
         scaled.transpose(),
         BlockStructure::Rectangular,
-        scaled.as_ref(),
+        scaled,
         BlockStructure::Rectangular,
         1.0,
         faer::Par::Seq,

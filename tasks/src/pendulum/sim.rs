@@ -192,7 +192,6 @@ fn stage_state(s: &State, k: &State, f: f64) -> State {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Dynamics {
     l: f64,
-    g: f64,
     /// 1/l.
     inv_l: f64,
     /// μ = m/(m_r + m).
@@ -203,6 +202,14 @@ pub(crate) struct Dynamics {
     d_t: f64,
     /// m l/(m_r + m).
     ml_t: f64,
+    /// 2 m l/(m_r + m).
+    ml_t2: f64,
+    /// −g.
+    neg_g: f64,
+    /// −l.
+    neg_l: f64,
+    /// 2 l.
+    l2: f64,
 }
 
 impl Dynamics {
@@ -210,12 +217,15 @@ impl Dynamics {
         let inv_mt = 1.0 / (p.m_r + p.m);
         Self {
             l: p.l,
-            g: p.g,
             inv_l: 1.0 / p.l,
             mu: p.m * inv_mt,
             k_t: p.k * inv_mt,
             d_t: p.damping() * inv_mt,
             ml_t: p.m * p.l * inv_mt,
+            ml_t2: 2.0 * p.m * p.l * inv_mt,
+            neg_g: -p.g,
+            neg_l: -p.l,
+            l2: 2.0 * p.l,
         }
     }
 
@@ -239,7 +249,8 @@ impl Dynamics {
     fn accel_with(&self, s: &State, pr: [f64; 2], trig: Trig) -> [f64; 4] {
         let ([sa, sb], [ca, cb]) = (trig.sin, trig.cos);
         let mu = self.mu;
-        // Everything that depends on the angles only: off the velocities' critical path.
+        // The angle-only factors first, off the velocities' critical path.
+        // S = I − μ V Vᵀ = [[m11, m12], [m12, m22]] is the (A, B) system's matrix.
         let u = sa * sb;
         let (sacb, saca) = (sa * cb, sa * ca);
         let m11 = 1.0 - mu * (ca * ca + u * u);
@@ -249,32 +260,29 @@ impl Dynamics {
         let det = m11 * m22 - m12 * m12;
         let r = 1.0 / (det * ca);
         let inv_det = r * ca;
-        // S⁻¹ and T = S⁻¹ V, V = [[cos a, −u], [0, cos b]].
-        let (i11, i12, i22) = (m22 * inv_det, -m12 * inv_det, m11 * inv_det);
-        let (t11, t12, t21, t22) = (i11 * ca, i12 * cb - i11 * u, i12 * ca, i22 * cb - i12 * u);
-        let (c_x, c_sum, c_ab) = (
-            self.ml_t * sa,
-            self.ml_t * (ca * sb),
-            2.0 * self.ml_t * sacb,
-        );
-        let (p0, c_p) = (-self.g * sacb, -self.l * saca);
-        let (q0, c_q) = (-self.g * sb, 2.0 * self.l * sa);
-        // The velocities' terms, each sum as a balanced tree.
+        let (c_x, c_sum, c_ab) = (self.ml_t * sa, self.ml_t * (ca * sb), self.ml_t2 * sacb);
+        let (p0, c_p) = (self.neg_g * sacb, self.neg_l * saca);
+        let (q0, c_q) = (self.neg_g * sb, self.l2 * sa);
+        // The terms in the velocities and the wrist's force.
         let (va, vb) = (s[6], s[7]);
         let (va2, vb2, vab) = (va * va, vb * vb, va * vb);
         let fx = self.k_t * (pr[0] - s[0]) - self.d_t * s[4];
         let fy = self.k_t * (pr[1] - s[1]) - self.d_t * s[5];
         let x = fx + c_x * va2;
-        let y = (fy + c_ab * vab) + (c_sum * va2 + c_sum * vb2);
+        let y = (fy + c_ab * vab) + c_sum * (va2 + vb2);
         let p = p0 + c_p * vb2;
         let q = q0 + c_q * vab;
-        let a_scaled = (i11 * p + i12 * q) - (t11 * x + t12 * y);
-        let b_scaled = (i12 * p + i22 * q) - (t21 * x + t22 * y);
+        // [A, B] = S⁻¹ ([P, Q] − V [X, Y]), V = [[cos a, −u], [0, cos b]].
+        let ra = (p - ca * x) + u * y;
+        let rb = q - cb * y;
+        let a_scaled = (m22 * ra - m12 * rb) * inv_det;
+        let b_num = m11 * rb - m12 * ra;
+        let b_scaled = b_num * inv_det;
         [
             x - (mu * ca) * a_scaled,
             y + ((mu * u) * a_scaled - (mu * cb) * b_scaled),
             a_scaled * self.inv_l,
-            b_scaled * (self.inv_l * det * r),
+            b_num * (self.inv_l * r),
         ]
     }
 
