@@ -393,6 +393,13 @@ fn integrate(
     s[0] = command[0][0];
     s[1] = command[0][1];
     let per = steps_per_sample as f64;
+    // The interpolation weights of each step's three stage times, the same for every sample.
+    let weights: Vec<[f64; 3]> = (0..steps_per_sample)
+        .map(|j| {
+            let j = j as f64;
+            [j / per, (j + 0.5) / per, (j + 1.0) / per]
+        })
+        .collect();
     let lerp =
         |a: [f64; 2], b: [f64; 2], w: f64| [a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1])];
     for k in 0..n {
@@ -401,13 +408,8 @@ fn integrate(
             break;
         }
         let (a, b) = (command[k], command[k + 1]);
-        for j in 0..steps_per_sample {
-            let w0 = j as f64 / per;
-            let pr = [
-                lerp(a, b, w0),
-                lerp(a, b, (j as f64 + 0.5) / per),
-                lerp(a, b, (j as f64 + 1.0) / per),
-            ];
+        for w in &weights {
+            let pr = [lerp(a, b, w[0]), lerp(a, b, w[1]), lerp(a, b, w[2])];
             s = dynamics.rk4(&s, h, pr);
         }
     }
