@@ -92,7 +92,8 @@ mod tests {
         normalise(&mut fine);
         assert_eq!(fine, [0.5, 0.25, 0.25]);
         normalise(&mut []);
-        // A NaN cost gives no ranking: every weight is equal and finite.
+        // The spread ignores a NaN cost; beside a single other cost it is 0, so every
+        // weight is equal and finite (the zero-spread branch, not the fallback above).
         assert_eq!(eliteness(&[f64::NAN, 1.0], 10.0), vec![0.5, 0.5]);
     }
 

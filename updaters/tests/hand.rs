@@ -601,11 +601,7 @@ fn past_the_end_of_a_shorter_trial_its_cost_to_go_is_its_terminal_cost() {
     .unwrap();
     let found = update(&mut pi2, 1, &theta, &history(vec![short, best]), 2);
     let p1 = [1.0f64, 0.5, 0.5].map(|d| 1.0 / (1.0 + d.exp()));
-    assert_close(&found, &expect_one_block(&theta, &e, p1), 1e-12);
-}
-
-fn expect_one_block(theta: &[f64], e: &[Vec<f64>; 2], p1: [f64; 3]) -> Vec<f64> {
-    expected_pi2(theta, e, p1)
+    assert_close(&found, &expected_pi2(&theta, &e, p1), 1e-12);
 }
 
 /// Two kernels of which the second is never active on the grid: g = (1, 0) everywhere.

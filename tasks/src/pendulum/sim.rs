@@ -123,7 +123,7 @@ pub type State = [f64; 8];
 
 /// sin and cos of the two angles (a, b).
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Trig {
+struct Trig {
     /// (sin a, sin b).
     sin: [f64; 2],
     /// (cos a, cos b).
@@ -286,7 +286,8 @@ impl Dynamics {
         ]
     }
 
-    /// D/K of the wrist's impedance: how ṗ enters the force relative to p_r − p.
+    /// D/K of the wrist's impedance: how ṗ enters the force relative to p_r − p (for the
+    /// nominal model, whose K the settings require positive).
     pub(crate) fn damping_per_stiffness(&self) -> f64 {
         self.d_t / self.k_t
     }
