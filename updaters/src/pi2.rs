@@ -23,7 +23,7 @@
 //! phase stamps (shape learning) this is exactly the per-step formula above.
 
 use crate::error::{Result, UpdaterError};
-use crate::weights::{eliteness_into, normalise};
+use crate::weights::{basis_fits, eliteness_into, normalise, trial_fits};
 use direx_core::validate::{at_least, positive};
 use direx_core::{LinearBasis, Params, Trial, UpdateContext, Updater};
 use nalgebra::DMatrix;
@@ -236,27 +236,14 @@ pub(crate) fn pi2_update(
         });
     }
     let (n_trials, n_steps, n_params) = (trials.len(), grid.len(), ctx.theta.len());
-    let basis_len = basis.blocks() * basis.per_block();
-    if basis_len != n_params {
-        return Err(UpdaterError::DimensionMismatch {
-            what: "the policy basis",
-            expected: n_params,
-            found: basis_len,
-        });
-    }
+    basis_fits(basis, n_params)?;
     if n_params == 0 {
         // No parameters, nothing to move.
         return Ok(ctx.theta.clone());
     }
     let mut eps = vec![0.0; n_trials * n_params];
     for (e, trial) in eps.chunks_exact_mut(n_params).zip(trials) {
-        if trial.theta.len() != n_params {
-            return Err(UpdaterError::DimensionMismatch {
-                what: "a trial's theta",
-                expected: n_params,
-                found: trial.theta.len(),
-            });
-        }
+        trial_fits(trial, n_params)?;
         for ((e, a), b) in e
             .iter_mut()
             .zip(trial.theta.as_slice())

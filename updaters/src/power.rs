@@ -3,7 +3,7 @@
 
 use crate::error::{Result, UpdaterError};
 use crate::pi2::cost_to_go;
-use crate::weights::{eliteness, explorations};
+use crate::weights::{basis_fits, eliteness, explorations};
 use direx_core::validate::positive;
 use direx_core::{Params, Trial, UpdateContext, Updater};
 use nalgebra::DMatrix;
@@ -122,13 +122,7 @@ impl Power {
             .basis()
             .ok_or(UpdaterError::NeedsBasis("per-step PoWER"))?;
         let (blocks, k) = (basis.blocks(), basis.per_block());
-        if blocks * k != ctx.theta.len() {
-            return Err(UpdaterError::DimensionMismatch {
-                what: "the policy basis",
-                expected: ctx.theta.len(),
-                found: blocks * k,
-            });
-        }
+        basis_fits(basis, ctx.theta.len())?;
         if blocks * k == 0 {
             // No parameters, nothing to move (and no system to solve).
             return Ok(ctx.theta.clone());

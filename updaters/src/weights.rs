@@ -1,10 +1,10 @@
 //! Cost → weight transforms shared by the updaters, and the explorations they weigh.
 
 use crate::error::{Result, UpdaterError};
-use direx_core::{Params, Trial};
+use direx_core::{LinearBasis, Params, Trial};
 
 /// The explorations ε_k = θ_k − θ_i of `trials`, after checking that every θ_k has θ_i's
-/// length (a history from elsewhere, e.g. a hand-made snapshot, may not).
+/// length ([`trial_fits`]).
 pub(crate) fn explorations<'a>(
     theta: &Params,
     trials: impl IntoIterator<Item = &'a Trial>,
@@ -12,17 +12,38 @@ pub(crate) fn explorations<'a>(
     trials
         .into_iter()
         .map(|t| {
-            if t.theta.len() == theta.len() {
-                Ok(&t.theta - theta)
-            } else {
-                Err(UpdaterError::DimensionMismatch {
-                    what: "a trial's theta",
-                    expected: theta.len(),
-                    found: t.theta.len(),
-                })
-            }
+            trial_fits(t, theta.len())?;
+            Ok(&t.theta - theta)
         })
         .collect()
+}
+
+/// A trial's θ has the `n` parameters of θ_i (a history from elsewhere, e.g. a hand-made
+/// snapshot, may not).
+pub(crate) fn trial_fits(trial: &Trial, n: usize) -> Result<()> {
+    if trial.theta.len() == n {
+        Ok(())
+    } else {
+        Err(UpdaterError::DimensionMismatch {
+            what: "a trial's theta",
+            expected: n,
+            found: trial.theta.len(),
+        })
+    }
+}
+
+/// A per-step update's basis has one weight per parameter: blocks × kernels = `n`.
+pub(crate) fn basis_fits(basis: &dyn LinearBasis, n: usize) -> Result<()> {
+    let found = basis.blocks() * basis.per_block();
+    if found == n {
+        Ok(())
+    } else {
+        Err(UpdaterError::DimensionMismatch {
+            what: "the policy basis",
+            expected: n,
+            found,
+        })
+    }
 }
 
 /// Eliteness weights P_k = exp(−h (S_k − min S)/(max S − min S)), normalised to sum 1.

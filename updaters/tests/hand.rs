@@ -604,24 +604,24 @@ fn past_the_end_of_a_shorter_trial_its_cost_to_go_is_its_terminal_cost() {
     assert_close(&found, &expected_pi2(&theta, &e, p1), 1e-12);
 }
 
-/// Two kernels of which the second is never active on the grid: g = (1, 0) everywhere.
-struct Dead;
+/// One block whose kernels have the same activations g at every phase, one parameter each.
+struct Constant(&'static [f64]);
 
-impl LinearBasis for Dead {
+impl LinearBasis for Constant {
     fn blocks(&self) -> usize {
         1
     }
     fn per_block(&self) -> usize {
-        2
+        self.0.len()
     }
     fn activations_into(&self, _x: f64, out: &mut [f64]) {
-        out.copy_from_slice(&[1.0, 0.0]);
+        out.copy_from_slice(self.0);
     }
 }
 
-impl Policy for Dead {
+impl Policy for Constant {
     fn n_params(&self) -> usize {
-        2
+        self.0.len()
     }
     fn plan(&self, _theta: &Params) -> Result<Plan> {
         unreachable!("the updaters never plan")
@@ -644,7 +644,8 @@ fn a_kernel_never_active_keeps_its_weight_and_no_kernels_is_no_step() {
         .update(&UpdateContext {
             theta: &theta_v,
             history: &h,
-            policy: &Dead,
+            // Two kernels of which the second is never active: g = (1, 0) everywhere.
+            policy: &Constant(&[1.0, 0.0]),
             n_best: 2,
             iteration: 2,
         })
@@ -656,27 +657,6 @@ fn a_kernel_never_active_keeps_its_weight_and_no_kernels_is_no_step() {
     let d0 = (3.0 * mean(0) + 2.0 * mean(1) + mean(2)) / 6.0;
     assert_close(&found, &[theta[0] + d0, theta[1]], 1e-12);
     // A policy with no parameters: nothing to update, and no panic.
-    struct Nothing;
-    impl LinearBasis for Nothing {
-        fn blocks(&self) -> usize {
-            1
-        }
-        fn per_block(&self) -> usize {
-            0
-        }
-        fn activations_into(&self, _x: f64, _out: &mut [f64]) {}
-    }
-    impl Policy for Nothing {
-        fn n_params(&self) -> usize {
-            0
-        }
-        fn plan(&self, _theta: &Params) -> Result<Plan> {
-            unreachable!("the updaters never plan")
-        }
-        fn basis(&self) -> Option<&dyn LinearBasis> {
-            Some(self)
-        }
-    }
     let mut empty = h.trials().to_vec();
     for t in &mut empty {
         t.theta = DVector::zeros(0);
@@ -685,7 +665,7 @@ fn a_kernel_never_active_keeps_its_weight_and_no_kernels_is_no_step() {
     let ctx = UpdateContext {
         theta: &DVector::zeros(0),
         history: &empty,
-        policy: &Nothing,
+        policy: &Constant(&[]),
         n_best: 2,
         iteration: 2,
     };
