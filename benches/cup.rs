@@ -4,8 +4,8 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use direx_core::Params;
-use direx_tasks::cup::{Cup, CupConfig, CupExperiment};
-use direx_tasks::experiment::{RunSpec, run};
+use direx_tasks::cup::{Cup, CupConfig};
+use direx_tasks::experiment::{Instance, RunSpec, run};
 use std::hint::black_box;
 
 fn rollout(c: &mut Criterion) {
@@ -23,7 +23,7 @@ fn rollout(c: &mut Criterion) {
 fn monte_carlo(c: &mut Criterion) {
     let mut group = c.benchmark_group("run cup 8 x 100");
     group.sample_size(10);
-    let experiment = CupExperiment::new(CupConfig::default().check().unwrap()).unwrap();
+    let experiment = Instance::build::<Cup>(CupConfig::default().check().unwrap()).unwrap();
     let spec = RunSpec {
         threads: 2,
         ..RunSpec::defaults_for(&experiment)

@@ -4,8 +4,8 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use direx_core::{Policy, Purpose, StreamId, Task};
-use direx_tasks::experiment::{RunSpec, run};
-use direx_tasks::pendulum::{Pendulum, PendulumConfig, PendulumExperiment, PendulumIlcMap};
+use direx_tasks::experiment::{Instance, RunSpec, run};
+use direx_tasks::pendulum::{Pendulum, PendulumConfig, PendulumIlcMap};
 use std::hint::black_box;
 
 fn rollout(c: &mut Criterion) {
@@ -31,7 +31,8 @@ fn rollout(c: &mut Criterion) {
 fn monte_carlo(c: &mut Criterion) {
     let mut group = c.benchmark_group("run pendulum 10 x 300");
     group.sample_size(10);
-    let experiment = PendulumExperiment::new(PendulumConfig::default().check().unwrap()).unwrap();
+    let experiment =
+        Instance::build::<Pendulum>(PendulumConfig::default().check().unwrap()).unwrap();
     let spec = RunSpec {
         threads: 2,
         ..RunSpec::defaults_for(&experiment)
@@ -39,7 +40,7 @@ fn monte_carlo(c: &mut Criterion) {
     group.bench_function("threads 2", |b| {
         b.iter(|| run(&experiment, black_box(&spec), &()).unwrap())
     });
-    let lti = PendulumExperiment::new(
+    let lti = Instance::build::<Pendulum>(
         PendulumConfig {
             ilc_map: PendulumIlcMap::NormOptimal,
             ..PendulumConfig::default()

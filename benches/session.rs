@@ -5,11 +5,11 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use direx::session::{Session, SessionSpec};
-use direx_tasks::experiment::{Experiment, LearnerKind, Registry, assemble};
+use direx_tasks::experiment::{Instance, LearnerKind, Registry, assemble};
 use std::hint::black_box;
 use std::path::PathBuf;
 
-fn spec() -> (SessionSpec, Box<dyn Experiment>) {
+fn spec() -> (SessionSpec, Instance) {
     let e = Registry::builtin()
         .get("viapoint")
         .unwrap()
@@ -42,7 +42,7 @@ fn trial(c: &mut Criterion) {
         "session trial viapoint (ask + rollout + tell + evaluation, stored)",
         |b| b.iter(|| session.run(black_box(1), |_| {}).unwrap()),
     );
-    let mut learner = assemble(e.as_ref(), spec.learner, &spec.settings, 1, 0).unwrap();
+    let mut learner = assemble(&e, spec.learner, &spec.settings, 1, 0).unwrap();
     for _ in 0..100 {
         learner.run_trial().unwrap();
     }

@@ -8,8 +8,8 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use direx_core::{IlcModel, Policy, Purpose, Signal, StreamId, Task, signal};
-use direx_tasks::experiment::{LearnerKind, RunSpec, expand_grid, parse_grid, run};
-use direx_tasks::{ViaPoint, ViaPointConfig, ViaPointExperiment};
+use direx_tasks::experiment::{Instance, LearnerKind, RunSpec, expand_grid, parse_grid, run};
+use direx_tasks::{ViaPoint, ViaPointConfig};
 use std::hint::black_box;
 
 fn benches(c: &mut Criterion) {
@@ -62,7 +62,8 @@ fn benches(c: &mut Criterion) {
 fn monte_carlo(c: &mut Criterion) {
     let mut group = c.benchmark_group("run viapoint 15 x 300");
     group.sample_size(10);
-    let experiment = ViaPointExperiment::new(ViaPointConfig::default().check().unwrap()).unwrap();
+    let experiment =
+        Instance::build::<ViaPoint>(ViaPointConfig::default().check().unwrap()).unwrap();
     for threads in [1, 2] {
         let spec = RunSpec {
             iterations: 300,
@@ -79,7 +80,8 @@ fn monte_carlo(c: &mut Criterion) {
 fn sweep(c: &mut Criterion) {
     let mut group = c.benchmark_group("sweep viapoint 12 x 15 x 100");
     group.sample_size(10);
-    let experiment = ViaPointExperiment::new(ViaPointConfig::default().check().unwrap()).unwrap();
+    let experiment =
+        Instance::build::<ViaPoint>(ViaPointConfig::default().check().unwrap()).unwrap();
     let axes = parse_grid(&["sigma=5,10,20,40".into(), "n_best=3,5,10".into()]).unwrap();
     let spec = RunSpec {
         learners: vec![LearnerKind::Pi2],

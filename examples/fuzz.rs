@@ -8,8 +8,8 @@
 use direx::io::parse_demo_csv;
 use direx_core::Check;
 use direx_policies::{Dmp, FitOptions, Sampling, fit};
-use direx_tasks::demo::{DemoExperiment, ViaPoint2};
-use direx_tasks::experiment::{TaskDef, score_line};
+use direx_tasks::demo::{DemoTask, ViaPoint2};
+use direx_tasks::experiment::{Instance, score_line};
 use rand::{Rng, RngExt, SeedableRng};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::time::{Duration, Instant};
@@ -73,7 +73,7 @@ fn main() {
     let good_json = fit(&demo, &FitOptions::with_kernels(3).unwrap())
         .unwrap()
         .to_json();
-    let experiment = DemoExperiment::from_config(ViaPoint2::default().check().unwrap()).unwrap();
+    let experiment = Instance::build::<DemoTask>(ViaPoint2::default().check().unwrap()).unwrap();
     let theta = format!("[{}]", vec!["0"; 16].join(","));
     std::panic::set_hook(Box::new(|_| {}));
     let (mut panics, mut hangs, mut accepted) = (0usize, 0usize, 0usize);

@@ -155,12 +155,18 @@ fn tasks_are_listed_and_reached_by_name() {
         .lines()
         .filter_map(|l| l.split_whitespace().next())
         .collect();
-    assert_eq!(names, ["viapoint", "pendulum", "cup", "demo"], "{out}");
+    assert_eq!(
+        names,
+        ["viapoint", "pendulum", "cup", "demo", "external"],
+        "{out}"
+    );
     let (code, _, err) = direx(&["run", "pendulum-x"]);
     assert_eq!(code, 2);
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(
-        err.contains("unknown task `pendulum-x` (registered: viapoint, pendulum, cup, demo)"),
+        err.contains(
+            "unknown task `pendulum-x` (registered: viapoint, pendulum, cup, demo, external)"
+        ),
         "{err}"
     );
     let (code, _, err) = direx(&["run", "demo", "--learner", "ilc-pi2"]);
@@ -172,6 +178,14 @@ fn tasks_are_listed_and_reached_by_name() {
     let (code, _, err) = direx(&["run", "demo", "--learner", "ilc-cma-es"]);
     assert_eq!(code, 2);
     assert!(err.contains("has no directed explorer"), "{err}");
+    // The robot's own task is registered, but only a session can drive it.
+    let (code, _, err) = direx(&["run", "external"]);
+    assert_eq!(code, 2);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("needs a policy: --dmp FILE or --demo FILE"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -7,8 +7,8 @@ mod cma;
 
 use cma::{Function, Objective, evaluations_to, learner, median};
 use direx_core::{Exploration, Learner, Params};
-use direx_tasks::experiment::{LearnerKind, Overrides, RunSpec, run};
-use direx_tasks::{ViaPointConfig, ViaPointExperiment};
+use direx_tasks::experiment::{Instance, LearnerKind, Overrides, RunSpec, run};
+use direx_tasks::{ViaPoint, ViaPointConfig};
 use direx_updaters::CmaEsConfig;
 
 fn config() -> CmaEsConfig {
@@ -161,12 +161,12 @@ fn a_restored_snapshot_continues_bit_for_bit() {
     assert_eq!(thetas(&straight), thetas(&resumed));
 }
 
-fn viapoint(k_u: f64) -> ViaPointExperiment {
+fn viapoint(k_u: f64) -> Instance {
     let config = ViaPointConfig {
         k_u,
         ..Default::default()
     };
-    ViaPointExperiment::new(config.check().unwrap()).unwrap()
+    Instance::build::<ViaPoint>(config.check().unwrap()).unwrap()
 }
 
 fn spec(learners: Vec<LearnerKind>, threads: usize) -> RunSpec {
@@ -196,7 +196,7 @@ fn cma_es_runs_are_bit_identical_on_any_thread_count() {
 #[test]
 fn ilc_cma_es_directs_one_trial_per_iteration_then_samples_lambda() {
     let experiment = viapoint(0.5);
-    let settings = direx_tasks::experiment::Experiment::preset(&experiment, LearnerKind::IlcCmaEs);
+    let settings = experiment.preset(LearnerKind::IlcCmaEs);
     let mut l =
         direx_tasks::experiment::assemble(&experiment, LearnerKind::IlcCmaEs, &settings, 4, 0)
             .unwrap();

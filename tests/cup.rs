@@ -2,8 +2,8 @@
 //! slosh model and the timing, the directed phases, ILC+PI² against PI² alone, and `eval`.
 
 use direx_core::{Params, Plan};
-use direx_tasks::cup::{Cup, CupConfig, CupExperiment, CupIlc, Liquid};
-use direx_tasks::experiment::{LearnerKind, Overrides, Results, RunSpec, run};
+use direx_tasks::cup::{Cup, CupConfig, CupIlc, Liquid};
+use direx_tasks::experiment::{Instance, LearnerKind, Overrides, Results, RunSpec, run};
 use nalgebra::DMatrix;
 mod common;
 use common::direx;
@@ -134,11 +134,11 @@ fn the_tabulated_phase_functions_agree_with_exact_kernels() {
     }
 }
 
-fn experiment(config: CupConfig) -> CupExperiment {
-    CupExperiment::new(config.check().unwrap()).unwrap()
+fn experiment(config: CupConfig) -> Instance {
+    Instance::build::<Cup>(config.check().unwrap()).unwrap()
 }
 
-fn run_cup(e: &CupExperiment, learners: &[LearnerKind], threads: usize) -> Results {
+fn run_cup(e: &Instance, learners: &[LearnerKind], threads: usize) -> Results {
     let spec = RunSpec {
         threads,
         ..RunSpec::defaults_for(e)
@@ -154,6 +154,7 @@ fn run_cup(e: &CupExperiment, learners: &[LearnerKind], threads: usize) -> Resul
 #[test]
 fn ilc_pi2_reaches_50_within_40_trials_without_spilling_and_beats_pi2_alone() {
     let e = experiment(CupConfig::default());
+    let cup = Cup::new(CupConfig::default().check().unwrap()).unwrap();
     let results = run_cup(&e, &[LearnerKind::IlcPi2, LearnerKind::Pi2], 2);
     let (ilc, pi2) = (&results.runs[0], &results.runs[1]);
     assert_eq!(ilc.policy_costs.len(), 8);
@@ -161,10 +162,7 @@ fn ilc_pi2_reaches_50_within_40_trials_without_spilling_and_beats_pi2_alone() {
     // The schedule switches in every series, and every final policy is spill-free.
     assert!(ilc.switch_iteration.iter().all(|s| s.is_some()));
     for theta in &ilc.final_theta {
-        let run = e
-            .task()
-            .evaluate(&Params::from_column_slice(theta))
-            .unwrap();
+        let run = cup.evaluate(&Params::from_column_slice(theta)).unwrap();
         assert_eq!(run.spill_windows, 0, "{theta:?}");
     }
     for k in 29..100 {

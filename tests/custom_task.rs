@@ -9,8 +9,8 @@ use direx_core::{
 };
 use direx_explorers::IlcConfig;
 use direx_tasks::experiment::{
-    Experiment, LearnerKind, LearnerSettings, Overrides, Registry, RunSpec, TaskDef, TrialLog,
-    resolve_config, run, score_line, trajectory_ilc,
+    Experiment, Instance, LearnerKind, LearnerSettings, Overrides, Registry, RunSpec, Setup,
+    TaskDef, TrialLog, resolve_config, run, score_line, trajectory_ilc,
 };
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -148,30 +148,22 @@ impl TaskDef for Quadratic {
 }
 
 impl Experiment for Quadratic {
-    fn name(&self) -> &'static str {
-        Self::NAME
+    fn setup(self: Arc<Self>) -> Setup {
+        Setup {
+            policy: self.policy.clone(),
+            theta_1: Params::zeros(self.policy.n),
+            task: self.plant.clone(),
+        }
     }
-    fn config_json(&self) -> serde_json::Value {
-        serde_json::to_value(&self.plant.config).unwrap()
-    }
-    fn policy(&self) -> Arc<dyn Policy> {
-        self.policy.clone()
-    }
-    fn theta_1(&self) -> Params {
-        Params::zeros(self.policy.n)
-    }
-    fn task(&self) -> Arc<dyn Task> {
-        self.plant.clone()
-    }
-    fn directed(&self, s: &LearnerSettings) -> Option<direx_core::Result<Box<dyn Explorer>>> {
+    fn directed(
+        self: Arc<Self>,
+        s: &LearnerSettings,
+    ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
         let config = IlcConfig {
             shift: 0,
             ..IlcConfig::new(s.kappa, s.eta)
         };
         Some(trajectory_ilc(config, self.plant.clone()))
-    }
-    fn default_learners(&self) -> Vec<LearnerKind> {
-        vec![LearnerKind::IlcPi2, LearnerKind::Pi2]
     }
     fn preset(&self, _kind: LearnerKind) -> LearnerSettings {
         LearnerSettings {
@@ -190,7 +182,7 @@ fn registry() -> Registry {
     Registry::builtin().with::<Quadratic>()
 }
 
-fn quadratic(sets: &[&str]) -> Box<dyn Experiment> {
+fn quadratic(sets: &[&str]) -> Instance {
     let registry = registry();
     let entry = registry.get("quadratic").unwrap();
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
@@ -239,7 +231,7 @@ fn a_task_of_ones_own_runs_through_the_same_path() {
         vec!["ilc-pi2".into(), "pi2".into()],
         3,
     );
-    let results = run(experiment.as_ref(), &spec(2), &log).unwrap();
+    let results = run(&experiment, &spec(2), &log).unwrap();
     log.finish().unwrap();
 
     // The results record is the same one every task writes.
@@ -288,17 +280,17 @@ fn a_task_of_ones_own_runs_through_the_same_path() {
         vec!["ilc-pi2".into(), "pi2".into()],
         3,
     );
-    let serial = run(experiment.as_ref(), &spec(1), &serial_log).unwrap();
+    let serial = run(&experiment, &spec(1), &serial_log).unwrap();
     serial_log.finish().unwrap();
     assert_eq!(serial.runs, results.runs);
     assert_eq!(*serial_buffer.0.lock().unwrap(), *buffer.0.lock().unwrap());
 
     // The eval path scores θ with the total and the task's named parts.
-    let reply = score_line(experiment.as_ref(), "[2, 2, 1, 0]").unwrap();
+    let reply = score_line(&experiment, "[2, 2, 1, 0]").unwrap();
     assert_eq!(reply["total"], 5.0);
     assert_eq!(reply["worst"], 4.0);
     assert!(
-        score_line(experiment.as_ref(), "[1]")
+        score_line(&experiment, "[1]")
             .unwrap_err()
             .contains("expected 4")
     );
@@ -343,7 +335,7 @@ fn observers_see_every_trial() {
         }
     }
     let count = Count(Mutex::new(0), Mutex::new(0));
-    run(quadratic(&[]).as_ref(), &spec(2), &count).unwrap();
+    run(&quadratic(&[]), &spec(2), &count).unwrap();
     assert_eq!(*count.0.lock().unwrap(), 120);
     assert_eq!(*count.1.lock().unwrap(), 6);
 }

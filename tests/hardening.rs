@@ -4,8 +4,8 @@
 
 use direx::io::parse_demo_csv;
 use direx_policies::{Dmp, Sampling};
-use direx_tasks::demo::DemoExperiment;
-use direx_tasks::experiment::{Experiment, TaskDef, score_line};
+use direx_tasks::demo::DemoTask;
+use direx_tasks::experiment::{Instance, score_line};
 use proptest::prelude::*;
 use std::time::Duration;
 mod common;
@@ -96,7 +96,7 @@ proptest! {
 
     #[test]
     fn eval_lines_score_finitely_or_name_the_problem(line in "[\\[\\]0-9eE+\\-., a-z{}\"]{0,60}") {
-        let experiment = DemoExperiment::from_config(direx_core::Check::check(direx_tasks::demo::ViaPoint2::default()).unwrap()).unwrap();
+        let experiment = Instance::build::<DemoTask>(direx_core::Check::check(direx_tasks::demo::ViaPoint2::default()).unwrap()).unwrap();
         match score_line(&experiment, &line) {
             Ok(reply) => prop_assert!(reply["total"].as_f64().is_some_and(f64::is_finite), "{reply}"),
             Err(e) => prop_assert!(!e.is_empty()),
@@ -105,7 +105,7 @@ proptest! {
 
     #[test]
     fn eval_scores_any_theta_finitely_or_names_the_problem(theta in proptest::collection::vec(-1e12f64..1e12, 16)) {
-        let experiment = DemoExperiment::from_config(direx_core::Check::check(direx_tasks::demo::ViaPoint2::default()).unwrap()).unwrap();
+        let experiment = Instance::build::<DemoTask>(direx_core::Check::check(direx_tasks::demo::ViaPoint2::default()).unwrap()).unwrap();
         prop_assert_eq!(experiment.policy().n_params(), 16);
         let line = serde_json::to_string(&theta).unwrap();
         if let Ok(reply) = score_line(&experiment, &line) {

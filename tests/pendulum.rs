@@ -1,21 +1,16 @@
 //! The pendulum task end to end: the directed phase on the nominal and on a mismatched
 //! plant, the paper's rule caught by the schedule, ILC+PI² against PI² alone, and `eval`.
 
-use direx_tasks::experiment::{Experiment, LearnerKind, Overrides, RunSpec, run};
-use direx_tasks::pendulum::{PendulumConfig, PendulumExperiment, PendulumIlcMap, Physical};
+use direx_tasks::experiment::{Instance, LearnerKind, Overrides, RunSpec, run};
+use direx_tasks::pendulum::{Pendulum, PendulumConfig, PendulumIlcMap, Physical};
 mod common;
 use common::direx;
 
-fn experiment(config: PendulumConfig) -> PendulumExperiment {
-    PendulumExperiment::new(config.check().unwrap()).unwrap()
+fn experiment(config: PendulumConfig) -> Instance {
+    Instance::build::<Pendulum>(config.check().unwrap()).unwrap()
 }
 
-fn costs(
-    e: &PendulumExperiment,
-    learner: LearnerKind,
-    series: usize,
-    trials: usize,
-) -> Vec<Vec<f64>> {
+fn costs(e: &Instance, learner: LearnerKind, series: usize, trials: usize) -> Vec<Vec<f64>> {
     let spec = RunSpec {
         learners: vec![learner],
         series,
@@ -29,7 +24,7 @@ fn costs(
 }
 
 /// The best of the first 30 trials is at least 80 % below the first.
-fn ilc_phase_cuts_the_cost(e: &PendulumExperiment, what: &str) {
+fn ilc_phase_cuts_the_cost(e: &Instance, what: &str) {
     let c = &costs(e, LearnerKind::IlcPi2, 1, 30)[0];
     let best = c.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(best <= 0.2 * c[0], "{what}: {} -> {best}", c[0]);
@@ -154,7 +149,8 @@ fn ilc_pi2_is_below_pi2_alone_from_trial_10() {
 fn eval_scores_theta_and_raw_commands_and_names_bad_lines() {
     let e = experiment(PendulumConfig::default());
     let theta = serde_json::to_string(e.theta_1().as_slice()).unwrap();
-    let desired: Vec<[f64; 2]> = e.task().desired().to_vec();
+    let pendulum = Pendulum::new(PendulumConfig::default().check().unwrap()).unwrap();
+    let desired: Vec<[f64; 2]> = pendulum.desired().to_vec();
     let raw = serde_json::json!({ "p_r": desired }).to_string();
     // A command so large that the simulation overflows: an error, never a null cost.
     let wild: Vec<[f64; 2]> = (0..300)

@@ -3,9 +3,9 @@
 //! broken databases with one clear error and nothing written, serialises concurrent
 //! writers, and drives an external robot loop from the user's DMP.
 
-use direx::session::{ExternalSpec, SCHEMA_VERSION, Session, SessionError, SessionSpec};
+use direx::session::{ExternalConfig, SCHEMA_VERSION, Session, SessionError, SessionSpec};
 use direx_core::{Outcome, Signal, run_series, signal};
-use direx_tasks::experiment::{Experiment, LearnerKind, Registry, assemble};
+use direx_tasks::experiment::{Instance, LearnerKind, Registry, assemble};
 use nalgebra::DMatrix;
 use std::path::PathBuf;
 
@@ -15,7 +15,7 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-fn viapoint() -> Box<dyn Experiment> {
+fn viapoint() -> Instance {
     Registry::builtin()
         .get("viapoint")
         .unwrap()
@@ -39,14 +39,7 @@ fn spec(learner: LearnerKind, seed: u64) -> SessionSpec {
 /// The trial costs and policy costs of an uninterrupted in-memory run of `trials` trials.
 fn uninterrupted(spec: &SessionSpec, trials: usize) -> (Vec<f64>, Vec<f64>) {
     let e = viapoint();
-    let mut l = assemble(
-        e.as_ref(),
-        spec.learner,
-        &spec.settings,
-        spec.seed,
-        spec.series,
-    )
-    .unwrap();
+    let mut l = assemble(&e, spec.learner, &spec.settings, spec.seed, spec.series).unwrap();
     let s = run_series(&mut l, trials, 0, &()).unwrap();
     (s.costs, s.policy_costs)
 }
@@ -334,14 +327,18 @@ fn demo_dmp() -> direx_policies::DmpFile {
 }
 
 /// An external ILC+PI² session on `ext` with its preset, `eta` overriding η if given.
-fn external_session(dir: &std::path::Path, ext: ExternalSpec, eta: Option<f64>) -> Session {
-    let preset = direx::session::External::new(ext.clone())
+fn external_session(dir: &std::path::Path, ext: ExternalConfig, eta: Option<f64>) -> Session {
+    let config = serde_json::to_value(&ext).unwrap();
+    let preset = Registry::builtin()
+        .get("external")
+        .unwrap()
+        .build(config.clone())
         .unwrap()
         .preset(LearnerKind::IlcPi2);
     let spec = SessionSpec {
         task: "external".into(),
-        config: serde_json::Value::Null,
-        external: Some(ext),
+        config,
+        external: None,
         learner: LearnerKind::IlcPi2,
         settings: direx_tasks::experiment::LearnerSettings {
             eta: eta.unwrap_or(preset.eta),
@@ -356,7 +353,7 @@ fn external_session(dir: &std::path::Path, ext: ExternalSpec, eta: Option<f64>) 
 #[test]
 fn an_external_robot_loop_learns_from_the_told_error() {
     let dir = scratch("external");
-    let mut s = external_session(&dir, ExternalSpec::new(demo_dmp()), None);
+    let mut s = external_session(&dir, ExternalConfig::new(demo_dmp()), None);
     let needs = s.status().unwrap().signals;
     assert_eq!(needs.len(), 1);
     assert_eq!(
@@ -421,10 +418,10 @@ fn an_external_robot_loop_learns_from_the_told_error() {
 #[test]
 fn an_external_speed_session_speeds_up_within_a_told_velocity_limit() {
     let dir = scratch("speed");
-    let ext = ExternalSpec {
+    let ext = ExternalConfig {
         speed: Some(6),
         nu_max: 2.0,
-        ..ExternalSpec::new(demo_dmp())
+        ..ExternalConfig::new(demo_dmp())
     };
     let mut s = external_session(&dir, ext, Some(0.3));
     let needs = s.status().unwrap().signals;
@@ -466,4 +463,65 @@ fn an_external_speed_session_speeds_up_within_a_told_velocity_limit() {
         "the demonstration respects the limit: {peaks:?}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Rewrites a session's stored description the way direx wrote it before the external task
+/// was registered: the DMP and its settings under `external`, `null` under `config`.
+fn store_legacy_spec(dir: &std::path::Path) {
+    let c = rusqlite::Connection::open(dir.join("session.db")).unwrap();
+    let text: String = c
+        .query_row("SELECT spec FROM session WHERE id = 1", [], |r| r.get(0))
+        .unwrap();
+    let mut spec: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let config = spec["config"].take();
+    if spec["task"] == "external" {
+        spec["external"] = config;
+    } else {
+        spec["config"] = config;
+        spec["external"] = serde_json::Value::Null;
+    }
+    c.execute(
+        "UPDATE session SET spec = ?1 WHERE id = 1",
+        [serde_json::to_string(&spec).unwrap()],
+    )
+    .unwrap();
+}
+
+#[test]
+fn sessions_stored_before_external_was_a_task_still_open_and_go_on() {
+    for task in ["external", "viapoint"] {
+        let dir = scratch(&format!("legacy-{task}"));
+        let mut s = if task == "external" {
+            external_session(&dir, ExternalConfig::new(demo_dmp()), None)
+        } else {
+            Session::create(&dir, spec(LearnerKind::IlcPi2, 3)).unwrap()
+        };
+        let first = s.ask().unwrap();
+        let e = first.plan.position.map(|_| 0.01);
+        let costs: Vec<f64> = (0..e.nrows()).map(|k| e.row(k).norm_squared()).collect();
+        let outcome = Outcome::new(costs, 0.0)
+            .with_signal(signal::ILC_ERROR, Signal::new(first.plan.time.clone(), e));
+        let outcome = if task == "external" {
+            outcome
+        } else {
+            // A simulated task's own outcome, as `session run` tells it.
+            let mut rng = s.learner().task_rng(&first);
+            s.experiment()
+                .task()
+                .run(&first.plan, &first.theta, &mut rng)
+                .unwrap()
+        };
+        s.tell(first.id.index, outcome).unwrap();
+        let next = s.ask().unwrap();
+        drop(s);
+        store_legacy_spec(&dir);
+        let mut reopened = Session::open(&dir).unwrap();
+        assert_eq!(reopened.spec().task, task);
+        assert!(reopened.spec().config.is_object(), "{task}");
+        let again = reopened.ask().unwrap();
+        assert_eq!(again.id, next.id, "{task}");
+        assert_eq!(again.theta, next.theta, "{task}");
+        assert_eq!(reopened.status().unwrap().trials, 1, "{task}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

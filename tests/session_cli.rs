@@ -312,7 +312,7 @@ fn bad_input_is_one_line_and_writes_nothing() {
     );
     fails(
         &["session", "new", &format!("{s}3"), "--task", "external"],
-        "needs --dmp FILE or --demo FILE",
+        "needs a policy: --dmp FILE or --demo FILE",
     );
     fails(
         &["session", "ask", s, "--format", "xml"],

@@ -1,8 +1,8 @@
 //! The via-point experiment end to end: reproducibility across thread counts, the paper's
 //! qualitative result, and the `run` / `eval` commands.
 
-use direx_tasks::experiment::{LearnerKind, Overrides, Results, RunSpec};
-use direx_tasks::{IlcMap, OptimumOptions, ViaPoint, ViaPointConfig, ViaPointExperiment};
+use direx_tasks::experiment::{Instance, LearnerKind, Overrides, Results, RunSpec};
+use direx_tasks::{IlcMap, OptimumOptions, ViaPoint, ViaPointConfig};
 mod common;
 use common::direx;
 
@@ -33,7 +33,7 @@ fn run_with(
     learners: &[LearnerKind],
     ilc_map: IlcMap,
 ) -> Results {
-    let experiment = ViaPointExperiment::new(config(k_u, ilc_map).check().unwrap()).unwrap();
+    let experiment = Instance::build::<ViaPoint>(config(k_u, ilc_map).check().unwrap()).unwrap();
     let spec = RunSpec {
         learners: learners.to_vec(),
         series,

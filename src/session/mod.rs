@@ -21,16 +21,16 @@
 //! changed the session meanwhile, reloads the learner before acting, so two processes
 //! telling at once are serialised, never interleaved.
 
-mod external;
 mod store;
 
-pub use external::{External, ExternalSpec, SignalNeed};
+pub use direx_tasks::experiment::SignalNeed;
+pub use direx_tasks::external::{External, ExternalConfig};
 pub use store::SCHEMA_VERSION;
 
 use direx_core::{
     Exploration, History, Learner, Outcome, PendingSlot, Proposal, ProposalId, Snapshot, Trial,
 };
-use direx_tasks::experiment::{Experiment, LearnerKind, LearnerSettings, Registry, assemble};
+use direx_tasks::experiment::{Instance, LearnerKind, LearnerSettings, Registry, assemble};
 use rusqlite::{Connection, OptionalExtension, TransactionBehavior};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -89,9 +89,17 @@ pub enum SessionError {
     /// The learner refused the step.
     #[error(transparent)]
     Core(#[from] direx_core::Error),
-    /// An external session's DMP or settings are not usable.
+    /// A spec whose task or configuration is not the one of the task given with it.
+    #[error(
+        "the session's spec does not name the task `{task}` it was given, or not its configuration"
+    )]
+    Mismatch {
+        /// The task given.
+        task: &'static str,
+    },
+    /// A step the session's task cannot take, e.g. simulating a robot's trial.
     #[error("{0}")]
-    External(String),
+    Unsupported(&'static str),
 }
 
 /// The result type of sessions.
@@ -111,12 +119,14 @@ impl From<String> for SessionError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SessionSpec {
-    /// A registered task's name, or `external`.
+    /// A registered task's name (`external` for the user's own DMP on the robot).
     pub task: String,
-    /// The task's resolved configuration (registered tasks; `null` for `external`).
+    /// The task's resolved configuration.
     pub config: serde_json::Value,
-    /// The user's policy (external sessions).
-    pub external: Option<ExternalSpec>,
+    /// Read from sessions created before the external task was registered, which kept its
+    /// configuration here (and `null` in `config`); never written.
+    #[serde(default, skip_serializing)]
+    pub external: Option<ExternalConfig>,
     /// The learner.
     pub learner: LearnerKind,
     /// Its settings: the task's preset with the overrides applied.
@@ -125,6 +135,22 @@ pub struct SessionSpec {
     pub seed: u64,
     /// Monte Carlo series (a coordinate of every random stream).
     pub series: u64,
+}
+
+impl SessionSpec {
+    /// A spec for `learner` on `experiment` with the task's preset settings, seed 1 and
+    /// series 0 (set the fields to change them).
+    pub fn new(experiment: &Instance, learner: LearnerKind) -> Self {
+        Self {
+            task: experiment.name().to_owned(),
+            config: experiment.config_json(),
+            external: None,
+            learner,
+            settings: experiment.preset(learner),
+            seed: 1,
+            series: 0,
+        }
+    }
 }
 
 /// What [`Session::status`] reports.
@@ -185,7 +211,7 @@ pub struct Session {
     dir: PathBuf,
     conn: Connection,
     spec: SessionSpec,
-    experiment: Box<dyn Experiment>,
+    experiment: Instance,
     learner: Learner,
     /// The store's revision the in-memory learner reflects; −1 forces a reload.
     revision: i64,
@@ -202,15 +228,14 @@ impl std::fmt::Debug for Session {
     }
 }
 
-/// The experiment a spec names.
-fn experiment_of(spec: &SessionSpec, registry: &Registry) -> Result<Box<dyn Experiment>> {
-    if spec.task == "external" {
-        let ext = spec.external.clone().ok_or_else(|| {
-            SessionError::External("an external session needs a policy (--dmp or --demo)".into())
-        })?;
-        return Ok(Box::new(
-            External::new(ext).map_err(SessionError::External)?,
-        ));
+/// The task a spec names, built once. A spec stored before the external task was
+/// registered (its configuration under `external`, `config` null) is read as that task's.
+fn experiment_of(spec: &mut SessionSpec, registry: &Registry) -> Result<Instance> {
+    if let Some(legacy) = spec.external.take()
+        && spec.config.is_null()
+    {
+        spec.config =
+            serde_json::to_value(legacy).map_err(|e| SessionError::Store(e.to_string()))?;
     }
     let entry = registry.get(&spec.task)?;
     Ok(entry.build(spec.config.clone())?)
@@ -223,11 +248,7 @@ fn state_json(learner: &Learner) -> String {
 }
 
 /// The learner as the store holds it, and the revision it reflects.
-fn load(
-    conn: &Connection,
-    experiment: &dyn Experiment,
-    spec: &SessionSpec,
-) -> Result<(Learner, i64)> {
+fn load(conn: &Connection, experiment: &Instance, spec: &SessionSpec) -> Result<(Learner, i64)> {
     let (revision, json) = store::state(conn)?
         .ok_or_else(|| SessionError::Store("the session database has no learner state".into()))?;
     let mut snap: Snapshot = serde_json::from_str(&json).map_err(|e| {
@@ -288,7 +309,7 @@ macro_rules! begin {
             &mut $s.conn,
             &mut $s.learner,
             &mut $s.revision,
-            $s.experiment.as_ref(),
+            &$s.experiment,
             &$s.spec,
             $behavior,
         )
@@ -302,10 +323,22 @@ impl Session {
     }
 
     /// [`create`](Self::create) with the tasks of `registry`.
-    pub fn create_with(dir: &Path, spec: SessionSpec, registry: &Registry) -> Result<Session> {
-        let experiment = experiment_of(&spec, registry)?;
+    pub fn create_with(dir: &Path, mut spec: SessionSpec, registry: &Registry) -> Result<Session> {
+        let experiment = experiment_of(&mut spec, registry)?;
+        Self::create_from(dir, spec, experiment)
+    }
+
+    /// [`create`](Self::create) on a task already built from the spec's task and
+    /// configuration (so it is built once); a spec that names another task or
+    /// configuration is refused.
+    pub fn create_from(dir: &Path, spec: SessionSpec, experiment: Instance) -> Result<Session> {
+        if spec.task != experiment.name() || spec.config != experiment.config_json() {
+            return Err(SessionError::Mismatch {
+                task: experiment.name(),
+            });
+        }
         let learner = assemble(
-            experiment.as_ref(),
+            &experiment,
             spec.learner,
             &spec.settings,
             spec.seed,
@@ -354,7 +387,16 @@ impl Session {
         let _ = std::fs::remove_file(&temp);
         result?;
         let conn = store::connect(&path, false).map_err(store_err)?;
-        Self::attach(dir, conn, spec, experiment)
+        // The learner just written is the stored one: no reload.
+        Ok(Session {
+            dir: dir.to_owned(),
+            conn,
+            spec,
+            experiment,
+            learner,
+            revision: 0,
+            needs: Default::default(),
+        })
     }
 
     /// Opens the session in `dir` (built-in registry) and rebuilds its learner.
@@ -383,12 +425,12 @@ impl Session {
         let text: String = conn
             .query_row("SELECT spec FROM session WHERE id = 1", [], |r| r.get(0))
             .map_err(store_err)?;
-        let spec: SessionSpec = serde_json::from_str(&text).map_err(|e| {
+        let mut spec: SessionSpec = serde_json::from_str(&text).map_err(|e| {
             SessionError::Store(format!(
                 "the session database is corrupted: its description: {e}"
             ))
         })?;
-        let experiment = experiment_of(&spec, registry)?;
+        let experiment = experiment_of(&mut spec, registry)?;
         Self::attach(dir, conn, spec, experiment)
     }
 
@@ -397,11 +439,11 @@ impl Session {
         dir: &Path,
         mut conn: Connection,
         spec: SessionSpec,
-        experiment: Box<dyn Experiment>,
+        experiment: Instance,
     ) -> Result<Session> {
         let (learner, revision) = {
             let tx = conn.transaction().map_err(store_err)?;
-            let loaded = load(&tx, experiment.as_ref(), &spec)?;
+            let loaded = load(&tx, &experiment, &spec)?;
             tx.commit().map_err(store_err)?;
             loaded
         };
@@ -466,28 +508,14 @@ impl Session {
         }
     }
 
-    /// The signals `tell` takes, with their columns: an external session's ILC signals, or
-    /// the ones the registered task's simulation reports.
+    /// The signals `tell` takes, with their columns, as the task declares them.
     pub fn signals(&self) -> &[SignalNeed] {
-        self.needs.get_or_init(|| {
-            if let Some(ext) = &self.spec.external {
-                return ext.signals();
-            }
-            let theta = self.learner.theta_1().clone();
-            let outcome = direx_tasks::experiment::evaluate(self.experiment.as_ref(), &theta);
-            outcome
-                .map(|o| {
-                    o.signals
-                        .iter()
-                        .map(|(name, s)| SignalNeed {
-                            name: name.clone(),
-                            columns: s.dim(),
-                            meaning: format!("as the simulated `{}` reports it", self.spec.task),
-                        })
-                        .collect()
-                })
-                .unwrap_or_default()
-        })
+        self.needs.get_or_init(|| self.experiment.signals())
+    }
+
+    /// The task the session learns on, built once when the session was opened.
+    pub fn experiment(&self) -> &Instance {
+        &self.experiment
     }
 
     /// Records what executing proposal `id` produced: one transaction. An unknown,
@@ -504,10 +532,10 @@ impl Session {
             .find(|p| p.id.index == id)
             .cloned()
             .ok_or(SessionError::UnknownId(id))?;
-        let outcome = prepare(self.spec.external.is_some(), &needs, &proposal, outcome)?;
+        let outcome = prepare(self.experiment.on_robot(), &needs, &proposal, outcome)?;
         let base = self.learner.theta().clone();
         let told = self.learner.tell(proposal.id, outcome.clone())?;
-        let policy_cost = if self.spec.external.is_some() {
+        let policy_cost = if self.experiment.on_robot() {
             None
         } else {
             match self.learner.evaluate() {
@@ -609,9 +637,9 @@ impl Session {
     /// `each` sees every tell. A proposal another process told first is not counted. An
     /// external session has no simulation and is refused.
     pub fn run(&mut self, trials: usize, mut each: impl FnMut(&Told)) -> Result<()> {
-        if self.spec.external.is_some() {
-            return Err(SessionError::External(
-                "an external session's trials run on the user's robot: use ask and tell".into(),
+        if self.experiment.on_robot() {
+            return Err(SessionError::Unsupported(
+                "this session's trials run on the user's robot: use ask and tell",
             ));
         }
         let task = self.experiment.task();
@@ -638,7 +666,7 @@ impl Session {
 /// Checks an outcome told for `proposal` against the session, filling the phase
 /// stamps from the plan when there is one cost per plan sample and none were given.
 fn prepare(
-    external: bool,
+    on_robot: bool,
     needs: &[SignalNeed],
     proposal: &Proposal,
     mut outcome: Outcome,
@@ -646,7 +674,7 @@ fn prepare(
     let id = proposal.id.index;
     let bad = |problem: String| SessionError::BadOutcome { id, problem };
     let samples = proposal.plan.len();
-    if external && outcome.costs.len() != samples {
+    if on_robot && outcome.costs.len() != samples {
         return Err(bad(format!(
             "{} costs for a plan of {samples} samples (give one per sample)",
             outcome.costs.len()
@@ -674,7 +702,7 @@ fn prepare(
                 need.columns
             )));
         }
-        if external && s.len() != samples {
+        if on_robot && s.len() != samples {
             return Err(bad(format!(
                 "signal `{name}` has {} rows for a plan of {samples} samples",
                 s.len()
@@ -705,7 +733,7 @@ fn begin_step<'c>(
     conn: &'c mut Connection,
     learner: &mut Learner,
     current: &mut i64,
-    experiment: &dyn Experiment,
+    experiment: &Instance,
     spec: &SessionSpec,
     behavior: TransactionBehavior,
 ) -> Result<(rusqlite::Transaction<'c>, i64)> {

@@ -3,13 +3,13 @@
 //! The DMP is fitted to a minimum-jerk motion from (0, 0) to (1, 1) over τ = 0.5 s, then
 //! learns with Gaussian exploration and reward-weighted regression to pass (0.2, 0.9) at
 //! t = 0.3 s while keeping accelerations small. It has no directed explorer, so only the
-//! random-exploration learners run on it. [`ViaPoint2`] and [`DemoExperiment`] are also the
+//! random-exploration learners run on it. [`ViaPoint2`] and [`DemoTask`] are also the
 //! template for plugging a task of one's own into a [`Learner`](direx_core::Learner) and
 //! into the experiment path (`direx run demo`).
 
-use crate::experiment::{Experiment, LearnerKind, LearnerSettings, TaskDef};
+use crate::experiment::{Experiment, LearnerKind, LearnerSettings, Setup, TaskDef};
 use direx_core::validate::{Check, Valid, at_least, finite, non_negative, positive};
-use direx_core::{Explorer, Outcome, Params, Plan, Policy, Result, StreamRng, Task};
+use direx_core::{Explorer, Outcome, Params, Plan, Result, StreamRng, Task};
 use direx_policies::{Demo, DmpPolicy, FitOptions, Sampling, fit};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -82,16 +82,16 @@ pub fn demonstration() -> Demo {
     Demo::from_positions(t, y).expect("the built-in demonstration is valid")
 }
 
-/// The demo as an [`Experiment`] (registered as `demo`): a DMP fitted to
+/// The demo on the experiment path (registered as `demo`): a DMP fitted to
 /// [`demonstration`], sampled every 10 ms, and the [`ViaPoint2`] task.
 #[derive(Debug, Clone)]
-pub struct DemoExperiment {
+pub struct DemoTask {
     task: Arc<ViaPoint2>,
     policy: Arc<DmpPolicy>,
     theta_1: Params,
 }
 
-impl TaskDef for DemoExperiment {
+impl TaskDef for DemoTask {
     const NAME: &'static str = "demo";
     const SUMMARY: &'static str =
         "2-DOF joint-space via-point DMP, the smallest learning run (no directed explorer)";
@@ -114,28 +114,16 @@ impl TaskDef for DemoExperiment {
     }
 }
 
-impl Experiment for DemoExperiment {
-    fn name(&self) -> &'static str {
-        Self::NAME
+impl Experiment for DemoTask {
+    fn setup(self: Arc<Self>) -> Setup {
+        Setup {
+            policy: self.policy.clone(),
+            theta_1: self.theta_1.clone(),
+            task: self.task.clone(),
+        }
     }
 
-    fn config_json(&self) -> serde_json::Value {
-        serde_json::to_value(self.task.as_ref()).unwrap_or(serde_json::Value::Null)
-    }
-
-    fn policy(&self) -> Arc<dyn Policy> {
-        self.policy.clone()
-    }
-
-    fn theta_1(&self) -> Params {
-        self.theta_1.clone()
-    }
-
-    fn task(&self) -> Arc<dyn Task> {
-        self.task.clone()
-    }
-
-    fn directed(&self, _settings: &LearnerSettings) -> Option<Result<Box<dyn Explorer>>> {
+    fn directed(self: Arc<Self>, _settings: &LearnerSettings) -> Option<Result<Box<dyn Explorer>>> {
         None
     }
 

@@ -6,7 +6,7 @@
 //!   policy and θ₁, its simulated [`Task`](direx_core::Task), its directed explorer, its
 //!   learner presets, an optional reference optimum, the names of its cost parts and a scene
 //!   for its figures), Algorithm 1's assembly ([`experiment::assemble`]), the Monte Carlo
-//!   runner with its results record, observers, and the [`Registry`](experiment::Registry)
+//!   runner with its results record, observers, and the [`Registry`](experiment::Registry::builtin)
 //!   that names the tasks.
 //! - [`viapoint`]: the 10-DOF planar via-point task of §4.1 (Theodorou et al. 2010), with
 //!   its ILC models and its model-based reference optimum.
@@ -15,10 +15,11 @@
 //! - [`cup`]: carrying a glass of water along an S-bend as fast as possible without spilling
 //!   (§4.3), which learns the DMP's speed profile, with the paper's speed ILC and a
 //!   model-based one on a nominal liquid.
+//! - [`external`]: the user's own DMP on the user's robot, the task of robot sessions.
 //! - [`demo`]: the smallest learning run, a 2-DOF joint-space via-point; also the template
 //!   for a task of one's own.
 //!
-//! Adding a task means one module here and one line in [`Registry::builtin`](experiment::Registry::builtin).
+//! Adding a task means one module here and one line in [`Registry::builtin`](experiment::Registry::builtin), which lives here, beside the tasks it names.
 
 #![warn(missing_docs)]
 
@@ -26,11 +27,27 @@ pub mod arm;
 pub mod cup;
 pub mod demo;
 pub mod experiment;
+pub mod external;
 pub mod pendulum;
 pub mod viapoint;
 
 pub use arm::PlanarArm;
 pub use viapoint::{
     Finish, IlcMap, JOINT_PATH, Optimum, OptimumOptions, ViaPoint, ViaPointConfig, ViaPointCost,
-    ViaPointError, ViaPointExperiment,
+    ViaPointError,
 };
+
+use experiment::Registry;
+
+impl Registry {
+    /// The paper's experiments, the demo and the robot session's own DMP: every task
+    /// `direx` knows. Adding a task is one line here.
+    pub fn builtin() -> Self {
+        Registry::default()
+            .with::<viapoint::ViaPoint>()
+            .with::<pendulum::Pendulum>()
+            .with::<cup::Cup>()
+            .with::<demo::DemoTask>()
+            .with::<external::External>()
+    }
+}

@@ -4,94 +4,63 @@
 use super::{Cup, CupConfig, CupIlc, LevelIlc, ModelIlc};
 use crate::experiment::{
     Color, Experiment, Learned, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
-    Scene, TaskDef,
+    Scene, Setup, SignalNeed, TaskDef,
 };
 use direx_core::validate::Valid;
-use direx_core::{Explorer, IlcModel, Params, Policy, Task};
+use direx_core::{Explorer, IlcModel, Params};
 use direx_explorers::{SpeedIlc, SpeedIlcConfig};
 use std::sync::Arc;
 
-/// The cup task as an [`Experiment`] (registered as `cup`).
-#[derive(Debug, Clone)]
-pub struct CupExperiment {
-    task: Arc<Cup>,
-}
-
-impl CupExperiment {
-    /// The experiment for checked settings.
-    pub fn new(config: Valid<CupConfig>) -> direx_core::Result<Self> {
-        Ok(Self {
-            task: Arc::new(Cup::new(config)?),
-        })
-    }
-
-    /// The task itself.
-    pub fn task(&self) -> &Arc<Cup> {
-        &self.task
-    }
-}
-
-impl TaskDef for CupExperiment {
+impl TaskDef for Cup {
     const NAME: &'static str = "cup";
     const SUMMARY: &'static str = "carry a glass of water along an S-bend as fast as possible without spilling (paper §4.3, Figs. 7-8); speed-profile ILC";
     type Config = CupConfig;
 
     fn from_config(config: Valid<CupConfig>) -> direx_core::Result<Self> {
-        Self::new(config)
+        Ok(Self::new(config)?)
     }
 }
 
-impl Experiment for CupExperiment {
-    fn name(&self) -> &'static str {
-        Self::NAME
-    }
-
-    fn title(&self) -> String {
-        match self.task.config().ilc {
-            CupIlc::Model => "cup task".into(),
-            CupIlc::Level => "cup task (peak-level ILC)".into(),
-            CupIlc::Paper => "cup task (paper's speed ILC)".into(),
+/// The cup task on the experiment path (registered as `cup`).
+impl Experiment for Cup {
+    fn setup(self: Arc<Self>) -> Setup {
+        Setup {
+            policy: self.policy().clone(),
+            theta_1: self.theta_1().clone(),
+            task: self,
         }
     }
 
-    fn config_json(&self) -> serde_json::Value {
-        serde_json::to_value(self.task.config()).unwrap_or(serde_json::Value::Null)
-    }
-
-    fn policy(&self) -> Arc<dyn Policy> {
-        self.task.policy().clone()
-    }
-
-    fn theta_1(&self) -> Params {
-        self.task.theta_1().clone()
-    }
-
-    fn task(&self) -> Arc<dyn Task> {
-        self.task.clone()
+    fn title(&self) -> Option<String> {
+        Some(match self.config().ilc {
+            CupIlc::Model => "cup task".into(),
+            CupIlc::Level => "cup task (peak-level ILC)".into(),
+            CupIlc::Paper => "cup task (paper's speed ILC)".into(),
+        })
     }
 
     /// Speed-profile ILC with the learner's κ and η: [`LevelIlc`] on the measured elevation
     /// (the default), or the paper's eqs. (16)–(18) on the spill sensor with the task's
     /// ν_max, ξ_ν, ξ_d and δt (`ilc = paper`).
     fn directed(
-        &self,
+        self: Arc<Self>,
         settings: &LearnerSettings,
     ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
-        let c = self.task.config();
+        let c = self.config();
         match c.ilc {
             CupIlc::Level => {
                 return Some(Ok(Box::new(LevelIlc::new(
-                    self.task.clone(),
+                    self.clone(),
                     settings.kappa,
                     settings.eta,
                 ))));
             }
             CupIlc::Model => {
-                return Some(Ok(Box::new(ModelIlc::new(self.task.clone(), settings.eta))));
+                return Some(Ok(Box::new(ModelIlc::new(self.clone(), settings.eta))));
             }
             CupIlc::Paper => {}
         }
-        let dmp = self.task.policy().dmp();
+        let dmp = self.policy().dmp();
         let config = SpeedIlcConfig {
             kappa: settings.kappa,
             eta: settings.eta,
@@ -102,7 +71,7 @@ impl Experiment for CupExperiment {
             alpha_x: dmp.gains().alpha_x,
             tau: dmp.tau(),
         };
-        let model: Arc<dyn IlcModel> = self.task.clone();
+        let model: Arc<dyn IlcModel> = self.clone();
         Some(
             config
                 .check()
@@ -111,8 +80,19 @@ impl Experiment for CupExperiment {
         )
     }
 
-    fn default_learners(&self) -> Vec<LearnerKind> {
-        vec![LearnerKind::IlcPi2, LearnerKind::Pi2]
+    fn signals(&self) -> Vec<SignalNeed> {
+        vec![
+            SignalNeed::new(
+                direx_core::signal::ILC_DEVIATION,
+                1,
+                "the spill sensor's deviation b = U − U₀ of eq. (23), V",
+            ),
+            SignalNeed::new(
+                super::LEVEL,
+                1,
+                "the peak wall elevation of each cost window, m",
+            ),
+        ]
     }
 
     fn default_run(&self) -> (usize, usize) {
@@ -143,7 +123,7 @@ impl Experiment for CupExperiment {
         let directed = LearnerSettings {
             n_best: 3,
             sigma: 0.01,
-            eta: match self.task.config().ilc {
+            eta: match self.config().ilc {
                 CupIlc::Paper => 0.01,
                 CupIlc::Level => 0.5,
                 CupIlc::Model => 1.0,
@@ -186,7 +166,7 @@ impl Experiment for CupExperiment {
             Ok(())
         };
         profile(
-            self.task.theta_1(),
+            self.theta_1(),
             "demonstration (θ₁)".into(),
             Color::Gray(0.6),
         )?;
@@ -223,15 +203,15 @@ impl Experiment for CupExperiment {
     }
 }
 
-impl CupExperiment {
+impl Cup {
     /// The speed |ẏ| against the arc length travelled over the path's length, up to the end
     /// of the motion, the point of the peak wall elevation, and the scored run.
     fn speed_profile(
         &self,
         theta: &Params,
     ) -> direx_core::Result<(Vec<[f64; 2]>, [f64; 2], super::CupRun)> {
-        let plan = self.task.policy().rollout(theta)?;
-        let run = self.task.score(&plan)?;
+        let plan = self.policy().rollout(theta)?;
+        let run = self.score(&plan)?;
         let length = super::path(0.0)[1]
             .iter()
             .map(|d| d * d)

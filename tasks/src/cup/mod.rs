@@ -46,7 +46,6 @@ mod experiment;
 mod ilc;
 mod sim;
 
-pub use experiment::CupExperiment;
 pub use ilc::{LevelIlc, ModelIlc};
 
 use direx_core::validate::{Check, Num, Valid, at_least, positive, require};

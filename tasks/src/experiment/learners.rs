@@ -1,7 +1,7 @@
 //! The learners a run can assemble, their settings, and Algorithm 1's assembly.
 
-use super::{Experiment, ExperimentError, Result};
-use direx_core::{Explorer, IlcModel, Learner, Params, Policy, Task};
+use super::{ExperimentError, Instance, Result};
+use direx_core::{Explorer, IlcModel, Learner};
 use direx_explorers::{GaussianConfig, Ilc, IlcConfig, Scheduled, SwitchRule};
 use direx_updaters::{
     CmaEs, CmaEsConfig, CovarianceUpdate, Pi2BatchConfig, Pi2Config, PiBbConfig, PowerConfig,
@@ -174,7 +174,7 @@ impl LearnerSettings {
 }
 
 /// The trajectory ILC of eq. (15) for `config` on a task's ILC model, boxed as a directed
-/// explorer: what [`Experiment::directed`] returns for tasks that correct a trajectory.
+/// explorer: what [`Experiment::directed`](super::Experiment::directed) returns for tasks that correct a trajectory.
 pub fn trajectory_ilc(
     config: IlcConfig,
     model: Arc<dyn IlcModel>,
@@ -183,55 +183,20 @@ pub fn trajectory_ilc(
     Ok(Box::new(ilc))
 }
 
-/// The parts every learner of one run shares: the policy, the task and θ₁.
-#[derive(Clone)]
-pub(crate) struct Shared {
-    pub(crate) policy: Arc<dyn Policy>,
-    pub(crate) task: Arc<dyn Task>,
-    pub(crate) theta_1: Params,
-}
-
-impl Shared {
-    pub(crate) fn of(experiment: &dyn Experiment) -> Self {
-        Self {
-            policy: experiment.policy(),
-            task: experiment.task(),
-            theta_1: experiment.theta_1(),
-        }
-    }
-}
-
 /// Builds learner `kind` with `settings` on `experiment` for series `series` of a run with
 /// master seed `seed`. This is the one place where Algorithm 1 is assembled:
 /// [`LearnerKind::IlcPi2`] is `Scheduled(directed, Gaussian)` with the paper's switch
 /// rule (the first directed trial that does not lower the best cost) and PI², the
-/// directed explorer being the task's own ([`Experiment::directed`]);
+/// directed explorer being the task's own ([`Experiment::directed`](super::Experiment::directed));
 /// [`LearnerKind::IlcCmaEs`] is the same schedule with CMA-ES.
 pub fn assemble(
-    experiment: &dyn Experiment,
+    experiment: &Instance,
     kind: LearnerKind,
     settings: &LearnerSettings,
     seed: u64,
     series: u64,
 ) -> Result<Learner> {
-    assemble_shared(
-        &Shared::of(experiment),
-        experiment,
-        kind,
-        settings,
-        seed,
-        series,
-    )
-}
-
-pub(crate) fn assemble_shared(
-    shared: &Shared,
-    experiment: &dyn Experiment,
-    kind: LearnerKind,
-    settings: &LearnerSettings,
-    seed: u64,
-    series: u64,
-) -> Result<Learner> {
+    let shared = experiment.setup();
     let n = shared.theta_1.len();
     let gaussian = GaussianConfig::isotropic(n, settings.sigma)
         .with_decay(settings.decay)

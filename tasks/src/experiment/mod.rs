@@ -35,47 +35,56 @@ pub use sweep::{
     GridKey, MAX_GRID_POINTS, SweepRow, SweepSpec, SweepTable, expand_grid, parse_grid,
 };
 
+use direx_core::validate::Valid;
 use direx_core::{CostPart, Explorer, Params, Policy, Task};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-/// What a task supplies to the experiment path: data, no runner.
-pub trait Experiment: Send + Sync {
-    /// The task's registry name, e.g. `viapoint`.
-    fn name(&self) -> &'static str;
-
-    /// A human title for reports and figures, e.g. with the settings that distinguish
-    /// runs; the name by default.
-    fn title(&self) -> String {
-        self.name().to_owned()
-    }
-
-    /// The resolved configuration, as recorded in `results.json` under `task_config`.
-    fn config_json(&self) -> serde_json::Value;
-
-    /// The policy that renders θ, shared by every learner of a run.
-    fn policy(&self) -> Arc<dyn Policy>;
-
+/// What every learner of a run shares, built once per configuration: the policy that
+/// renders θ, θ₁ (the initial policy) and the simulated task.
+#[derive(Clone)]
+pub struct Setup {
+    /// The policy that renders θ into a plan.
+    pub policy: Arc<dyn Policy>,
     /// θ₁, the initial policy.
-    fn theta_1(&self) -> Params;
+    pub theta_1: Params,
+    /// The task that executes a plan and reports its [`Outcome`](direx_core::Outcome).
+    pub task: Arc<dyn Task>,
+}
 
-    /// The simulated task, shared by every learner of a run.
-    fn task(&self) -> Arc<dyn Task>;
+/// What a task supplies to the experiment path: data, no runner. The task type itself
+/// implements it (with [`TaskDef`] for its name and configuration); four methods are
+/// required, the rest have defaults.
+pub trait Experiment: Send + Sync + 'static {
+    /// The policy, θ₁ and the simulated task, built once per configuration and shared by
+    /// every learner of a run.
+    fn setup(self: Arc<Self>) -> Setup;
 
     /// The directed explorer of Algorithm 1's first phase for a learner's gains
     /// (κ, η of eq. 15 or 17 in `settings`), or `None` when the task has none (then
     /// learners that need one are refused).
-    fn directed(&self, settings: &LearnerSettings)
-    -> Option<direx_core::Result<Box<dyn Explorer>>>;
-
-    /// The learners `direx run <task>` runs when none are named.
-    fn default_learners(&self) -> Vec<LearnerKind>;
+    fn directed(
+        self: Arc<Self>,
+        settings: &LearnerSettings,
+    ) -> Option<direx_core::Result<Box<dyn Explorer>>>;
 
     /// The settings of `kind` on this task; the implementation says how they were chosen.
     fn preset(&self, kind: LearnerKind) -> LearnerSettings;
 
     /// The names of the cost parts the task reports, in the order `eval` prints them.
     fn cost_parts(&self) -> &'static [&'static str];
+
+    /// A human title for reports and figures when the settings distinguish runs (the
+    /// registry name when `None`, the default).
+    fn title(&self) -> Option<String> {
+        None
+    }
+
+    /// The learners `direx run <task>` runs when none are named: Algorithm 1 (ILC+PI²)
+    /// and PI² alone by default.
+    fn default_learners(&self) -> Vec<LearnerKind> {
+        vec![LearnerKind::IlcPi2, LearnerKind::Pi2]
+    }
 
     /// Series and trials per series of the task's default run.
     fn default_run(&self) -> (usize, usize) {
@@ -94,6 +103,19 @@ pub trait Experiment: Send + Sync {
         Ok(None)
     }
 
+    /// The signals its outcomes carry, with their columns and meaning: what a robot
+    /// session's `tell` takes (one row per plan sample or stamped). None by default.
+    fn signals(&self) -> Vec<SignalNeed> {
+        Vec::new()
+    }
+
+    /// Whether the user's robot, not a simulation, executes every trial: a told outcome
+    /// then needs one cost (and one signal row) per plan sample, and no noiseless policy
+    /// cost is computed. `false` by default.
+    fn on_robot(&self) -> bool {
+        false
+    }
+
     /// Scores one non-array `eval` input line (e.g. raw command samples), when the task
     /// accepts such input; `None` (the default) accepts θ arrays only.
     fn evaluate_input(
@@ -101,6 +123,133 @@ pub trait Experiment: Send + Sync {
         _input: &serde_json::Value,
     ) -> Option<std::result::Result<direx_core::Outcome, String>> {
         None
+    }
+}
+
+/// A task built from one resolved configuration: its registry name, the configuration as
+/// recorded in `results.json`, the [`Experiment`] and its [`Setup`] (built once). Every
+/// generic function of the experiment path (running, evaluating, assembling learners,
+/// robot sessions) takes one. The [`Experiment`]'s own methods are reachable through
+/// `Deref`.
+#[derive(Clone)]
+pub struct Instance {
+    name: &'static str,
+    config: serde_json::Value,
+    experiment: Arc<dyn Experiment>,
+    setup: Setup,
+}
+
+impl Instance {
+    /// Task `T` built from a checked configuration.
+    pub fn build<T: TaskDef>(config: Valid<T::Config>) -> direx_core::Result<Self> {
+        let json = serde_json::to_value(&*config).unwrap_or(serde_json::Value::Null);
+        Ok(Self::new(T::NAME, json, Arc::new(T::from_config(config)?)))
+    }
+
+    /// An instance of an already built experiment, with the name and configuration it is
+    /// recorded under.
+    pub fn new(
+        name: &'static str,
+        config: serde_json::Value,
+        experiment: Arc<dyn Experiment>,
+    ) -> Self {
+        let setup = experiment.clone().setup();
+        Self {
+            name,
+            config,
+            experiment,
+            setup,
+        }
+    }
+
+    /// The task's registry name, e.g. `viapoint`.
+    pub fn name(&self) -> &'static str {
+        self.name
+    }
+
+    /// The task's title for reports and figures ([`Experiment::title`], else the name).
+    pub fn title(&self) -> String {
+        self.experiment
+            .title()
+            .unwrap_or_else(|| self.name.to_owned())
+    }
+
+    /// The resolved configuration, as recorded in `results.json` under `task_config`.
+    pub fn config_json(&self) -> serde_json::Value {
+        self.config.clone()
+    }
+
+    /// What every learner shares: policy, θ₁ and task.
+    pub fn setup(&self) -> &Setup {
+        &self.setup
+    }
+
+    /// The policy that renders θ.
+    pub fn policy(&self) -> Arc<dyn Policy> {
+        self.setup.policy.clone()
+    }
+
+    /// θ₁, the initial policy.
+    pub fn theta_1(&self) -> &Params {
+        &self.setup.theta_1
+    }
+
+    /// The simulated task.
+    pub fn task(&self) -> Arc<dyn Task> {
+        self.setup.task.clone()
+    }
+
+    /// The task's directed explorer for `settings` ([`Experiment::directed`]).
+    pub fn directed(
+        &self,
+        settings: &LearnerSettings,
+    ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
+        self.experiment.clone().directed(settings)
+    }
+
+    /// The experiment itself.
+    pub fn experiment(&self) -> &Arc<dyn Experiment> {
+        &self.experiment
+    }
+}
+
+impl std::ops::Deref for Instance {
+    type Target = dyn Experiment;
+
+    fn deref(&self) -> &Self::Target {
+        self.experiment.as_ref()
+    }
+}
+
+impl std::fmt::Debug for Instance {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Instance")
+            .field("name", &self.name)
+            .field("config", &self.config)
+            .field("n_params", &self.setup.policy.n_params())
+            .finish_non_exhaustive()
+    }
+}
+
+/// A signal a task's outcomes carry (and a robot session's `tell` takes).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SignalNeed {
+    /// Its name, as `--signal NAME=file.csv` takes it.
+    pub name: String,
+    /// Columns per row.
+    pub columns: usize,
+    /// What it measures.
+    pub meaning: String,
+}
+
+impl SignalNeed {
+    /// A declaration of signal `name` with `columns` columns.
+    pub fn new(name: &str, columns: usize, meaning: &str) -> Self {
+        Self {
+            name: name.to_owned(),
+            columns,
+            meaning: meaning.to_owned(),
+        }
     }
 }
 

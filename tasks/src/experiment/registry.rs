@@ -1,7 +1,7 @@
 //! The registry that names the tasks, and how a task's configuration is resolved from its
 //! defaults, a JSON file and `key=value` settings.
 
-use super::{Experiment, ExperimentError, Result};
+use super::{Experiment, ExperimentError, Instance, Result};
 use direx_core::validate::{Check, Valid};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -26,12 +26,12 @@ pub trait TaskEntry: Send + Sync {
         config: &serde_json::Value,
     ) -> std::result::Result<serde_json::Value, String>;
 
-    /// The experiment for a configuration (validated first).
-    fn build(&self, config: serde_json::Value) -> Result<Box<dyn Experiment>>;
+    /// The task built from a configuration (validated first).
+    fn build(&self, config: serde_json::Value) -> Result<Instance>;
 }
 
-/// A task with a serde configuration: implement this (and [`Experiment`]) and register
-/// [`Entry<Self>`](Entry) with [`Registry::with`].
+/// A task with a serde configuration: implement this (and [`Experiment`]) on the task type
+/// and register it with [`Registry::with`].
 pub trait TaskDef: Experiment + Sized + 'static {
     /// The registry name.
     const NAME: &'static str;
@@ -79,7 +79,7 @@ where
         serde_json::to_value(parsed).map_err(|e| e.to_string())
     }
 
-    fn build(&self, config: serde_json::Value) -> Result<Box<dyn Experiment>> {
+    fn build(&self, config: serde_json::Value) -> Result<Instance> {
         let parsed: T::Config =
             serde_json::from_value(config).map_err(|e| ExperimentError::BadConfig {
                 task: T::NAME,
@@ -89,7 +89,7 @@ where
             task: T::NAME,
             message: e.to_string(),
         })?;
-        Ok(Box::new(T::from_config(valid)?))
+        Ok(Instance::build::<T>(valid)?)
     }
 }
 
@@ -100,15 +100,6 @@ pub struct Registry {
 }
 
 impl Registry {
-    /// The paper's experiments and the demo. Adding a task is one line here.
-    pub fn builtin() -> Self {
-        Registry::default()
-            .with::<crate::viapoint::ViaPointExperiment>()
-            .with::<crate::pendulum::PendulumExperiment>()
-            .with::<crate::cup::CupExperiment>()
-            .with::<crate::demo::DemoExperiment>()
-    }
-
     /// This registry with task `T` added.
     #[must_use]
     pub fn with<T: TaskDef>(mut self) -> Self

@@ -1,7 +1,7 @@
 //! The Monte Carlo runner every task takes, its results record, and scoring θ vectors.
 
-use super::learners::{Shared, assemble_shared};
-use super::{Experiment, ExperimentError, LearnerKind, LearnerSettings, Overrides, Result};
+use super::learners::assemble;
+use super::{ExperimentError, Instance, LearnerKind, LearnerSettings, Overrides, Result};
 use direx_core::validate::{at_least, same_len};
 use direx_core::{Observer, Outcome, Params, Purpose, StreamId, mean_std, run_jobs};
 use serde::{Deserialize, Serialize};
@@ -33,7 +33,7 @@ pub struct RunSpec {
 
 impl RunSpec {
     /// The task's default run: its default learners, series and trials, seed 1, serial.
-    pub fn defaults_for(experiment: &dyn Experiment) -> Self {
+    pub fn defaults_for(experiment: &Instance) -> Self {
         let (series, iterations) = experiment.default_run();
         Self {
             learners: experiment.default_learners(),
@@ -130,7 +130,7 @@ pub struct RunDescription {
 
 impl RunDescription {
     /// The description of `spec` on `experiment`, after checking the spec.
-    pub fn of(experiment: &dyn Experiment, spec: &RunSpec) -> Result<Self> {
+    pub fn of(experiment: &Instance, spec: &RunSpec) -> Result<Self> {
         at_least("series", spec.series, 1)?;
         at_least("iterations", spec.iterations, 1)?;
         direx_core::validate::require(
@@ -227,11 +227,7 @@ pub const MAX_TRIALS: usize = 1_000_000_000;
 /// Runs every learner of `spec` on `experiment`: one job per (variant, series), all in one
 /// parallel pass, each job's streams derived from its own series index, so the costs are
 /// bit-identical on any number of threads. `observer` sees every trial.
-pub fn run(
-    experiment: &dyn Experiment,
-    spec: &RunSpec,
-    observer: &dyn Observer,
-) -> Result<Results> {
+pub fn run(experiment: &Instance, spec: &RunSpec, observer: &dyn Observer) -> Result<Results> {
     run_description(
         experiment,
         &RunDescription::of(experiment, spec)?,
@@ -242,7 +238,7 @@ pub fn run(
 
 /// [`run`] for a description made beforehand (e.g. a sweep's), on `threads` threads.
 pub fn run_description(
-    experiment: &dyn Experiment,
+    experiment: &Instance,
     description: &RunDescription,
     threads: usize,
     observer: &dyn Observer,
@@ -259,19 +255,17 @@ pub fn run_description(
 /// Runs the jobs `jobs` of `description` on `experiment` and returns their series in the
 /// order of `jobs`.
 pub(crate) fn execute(
-    experiment: &dyn Experiment,
+    experiment: &Instance,
     description: &RunDescription,
     jobs: &[usize],
     threads: usize,
     observer: &dyn Observer,
 ) -> Result<Vec<direx_core::SeriesResult>> {
     let per = description.series;
-    let shared = Shared::of(experiment);
     let build = |job: usize| {
         let (v, s) = (job / per, (job % per) as u64);
         let variant = &description.variants[v];
-        assemble_shared(
-            &shared,
+        assemble(
             experiment,
             variant.learner,
             &variant.settings,
@@ -368,7 +362,7 @@ fn into_core(e: ExperimentError) -> direx_core::Error {
 /// The outcome of executing θ on `experiment`'s task once, with no learner: what
 /// `direx eval <task>` prints (the total and the named parts). θ's length and values are
 /// checked first; a non-finite outcome is an error.
-pub fn evaluate(experiment: &dyn Experiment, theta: &Params) -> Result<Outcome> {
+pub fn evaluate(experiment: &Instance, theta: &Params) -> Result<Outcome> {
     let policy = experiment.policy();
     same_len("theta", policy.n_params(), theta.len())?;
     direx_core::validate::finite("theta", theta.as_slice())?;
@@ -402,7 +396,7 @@ fn checked(outcome: Outcome) -> Result<Outcome> {
 /// object `{"total": C, "<part>": value, …}` with the task's named cost parts; or what is
 /// wrong with the line (not JSON numbers, wrong length, a failing rollout).
 pub fn score_line(
-    experiment: &dyn Experiment,
+    experiment: &Instance,
     line: &str,
 ) -> std::result::Result<serde_json::Value, String> {
     let value: serde_json::Value =

@@ -2,7 +2,7 @@
 //! array, each shard's partial result, and the merge that gives back the unsharded record.
 
 use super::run::{RunDescription, execute, results};
-use super::{Experiment, ExperimentError, Result, Results};
+use super::{ExperimentError, Instance, Result, Results};
 use direx_core::{Observer, SeriesResult};
 use serde::{Deserialize, Serialize};
 
@@ -140,7 +140,7 @@ pub struct Partial {
 /// Runs only shard `shard` of the run `description` on `experiment` (see [`Shard`]), on
 /// `threads` threads.
 pub fn run_shard(
-    experiment: &dyn Experiment,
+    experiment: &Instance,
     description: &RunDescription,
     shard: Shard,
     threads: usize,

@@ -3,35 +3,15 @@
 
 use super::{Pendulum, PendulumConfig, PendulumIlcMap};
 use crate::experiment::{
-    Color, Experiment, Learned, LearnerKind, LearnerSettings, Panel, Polyline, Scene, TaskDef,
-    trajectory_ilc,
+    Color, Experiment, Learned, LearnerKind, LearnerSettings, Panel, Polyline, Scene, Setup,
+    SignalNeed, TaskDef, trajectory_ilc,
 };
 use direx_core::validate::Valid;
-use direx_core::{Explorer, Outcome, Params, Policy, Task};
+use direx_core::{Explorer, Outcome, Params};
 use direx_explorers::{EndRule, IlcConfig};
 use std::sync::Arc;
 
-/// The pendulum task as an [`Experiment`] (registered as `pendulum`).
-#[derive(Debug, Clone)]
-pub struct PendulumExperiment {
-    task: Arc<Pendulum>,
-}
-
-impl PendulumExperiment {
-    /// The experiment for checked settings.
-    pub fn new(config: Valid<PendulumConfig>) -> direx_core::Result<Self> {
-        Ok(Self {
-            task: Arc::new(Pendulum::new(config)?),
-        })
-    }
-
-    /// The task itself.
-    pub fn task(&self) -> &Arc<Pendulum> {
-        &self.task
-    }
-}
-
-impl TaskDef for PendulumExperiment {
+impl TaskDef for Pendulum {
     const NAME: &'static str = "pendulum";
     const SUMMARY: &'static str = "pendulum on a compliant wrist traces a square (paper §4.2, Figs. 3-4); ILC: norm-optimal on a nominal model or the paper's";
     type Config = PendulumConfig;
@@ -41,52 +21,37 @@ impl TaskDef for PendulumExperiment {
     }
 }
 
-impl Experiment for PendulumExperiment {
-    fn name(&self) -> &'static str {
-        Self::NAME
-    }
-
-    fn title(&self) -> String {
-        match self.task.config().ilc_map {
-            PendulumIlcMap::NormOptimal => "pendulum task (LTI ILC)".into(),
-            PendulumIlcMap::NormOptimalTv => "pendulum task".into(),
-            PendulumIlcMap::Paper => "pendulum task (paper's ILC)".into(),
+/// The pendulum task on the experiment path (registered as `pendulum`).
+impl Experiment for Pendulum {
+    fn setup(self: Arc<Self>) -> Setup {
+        Setup {
+            policy: self.policy().clone(),
+            theta_1: self.theta_1().clone(),
+            task: self,
         }
     }
 
-    fn config_json(&self) -> serde_json::Value {
-        serde_json::to_value(self.task.config()).unwrap_or(serde_json::Value::Null)
-    }
-
-    fn policy(&self) -> Arc<dyn Policy> {
-        self.task.policy().clone()
-    }
-
-    fn theta_1(&self) -> Params {
-        self.task.theta_1().clone()
-    }
-
-    fn task(&self) -> Arc<dyn Task> {
-        self.task.clone()
+    fn title(&self) -> Option<String> {
+        Some(match self.config().ilc_map {
+            PendulumIlcMap::NormOptimal => "pendulum task (LTI ILC)".into(),
+            PendulumIlcMap::NormOptimalTv => "pendulum task".into(),
+            PendulumIlcMap::Paper => "pendulum task (paper's ILC)".into(),
+        })
     }
 
     /// Trajectory ILC of eq. (15): on the command with the lead `ilc_lead` (the paper's
     /// map), or on the bob's path with no shift (the norm-optimal map); past the end the
     /// last error is held.
     fn directed(
-        &self,
+        self: Arc<Self>,
         settings: &LearnerSettings,
     ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
         let config = IlcConfig {
-            shift: self.task.required_shift_for_map(),
+            shift: self.required_shift_for_map(),
             end: EndRule::Hold,
             ..IlcConfig::new(settings.kappa, settings.eta)
         };
-        Some(trajectory_ilc(config, self.task.clone()))
-    }
-
-    fn default_learners(&self) -> Vec<LearnerKind> {
-        vec![LearnerKind::IlcPi2, LearnerKind::Pi2]
+        Some(trajectory_ilc(config, self.clone()))
     }
 
     fn default_run(&self) -> (usize, usize) {
@@ -116,7 +81,7 @@ impl Experiment for PendulumExperiment {
             sigma: 0.002,
             ..LearnerSettings::default()
         };
-        let paper = self.task.config().ilc_map == PendulumIlcMap::Paper;
+        let paper = self.config().ilc_map == PendulumIlcMap::Paper;
         match kind {
             LearnerKind::IlcPi2 => LearnerSettings {
                 n_best: 3,
@@ -145,6 +110,19 @@ impl Experiment for PendulumExperiment {
         &["square", "hold", "max_error"]
     }
 
+    fn signals(&self) -> Vec<SignalNeed> {
+        vec![
+            SignalNeed::new(
+                direx_core::signal::ILC_ERROR,
+                2,
+                "the tracking error e = p_d − p_p, m",
+            ),
+            SignalNeed::new(super::COMMAND, 2, "the commanded wrist path p_r, m"),
+            SignalNeed::new(super::BOB, 2, "the measured bob path p_p, m"),
+            SignalNeed::new(super::WRIST, 2, "the measured wrist path, m"),
+        ]
+    }
+
     /// `{"p_r": [[x, y], …]}`: the command samples given directly, one per t_k.
     fn evaluate_input(&self, input: &serde_json::Value) -> Option<Result<Outcome, String>> {
         let object = input.as_object()?;
@@ -154,7 +132,7 @@ impl Experiment for PendulumExperiment {
                 .ok_or("expected a θ array or an object with key `p_r`")?;
             let command: Vec<[f64; 2]> = serde_json::from_value(rows.clone())
                 .map_err(|e| format!("p_r must be rows [x, y] of numbers: {e}"))?;
-            self.task.outcome(&command).map_err(|e| e.to_string())
+            self.outcome(&command).map_err(|e| e.to_string())
         })())
     }
 
@@ -162,7 +140,7 @@ impl Experiment for PendulumExperiment {
     /// ILC (the best directed trial of the first learner that has one) and at the end (the
     /// first learner's final θ), series 0: the paper's Fig. 4.
     fn scene(&self, learned: &[Learned]) -> direx_core::Result<Option<Scene>> {
-        let mut panels = vec![self.paths(self.task.theta_1(), "initial (θ₁)".into())?];
+        let mut panels = vec![self.paths(self.theta_1(), "initial (θ₁)".into())?];
         if let Some((l, directed)) = learned
             .iter()
             .find_map(|l| l.directed.as_ref().map(|d| (l, d)))
@@ -179,12 +157,12 @@ impl Experiment for PendulumExperiment {
     }
 }
 
-impl PendulumExperiment {
+impl Pendulum {
     fn paths(&self, theta: &Params, title: String) -> direx_core::Result<Panel> {
-        let command = self.task.policy().command(theta);
-        let response = self.task.simulate(&command);
+        let command = self.policy().command(theta);
+        let response = self.simulate(&command);
         let line = |p: &[[f64; 2]]| p.to_vec();
-        let cost = self.task.outcome(&command)?.total();
+        let cost = self.outcome(&command)?.total();
         Ok(Panel {
             title: format!("{title}: C = {cost:.2}"),
             x_label: "x [m]".into(),
@@ -192,7 +170,7 @@ impl PendulumExperiment {
             x_range: None,
             y_range: None,
             lines: vec![
-                Polyline::new(line(self.task.desired()), Color::Gray(1.0), 1)
+                Polyline::new(line(self.desired()), Color::Gray(1.0), 1)
                     .dashed()
                     .legend("desired p_d"),
                 Polyline::new(line(&command), Color::Palette(0), 1).legend("command p_r"),

@@ -45,8 +45,6 @@ mod ltv;
 mod model;
 pub mod sim;
 
-pub use experiment::PendulumExperiment;
-
 pub use sim::{Physical, Response};
 
 use direx_core::validate::{Check, Valid, at_least, non_negative, positive, require};

@@ -4,34 +4,14 @@
 use super::{Finish, IlcMap, OptimumOptions, ViaPoint, ViaPointConfig};
 use crate::experiment::{
     Color, Experiment, Learned, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
-    Reference, Scene, TaskDef, trajectory_ilc,
+    Reference, Scene, Setup, SignalNeed, TaskDef, trajectory_ilc,
 };
 use direx_core::validate::Valid;
-use direx_core::{CostPart, Explorer, Params, Policy, Task};
+use direx_core::{CostPart, Explorer, Params, Policy};
 use direx_explorers::IlcConfig;
 use std::sync::Arc;
 
-/// The via-point task as an [`Experiment`] (registered as `viapoint`).
-#[derive(Debug, Clone)]
-pub struct ViaPointExperiment {
-    task: Arc<ViaPoint>,
-}
-
-impl ViaPointExperiment {
-    /// The experiment for checked settings.
-    pub fn new(config: Valid<ViaPointConfig>) -> direx_core::Result<Self> {
-        Ok(Self {
-            task: Arc::new(ViaPoint::new(config)?),
-        })
-    }
-
-    /// The task itself.
-    pub fn task(&self) -> &Arc<ViaPoint> {
-        &self.task
-    }
-}
-
-impl TaskDef for ViaPointExperiment {
+impl TaskDef for ViaPoint {
     const NAME: &'static str = "viapoint";
     const SUMMARY: &'static str = "10-DOF planar arm through a via-point (paper §4.1, Fig. 1); ILC: norm-optimal or the paper's refit";
     type Config = ViaPointConfig;
@@ -41,50 +21,35 @@ impl TaskDef for ViaPointExperiment {
     }
 }
 
-impl Experiment for ViaPointExperiment {
-    fn name(&self) -> &'static str {
-        Self::NAME
-    }
-
-    fn title(&self) -> String {
-        let c = self.task.config();
-        match c.ilc_map {
-            IlcMap::NormOptimal => format!("via-point task (K_u = {})", c.k_u),
-            IlcMap::Refit => format!("via-point task (K_u = {}, refit ILC map)", c.k_u),
+/// The via-point task on the experiment path (registered as `viapoint`).
+impl Experiment for ViaPoint {
+    fn setup(self: Arc<Self>) -> Setup {
+        Setup {
+            policy: self.policy().clone(),
+            theta_1: self.theta_1().clone(),
+            task: self,
         }
     }
 
-    fn config_json(&self) -> serde_json::Value {
-        serde_json::to_value(self.task.config()).unwrap_or(serde_json::Value::Null)
-    }
-
-    fn policy(&self) -> Arc<dyn Policy> {
-        self.task.policy().clone()
-    }
-
-    fn theta_1(&self) -> Params {
-        self.task.theta_1().clone()
-    }
-
-    fn task(&self) -> Arc<dyn Task> {
-        self.task.clone()
+    fn title(&self) -> Option<String> {
+        let c = self.config();
+        Some(match c.ilc_map {
+            IlcMap::NormOptimal => format!("via-point task (K_u = {})", c.k_u),
+            IlcMap::Refit => format!("via-point task (K_u = {}, refit ILC map)", c.k_u),
+        })
     }
 
     /// Trajectory ILC of eq. (15) on the tip path, with the prediction shift the task's
     /// ILC map needs ([`ViaPoint::ilc_shift`]).
     fn directed(
-        &self,
+        self: Arc<Self>,
         settings: &LearnerSettings,
     ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
         let config = IlcConfig {
-            shift: self.task.ilc_shift(),
+            shift: self.ilc_shift(),
             ..IlcConfig::new(settings.kappa, settings.eta)
         };
-        Some(trajectory_ilc(config, self.task.clone()))
-    }
-
-    fn default_learners(&self) -> Vec<LearnerKind> {
-        vec![LearnerKind::IlcPi2, LearnerKind::Pi2]
+        Some(trajectory_ilc(config, self))
     }
 
     /// The settings of `kind` with this task's K_u and ILC map. How they were chosen
@@ -114,8 +79,8 @@ impl Experiment for ViaPointExperiment {
     ///   learners).
     fn preset(&self, kind: LearnerKind) -> LearnerSettings {
         let base = LearnerSettings::default();
-        let parameter_cost = self.task.config().k_u > 0.0;
-        let refit = self.task.config().ilc_map == IlcMap::Refit;
+        let parameter_cost = self.config().k_u > 0.0;
+        let refit = self.config().ilc_map == IlcMap::Refit;
         match kind {
             LearnerKind::IlcPi2 if refit && parameter_cost => LearnerSettings {
                 n_best: 3,
@@ -155,21 +120,32 @@ impl Experiment for ViaPointExperiment {
         &["acceleration", "parameter", "via_point"]
     }
 
+    fn signals(&self) -> Vec<SignalNeed> {
+        vec![
+            SignalNeed::new(
+                direx_core::signal::ILC_ERROR,
+                2,
+                "the tip's error toward the via-point, eq. (21), m",
+            ),
+            SignalNeed::new(direx_core::signal::ILC_CONTROL, 2, "the tip path x(t), m"),
+            SignalNeed::new(
+                super::JOINT_PATH,
+                self.config().dof,
+                "the joint path q(t), rad",
+            ),
+        ]
+    }
+
     /// Levenberg–Marquardt from θ₁ on the task's own model ([`ViaPoint::reference_optimum`]),
     /// with the finish requirement when `optimum_finish` is set.
     fn optimum(&self) -> Option<direx_core::Result<Reference>> {
         let options = OptimumOptions {
-            finish: self
-                .task
-                .config()
-                .optimum_finish
-                .map(|weight| Finish { weight }),
+            finish: self.config().optimum_finish.map(|weight| Finish { weight }),
             ..Default::default()
         };
-        let theta_1 = self.task.theta_1();
+        let theta_1 = self.theta_1();
         Some(
-            self.task
-                .reference_optimum(theta_1, &options)
+            self.reference_optimum(theta_1, &options)
                 .map(|o| Reference {
                     total: o.cost.total,
                     parts: parts(&[
@@ -191,7 +167,7 @@ impl Experiment for ViaPointExperiment {
     /// The arm every 50 ms with its tip path and the via-point, for θ₁ and for the learned
     /// θ of up to three learners (series 0): the paper's Fig. 1, left and middle.
     fn scene(&self, learned: &[Learned]) -> direx_core::Result<Option<Scene>> {
-        let mut panels = vec![self.arm_panel(self.task.theta_1(), "initial (θ₁)".into())?];
+        let mut panels = vec![self.arm_panel(self.theta_1(), "initial (θ₁)".into())?];
         for l in learned.iter().take(3) {
             panels.push(self.arm_panel(&l.theta, format!("learned ({}, series 0)", l.learner))?);
         }
@@ -212,9 +188,9 @@ fn parts(named: &[(&str, f64)]) -> Vec<CostPart> {
         .collect()
 }
 
-impl ViaPointExperiment {
+impl ViaPoint {
     fn arm_panel(&self, theta: &Params, title: String) -> direx_core::Result<Panel> {
-        let task = &self.task;
+        let task = self;
         let plan = task.policy().plan(theta)?;
         let arm = task.arm();
         let mut poses: Vec<Vec<f64>> = vec![task.dmp().start().to_vec()];

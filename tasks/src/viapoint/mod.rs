@@ -53,7 +53,6 @@ mod affine;
 pub mod config;
 mod cost;
 mod experiment;
-pub use experiment::ViaPointExperiment;
 mod ilc;
 pub mod optimum;
 

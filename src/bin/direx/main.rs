@@ -8,7 +8,7 @@ use direx_core::{Observer, TrialEvent};
 use direx_policies::limits::MAX_FILE_BYTES;
 use direx_policies::{Dmp, FitOptions, Sampling, fit};
 use direx_tasks::experiment::{
-    Experiment, Learned, LearnerKind, Overrides, Partial, Registry, RunDescription, RunSpec, Shard,
+    Instance, Learned, LearnerKind, Overrides, Partial, Registry, RunDescription, RunSpec, Shard,
     SweepSpec, SweepTable, TrialLog, expand_grid, merge, parse_grid, resolve_config,
     run_description, run_shard, score_line,
 };
@@ -16,6 +16,7 @@ use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod plot;
 mod session_cli;
 
 #[derive(Parser)]
@@ -315,7 +316,7 @@ fn experiment(
     registry: &Registry,
     a: &ConfigArgs,
     aliases: &[(&str, Option<f64>)],
-) -> Result<Box<dyn Experiment>, String> {
+) -> Result<Instance, String> {
     let entry = registry.get(&a.task).map_err(|e| e.to_string())?;
     let file = match &a.config {
         None => None,
@@ -349,7 +350,7 @@ impl Observer for Progress {
     }
 }
 
-fn learners(a: &RunArgs, experiment: &dyn Experiment) -> Result<Vec<LearnerKind>, String> {
+fn learners(a: &RunArgs, experiment: &Instance) -> Result<Vec<LearnerKind>, String> {
     let names: Vec<String> = match (&a.learner, a.compare.is_empty()) {
         (Some(l), true) => vec![l.clone()],
         (None, false) => a.compare.clone(),
@@ -362,11 +363,7 @@ fn learners(a: &RunArgs, experiment: &dyn Experiment) -> Result<Vec<LearnerKind>
         .collect()
 }
 
-fn run_spec(
-    a: &RunArgs,
-    experiment: &dyn Experiment,
-    grid: Vec<Overrides>,
-) -> Result<RunSpec, String> {
+fn run_spec(a: &RunArgs, experiment: &Instance, grid: Vec<Overrides>) -> Result<RunSpec, String> {
     let defaults = RunSpec::defaults_for(experiment);
     let threads = a
         .threads
@@ -406,13 +403,13 @@ fn run_task(registry: &Registry, a: &RunArgs) -> Result<(), String> {
             serde_json::to_string_pretty(&experiment.config_json()).map_err(|e| e.to_string())?;
         return report(&format!("{text}\n"));
     }
-    let spec = run_spec(a, experiment.as_ref(), Vec::new())?;
-    let description = RunDescription::of(experiment.as_ref(), &spec).map_err(|e| e.to_string())?;
+    let spec = run_spec(a, &experiment, Vec::new())?;
+    let description = RunDescription::of(&experiment, &spec).map_err(|e| e.to_string())?;
     let out_dir = a
         .out
         .clone()
         .unwrap_or_else(|| Path::new("out").join(experiment.name()));
-    execute(experiment.as_ref(), &description, a, spec.threads, &out_dir)
+    execute(&experiment, &description, a, spec.threads, &out_dir)
 }
 
 fn sweep_task(registry: &Registry, s: &SweepArgs) -> Result<(), String> {
@@ -424,9 +421,8 @@ fn sweep_task(registry: &Registry, s: &SweepArgs) -> Result<(), String> {
         return report(&format!("{text}\n"));
     }
     let axes = parse_grid(&s.grid).map_err(|e| e.to_string())?;
-    let spec = run_spec(a, experiment.as_ref(), expand_grid(&axes))?;
-    let mut description =
-        RunDescription::of(experiment.as_ref(), &spec).map_err(|e| e.to_string())?;
+    let spec = run_spec(a, &experiment, expand_grid(&axes))?;
+    let mut description = RunDescription::of(&experiment, &spec).map_err(|e| e.to_string())?;
     let at = if s.at.is_empty() {
         vec![spec.iterations]
     } else {
@@ -444,12 +440,12 @@ fn sweep_task(registry: &Registry, s: &SweepArgs) -> Result<(), String> {
         .out
         .clone()
         .unwrap_or_else(|| Path::new("out").join(format!("{}-sweep", experiment.name())));
-    execute(experiment.as_ref(), &description, a, spec.threads, &out_dir)
+    execute(&experiment, &description, a, spec.threads, &out_dir)
 }
 
 /// Runs `description` (all of it, or the shard `--shard` names) and writes its outputs.
 fn execute(
-    experiment: &dyn Experiment,
+    experiment: &Instance,
     description: &RunDescription,
     a: &RunArgs,
     threads: usize,
@@ -544,7 +540,7 @@ fn execute(
 
 /// Stages `results.json`, the figures, and for a sweep its table and figure.
 fn write_outputs(
-    experiment: &dyn Experiment,
+    experiment: &Instance,
     description: &RunDescription,
     results: &direx_tasks::experiment::Results,
     staged: &mut Staged,
@@ -579,7 +575,7 @@ fn write_outputs(
             &labelled
         }
     };
-    written.extend(direx::plot::write_figures(
+    written.extend(crate::plot::write_figures(
         staged,
         plotted,
         scene.as_ref(),
@@ -596,7 +592,7 @@ fn write_outputs(
             )
         })?;
         written.extend(["sweep.csv".to_owned(), "sweep.json".to_owned()]);
-        written.push(direx::plot::write_scene(staged, &table.scene())?);
+        written.push(crate::plot::write_scene(staged, &table.scene())?);
     }
     Ok(written)
 }
@@ -604,7 +600,7 @@ fn write_outputs(
 /// The run's summary: mean policy cost per learner at a few trials, or a sweep's table.
 fn summary(
     out: &mut String,
-    experiment: &dyn Experiment,
+    experiment: &Instance,
     description: &RunDescription,
     results: &direx_tasks::experiment::Results,
 ) -> Result<(), String> {
@@ -686,10 +682,10 @@ fn merge_task(registry: &Registry, m: &MergeArgs) -> Result<(), String> {
         .map_err(|e| e.to_string())?;
     let experiment = entry.build(config).map_err(|e| e.to_string())?;
     let mut staged = Staged::new(&m.out)?;
-    let written = write_outputs(experiment.as_ref(), description, &results, &mut staged)?;
+    let written = write_outputs(&experiment, description, &results, &mut staged)?;
     staged.commit()?;
     let mut out = String::new();
-    summary(&mut out, experiment.as_ref(), description, &results)?;
+    summary(&mut out, &experiment, description, &results)?;
     outln!(
         out,
         "merged {} parts of run {}; wrote {} in {}",
@@ -744,7 +740,7 @@ fn eval_task(registry: &Registry, a: &EvalArgs) -> Result<(), String> {
         if text.trim().is_empty() {
             continue;
         }
-        let reply = score_line(experiment.as_ref(), text.trim())
+        let reply = score_line(&experiment, text.trim())
             .unwrap_or_else(|e| serde_json::json!({ "line": number, "error": e }));
         if write_line(&mut out, &reply)? {
             return Ok(());

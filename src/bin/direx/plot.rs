@@ -1,7 +1,7 @@
 //! Figures of a run: the learning curves every task gets, and the task's own [`Scene`]
 //! (plotters, with the DejaVu Sans font bundled so no system font library is needed).
 
-use crate::io::Staged;
+use direx::io::Staged;
 use direx_tasks::experiment::{Color as SceneColor, MarkerShape, Panel, Results, RunRecord, Scene};
 use plotters::coord::Shift;
 use plotters::prelude::*;

@@ -3,11 +3,11 @@
 use super::{ConfigArgs, OverrideArgs, read_text, report};
 use clap::{Args, Subcommand};
 use direx::io::{Staged, read_demo_csv, write_plan_csv};
-use direx::session::{External, ExternalSpec, Session, SessionSpec};
+use direx::session::{External, Session, SessionSpec};
 use direx_core::validate::Num;
 use direx_core::{Outcome, Proposal, Signal, signal};
 use direx_policies::{DmpFile, FitOptions, fit};
-use direx_tasks::experiment::{Experiment, LearnerKind, Registry, Results, RunRecord};
+use direx_tasks::experiment::{LearnerKind, Registry, Results, RunRecord, TaskDef};
 use nalgebra::DMatrix;
 use std::path::{Path, PathBuf};
 
@@ -41,10 +41,10 @@ pub(crate) struct NewArgs {
     /// The learner (default: ilc-pi2 when the task has a directed explorer, else pi2).
     #[arg(long)]
     learner: Option<String>,
-    /// A task setting, `key=value` (repeatable; registered tasks).
+    /// A task setting, `key=value` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
-    /// A JSON file with task settings (applied before `--set`; registered tasks).
+    /// A JSON file with task settings (applied before `--set`).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Master seed.
@@ -68,12 +68,13 @@ pub(crate) struct NewArgs {
     /// external: learn a speed profile of M kernels instead of the shape.
     #[arg(long, value_name = "M")]
     speed: Option<usize>,
-    /// external: Euler step of the plans, s.
-    #[arg(long, default_value_t = 0.001)]
-    dt: f64,
-    /// external: a plan sample every this many Euler steps.
-    #[arg(long, default_value_t = 10)]
-    every: usize,
+    /// external: Euler step of the plans, s (an alias of `--set dt=…`; default 0.001).
+    #[arg(long)]
+    dt: Option<f64>,
+    /// external: a plan sample every this many Euler steps (an alias of `--set every=…`;
+    /// default 10).
+    #[arg(long)]
+    every: Option<usize>,
 }
 
 #[derive(Args)]
@@ -178,56 +179,61 @@ fn open(registry: &Registry, dir: &Path) -> Result<Session, String> {
 
 fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
     let overrides = a.learner_flags.overrides();
-    let (experiment, external) = if a.task == "external" {
-        if !a.set.is_empty() || a.config.is_some() {
-            return Err("--set and --config are for registered tasks; an external session takes --dmp or --demo".into());
-        }
-        let dmp: DmpFile = match (&a.dmp, &a.demo) {
+    let mut sets: Vec<String> = Vec::new();
+    if a.task == External::NAME {
+        let dmp: Option<DmpFile> = match (&a.dmp, &a.demo) {
             (Some(path), _) => {
                 let text = read_text(path)?;
                 let dmp = direx_policies::Dmp::from_json(&text)
                     .map_err(|e| format!("{}: {e}", path.display()))?;
-                dmp.into()
+                Some(dmp.into())
             }
             (None, Some(path)) => {
                 let demo = read_demo_csv(path).map_err(|e| e.to_string())?;
                 let options = FitOptions::with_kernels(a.basis)
                     .map_err(|e| format!("--basis {}: {e}", a.basis))?;
-                fit(&demo, &options)
-                    .map_err(|e| format!("{}: {e}", path.display()))?
-                    .into()
+                Some(
+                    fit(&demo, &options)
+                        .map_err(|e| format!("{}: {e}", path.display()))?
+                        .into(),
+                )
             }
-            (None, None) => {
-                return Err("an external session needs --dmp FILE or --demo FILE".into());
-            }
+            (None, None) => None,
         };
-        let spec = ExternalSpec {
-            dt: a.dt,
-            every: a.every,
-            speed: a.speed,
-            ..ExternalSpec::new(dmp)
-        };
-        let experiment: Box<dyn Experiment> = Box::new(External::new(spec.clone())?);
-        (experiment, Some(spec))
-    } else {
-        if a.dmp.is_some() || a.demo.is_some() || a.speed.is_some() {
-            return Err(format!(
-                "--dmp, --demo and --speed are for external sessions; `{}` brings its own policy",
-                a.task
-            ));
+        // The policy flags are settings of the external task, applied before `--set`.
+        if let Some(dmp) = dmp {
+            let json = serde_json::to_string(&dmp).map_err(|e| e.to_string())?;
+            sets.push(format!("dmp={json}"));
         }
-        let args = ConfigArgs {
-            task: a.task.clone(),
-            set: a.set.clone(),
-            config: a.config.clone(),
-            ku: None,
-        };
-        (super::experiment(registry, &args, &[])?, None)
+        if let Some(m) = a.speed {
+            sets.push(format!("speed={m}"));
+        }
+        if let Some(dt) = a.dt {
+            sets.push(format!("dt={dt}"));
+        }
+        if let Some(every) = a.every {
+            sets.push(format!("every={every}"));
+        }
+    } else if a.dmp.is_some()
+        || a.demo.is_some()
+        || a.speed.is_some()
+        || a.dt.is_some()
+        || a.every.is_some()
+    {
+        return Err(format!(
+            "--dmp, --demo, --speed, --dt and --every are for external sessions; `{}` brings its own policy",
+            a.task
+        ));
+    }
+    sets.extend(a.set.iter().cloned());
+    let args = ConfigArgs {
+        task: a.task.clone(),
+        set: sets,
+        config: a.config.clone(),
+        ku: None,
     };
-    let config = match external {
-        Some(_) => serde_json::Value::Null,
-        None => experiment.config_json(),
-    };
+    let experiment = super::experiment(registry, &args, &[])?;
+    let config = experiment.config_json();
     // The learner and its preset come from the experiment itself.
     let learner: LearnerKind = match &a.learner {
         Some(name) => name.parse()?,
@@ -242,13 +248,13 @@ fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
     let spec = SessionSpec {
         task: a.task.clone(),
         config,
-        external,
+        external: None,
         learner,
         settings: experiment.preset(learner).with(&overrides),
         seed: a.seed,
         series: a.series,
     };
-    let mut s = Session::create_with(&a.dir, spec, registry).map_err(|e| e.to_string())?;
+    let mut s = Session::create_from(&a.dir, spec, experiment).map_err(|e| e.to_string())?;
     let st = s.status().map_err(|e| e.to_string())?;
     let mut text = format!(
         "session {}: task {}, learner {}, seed {}\n",
@@ -501,7 +507,7 @@ fn plot(registry: &Registry, a: &PlotArgs) -> Result<(), String> {
     let out = a.out.clone().unwrap_or_else(|| a.dir.clone());
     let mut staged = Staged::new(&out)?;
     let title = format!("session {}: {} trials", spec.task, records.len());
-    direx::plot::write_figures(&mut staged, &results, None, &title)?;
+    crate::plot::write_figures(&mut staged, &results, None, &title)?;
     let written = staged.commit()?;
     let list: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
     report(&format!("wrote {}\n", list.join(", ")))

@@ -1,38 +1,46 @@
-//! The `external` task of a session: the user's own robot executes every trial, and the
-//! policy is the user's DMP.
+//! The `external` task of a robot session: the user's own robot executes every trial, and
+//! the policy is the user's DMP.
 //!
 //! The DMP is the paper's formulation (eqs. 2–6, with the speed profile ν(x) = 1 + vᵀΨ(x)
 //! of eqs. 9–12 when learning the speed), rolled out by explicit Euler at `dt` and sampled
 //! every `every` steps. Two things can be learned:
 //!
-//! - **the shape** (θ = the weights w, D·K of them): directed exploration is the trajectory
-//!   ILC of eq. (15) on the executed positions, u(k, j+1) = κ (u(k, j) + η e(k + 1, j)),
-//!   with e(k) the signed error the user measures on the robot (signal `ilc.error`, one row
-//!   per plan sample, one column per DOF) and u the plan direx handed out; the corrected u
-//!   maps back to θ by the least-squares fit of eq. (8);
+//! - **the shape** (θ = the weights w, D·K of them, DOF-major: DOF 1's K weights, then
+//!   DOF 2's, …): directed exploration is the trajectory ILC of eq. (15) on the executed
+//!   positions, u(k, j+1) = κ (u(k, j) + η e(k + 1, j)), with e(k) the signed error the
+//!   user measures on the robot (signal `ilc.error`, one row per plan sample, one column
+//!   per DOF) and u the plan direx handed out; the corrected u maps back to θ by the
+//!   least-squares fit of eq. (8);
 //! - **the speed profile** (θ = v, M weights): the phase-domain speed ILC of eqs. (16)–(18)
 //!   with b(x_n) the task-constraint deviation the user measures (signal `ilc.deviation`,
 //!   one row per plan sample, one column), ν fitted back to v by eq. (12).
 //!
-//! direx cannot simulate the robot, so its [`Task`] refuses to run: `session run` is for
-//! registered tasks only.
+//! It is registered like every task (`external`), with its configuration
+//! ([`ExternalConfig`]) set by `session new --set key=value` or `--config`; `--dmp` and
+//! `--demo` fill its `dmp` key. direx cannot simulate the robot, so its [`Task`] refuses to
+//! run: `session run` is for simulated tasks only.
 
+use crate::experiment::{
+    Experiment, LearnerKind, LearnerSettings, Setup, SignalNeed, TaskDef, trajectory_ilc,
+};
+use direx_core::validate::{Check, Invalid, Valid, at_least, positive};
 use direx_core::{
     Explorer, IlcModel, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial,
 };
-use direx_explorers::{Ilc, IlcConfig, SpeedIlc, SpeedIlcConfig};
+use direx_explorers::{IlcConfig, SpeedIlc, SpeedIlcConfig};
 use direx_policies::file::DmpFile;
 use direx_policies::{Dmp, DmpPolicy, Kernels, PhaseModel, Sampling, SpeedPolicy};
-use direx_tasks::experiment::{Experiment, LearnerKind, LearnerSettings};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-/// What an external session learns and how its plans are rendered; stored with the session.
+/// What an external session learns and how its plans are rendered: the `external` task's
+/// configuration, stored with the session.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ExternalSpec {
+#[serde(default, deny_unknown_fields)]
+pub struct ExternalConfig {
     /// The DMP (e.g. from `direx dmp fit`); its weights are θ₁ when learning the shape.
-    pub dmp: DmpFile,
+    /// Required: `session new --dmp FILE` or `--demo FILE` sets it.
+    pub dmp: Option<DmpFile>,
     /// Euler step of the rollout, s.
     pub dt: f64,
     /// Every how many Euler steps a plan sample is recorded.
@@ -50,12 +58,12 @@ pub struct ExternalSpec {
     pub delta_t: f64,
 }
 
-impl ExternalSpec {
-    /// A shape-learning spec for `dmp` at the defaults: Euler at 1 ms, a sample every 10 ms;
-    /// the speed-ILC settings ν_max = 3, ξ_ν = ξ_d = 1, δt = 0.05 s (the cup task's).
-    pub fn new(dmp: DmpFile) -> Self {
+impl Default for ExternalConfig {
+    /// No DMP yet; Euler at 1 ms, a sample every 10 ms; the speed-ILC settings ν_max = 3,
+    /// ξ_ν = ξ_d = 1, δt = 0.05 s (the cup task's).
+    fn default() -> Self {
         Self {
-            dmp,
+            dmp: None,
             dt: 0.001,
             every: 10,
             speed: None,
@@ -65,34 +73,46 @@ impl ExternalSpec {
             delta_t: 0.05,
         }
     }
+}
 
-    /// The signals `tell` needs for directed exploration, with their shape.
-    pub fn signals(&self) -> Vec<SignalNeed> {
-        let dof = self.dmp.goal.len();
-        match self.speed {
-            None => vec![SignalNeed {
-                name: direx_core::signal::ILC_ERROR.into(),
-                columns: dof,
-                meaning: "the signed error e(k) = desired − measured position at each plan sample (eq. 15)".into(),
-            }],
-            Some(_) => vec![SignalNeed {
-                name: direx_core::signal::ILC_DEVIATION.into(),
-                columns: 1,
-                meaning: "the task-constraint deviation b(x_n) at each plan sample (eq. 16; > 0 = violated)".into(),
-            }],
+impl ExternalConfig {
+    /// A shape-learning configuration for `dmp` at the defaults.
+    pub fn new(dmp: DmpFile) -> Self {
+        Self {
+            dmp: Some(dmp),
+            ..Self::default()
         }
     }
 }
 
-/// A signal a session's directed explorer needs from `tell`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SignalNeed {
-    /// Its name, as `--signal NAME=file.csv` takes it.
-    pub name: String,
-    /// Columns per row (one row per plan sample).
-    pub columns: usize,
-    /// What it measures.
-    pub meaning: String,
+/// Why an external configuration was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ExternalConfigError {
+    /// No DMP was given.
+    #[error("an external session needs a policy: --dmp FILE or --demo FILE (the `dmp` key)")]
+    NoPolicy,
+    /// A setting out of range.
+    #[error(transparent)]
+    Invalid(#[from] Invalid),
+}
+
+impl Check for ExternalConfig {
+    type Error = ExternalConfigError;
+
+    fn validate(&self) -> Result<(), ExternalConfigError> {
+        if self.dmp.is_none() {
+            return Err(ExternalConfigError::NoPolicy);
+        }
+        positive("dt", self.dt)?;
+        at_least("every", self.every, 1)?;
+        if let Some(m) = self.speed {
+            at_least("speed", m, 1)?;
+        }
+        positive("nu_max", self.nu_max)?;
+        positive("delta_t", self.delta_t)?;
+        Ok(())
+    }
 }
 
 /// The trajectory ILC's view of a shape policy: u is the plan of the trial's θ, the error
@@ -134,9 +154,9 @@ impl Task for Robot {
     }
 }
 
-/// An external session as an [`Experiment`], so it is assembled like every task.
+/// The `external` task: the user's DMP, executed on the user's robot.
 pub struct External {
-    spec: ExternalSpec,
+    config: ExternalConfig,
     policy: Arc<dyn Policy>,
     shape: Option<Arc<DmpPolicy>>,
     speed: Option<Arc<SpeedPolicy>>,
@@ -144,101 +164,92 @@ pub struct External {
     dmp: Dmp,
 }
 
-impl External {
-    /// The experiment for `spec`, after checking the DMP and the sampling.
-    pub fn new(spec: ExternalSpec) -> Result<Self, String> {
-        let dmp = Dmp::try_from(spec.dmp.clone()).map_err(|e| format!("--dmp: {e}"))?;
+impl TaskDef for External {
+    const NAME: &'static str = "external";
+    const SUMMARY: &'static str = "the user's own DMP on the user's robot (robot sessions only: session new --task external --dmp FILE)";
+    type Config = ExternalConfig;
+
+    fn from_config(config: Valid<ExternalConfig>) -> direx_core::Result<Self> {
+        let config = config.into_inner();
+        let file = config.dmp.clone().ok_or_else(|| {
+            direx_core::Error::component(direx_core::Component::Task, ExternalConfigError::NoPolicy)
+        })?;
+        let dmp = Dmp::try_from(file)?;
         let sampling = Sampling {
-            every: spec.every,
-            ..Sampling::every_step(spec.dt)
+            every: config.every,
+            ..Sampling::every_step(config.dt)
         };
-        match spec.speed {
+        match config.speed {
             None => {
-                let policy =
-                    Arc::new(DmpPolicy::new(dmp.clone(), sampling).map_err(|e| e.to_string())?);
+                let policy = Arc::new(DmpPolicy::new(dmp.clone(), sampling)?);
                 Ok(Self {
                     theta_1: dmp.theta(),
                     policy: policy.clone(),
                     shape: Some(policy),
                     speed: None,
-                    spec,
+                    config,
                     dmp,
                 })
             }
             Some(m) => {
-                let kernels =
-                    Kernels::spaced(m, dmp.gains().alpha_x).map_err(|e| format!("--speed: {e}"))?;
-                let policy = Arc::new(
-                    SpeedPolicy::new(
-                        dmp.clone(),
-                        kernels,
-                        direx_policies::DEFAULT_NU_MIN,
-                        sampling,
-                    )
-                    .map_err(|e| e.to_string())?,
-                );
+                let kernels = Kernels::spaced(m, dmp.gains().alpha_x)?;
+                let policy = Arc::new(SpeedPolicy::new(
+                    dmp.clone(),
+                    kernels,
+                    direx_policies::DEFAULT_NU_MIN,
+                    sampling,
+                )?);
                 Ok(Self {
                     theta_1: Params::zeros(m),
                     policy: policy.clone(),
                     shape: None,
                     speed: Some(policy),
-                    spec,
+                    config,
                     dmp,
                 })
             }
         }
     }
+}
 
-    /// The spec it was built from.
-    pub fn spec(&self) -> &ExternalSpec {
-        &self.spec
+impl External {
+    /// The configuration it was built from.
+    pub fn config(&self) -> &ExternalConfig {
+        &self.config
     }
 }
 
+/// The user's DMP on the experiment path, for robot sessions.
 impl Experiment for External {
-    fn name(&self) -> &'static str {
-        "external"
-    }
-
-    fn config_json(&self) -> serde_json::Value {
-        serde_json::to_value(&self.spec).unwrap_or(serde_json::Value::Null)
-    }
-
-    fn policy(&self) -> Arc<dyn Policy> {
-        self.policy.clone()
-    }
-
-    fn theta_1(&self) -> Params {
-        self.theta_1.clone()
-    }
-
-    fn task(&self) -> Arc<dyn Task> {
-        Arc::new(Robot)
+    fn setup(self: Arc<Self>) -> Setup {
+        Setup {
+            policy: self.policy.clone(),
+            theta_1: self.theta_1.clone(),
+            task: Arc::new(Robot),
+        }
     }
 
     fn directed(
-        &self,
+        self: Arc<Self>,
         settings: &LearnerSettings,
     ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
         if let Some(policy) = &self.shape {
             let model: Arc<dyn IlcModel> = Arc::new(ShapeModel {
                 policy: policy.clone(),
             });
-            return Some(
-                IlcConfig::new(settings.kappa, settings.eta)
-                    .check()
-                    .map_err(direx_core::Error::from)
-                    .and_then(|c| Ok(Box::new(Ilc::new(c, model)?) as Box<dyn Explorer>)),
-            );
+            return Some(trajectory_ilc(
+                IlcConfig::new(settings.kappa, settings.eta),
+                model,
+            ));
         }
         let policy = self.speed.clone()?;
         let config = SpeedIlcConfig {
             kappa: settings.kappa,
             eta: settings.eta,
-            xi_nu: self.spec.xi_nu,
-            xi_d: self.spec.xi_d,
-            nu_max: self.spec.nu_max,
-            delta_t: self.spec.delta_t,
+            xi_nu: self.config.xi_nu,
+            xi_d: self.config.xi_d,
+            nu_max: self.config.nu_max,
+            delta_t: self.config.delta_t,
             alpha_x: self.dmp.gains().alpha_x,
             tau: self.dmp.tau(),
         };
@@ -263,7 +274,7 @@ impl Experiment for External {
     fn preset(&self, kind: LearnerKind) -> LearnerSettings {
         let n = self.theta_1.len().max(1) as f64;
         let rms = (self.theta_1.norm_squared() / n).sqrt();
-        let sigma = match self.spec.speed {
+        let sigma = match self.config.speed {
             Some(_) => 0.05,
             None if rms > 0.0 => 0.01 * rms,
             None => 1.0,
@@ -277,5 +288,25 @@ impl Experiment for External {
 
     fn cost_parts(&self) -> &'static [&'static str] {
         &[]
+    }
+
+    fn signals(&self) -> Vec<SignalNeed> {
+        let dof = self.dmp.dof();
+        match self.config.speed {
+            None => vec![SignalNeed {
+                name: direx_core::signal::ILC_ERROR.into(),
+                columns: dof,
+                meaning: "the signed error e(k) = desired − measured position at each plan sample (eq. 15)".into(),
+            }],
+            Some(_) => vec![SignalNeed {
+                name: direx_core::signal::ILC_DEVIATION.into(),
+                columns: 1,
+                meaning: "the task-constraint deviation b(x_n) at each plan sample (eq. 16; > 0 = violated)".into(),
+            }],
+        }
+    }
+
+    fn on_robot(&self) -> bool {
+        true
     }
 }
