@@ -232,7 +232,6 @@ fn a_task_of_ones_own_runs_through_the_same_path() {
         3,
     );
     let results = run(&experiment, &spec(2), &log).unwrap();
-    log.finish().unwrap();
 
     // The results record is the same one every task writes.
     let json = serde_json::to_value(&results).unwrap();
@@ -281,7 +280,6 @@ fn a_task_of_ones_own_runs_through_the_same_path() {
         3,
     );
     let serial = run(&experiment, &spec(1), &serial_log).unwrap();
-    serial_log.finish().unwrap();
     assert_eq!(serial.runs, results.runs);
     assert_eq!(*serial_buffer.0.lock().unwrap(), *buffer.0.lock().unwrap());
 
@@ -327,15 +325,92 @@ fn its_settings_are_checked_by_name() {
 fn observers_see_every_trial() {
     struct Count(Mutex<usize>, Mutex<usize>);
     impl Observer for Count {
-        fn trial(&self, _e: &direx_core::TrialEvent<'_>) {
+        fn trial(&self, _e: &direx_core::TrialEvent<'_>) -> direx_core::Result<()> {
             *self.0.lock().unwrap() += 1;
+            Ok(())
         }
-        fn job_done(&self, _job: usize) {
+        fn job_done(&self, _job: usize) -> direx_core::Result<()> {
             *self.1.lock().unwrap() += 1;
+            Ok(())
         }
     }
     let count = Count(Mutex::new(0), Mutex::new(0));
     run(&quadratic(&[]), &spec(2), &count).unwrap();
     assert_eq!(*count.0.lock().unwrap(), 120);
     assert_eq!(*count.1.lock().unwrap(), 6);
+}
+
+/// A writer that accepts `room` bytes, then fails every write (a full disk).
+struct Full {
+    room: usize,
+}
+
+impl Write for Full {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if buf.len() > self.room {
+            return Err(std::io::Error::other("no space left on device"));
+        }
+        self.room -= buf.len();
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// An observer that cannot record stops the run with its error, serially and in parallel.
+#[test]
+fn a_trial_log_that_cannot_write_stops_the_run() {
+    let experiment = quadratic(&[]);
+    for threads in [1, 2] {
+        let log = TrialLog::new(
+            Box::new(Full { room: 100 }),
+            vec!["ilc-pi2".into(), "pi2".into()],
+            3,
+        );
+        let err = run(&experiment, &spec(threads), &log).unwrap_err();
+        let text = err.to_string();
+        assert!(
+            text.contains("trial log") && text.contains("no space left on device"),
+            "{text}"
+        );
+    }
+    // With room for everything the same run succeeds.
+    let log = TrialLog::new(
+        Box::new(Full { room: usize::MAX }),
+        vec!["ilc-pi2".into(), "pi2".into()],
+        3,
+    );
+    run(&experiment, &spec(2), &log).unwrap();
+}
+
+/// The start and finish hooks frame the run: start sees the jobs and trials, finish comes
+/// once after every job is done.
+#[test]
+fn observers_are_started_and_finished_around_the_jobs() {
+    #[derive(Default)]
+    struct Frame(Mutex<Vec<String>>);
+    impl Observer for Frame {
+        fn start(&self, jobs: usize, trials: usize) -> direx_core::Result<()> {
+            self.0
+                .lock()
+                .unwrap()
+                .push(format!("start {jobs} {trials}"));
+            Ok(())
+        }
+        fn job_done(&self, _job: usize) -> direx_core::Result<()> {
+            self.0.lock().unwrap().push("job".into());
+            Ok(())
+        }
+        fn finish(&self) -> direx_core::Result<()> {
+            self.0.lock().unwrap().push("finish".into());
+            Ok(())
+        }
+    }
+    let frame = Frame::default();
+    run(&quadratic(&[]), &spec(2), &frame).unwrap();
+    let events = frame.0.into_inner().unwrap();
+    assert_eq!(events.first().unwrap(), "start 6 20");
+    assert_eq!(events.last().unwrap(), "finish");
+    assert_eq!(events.iter().filter(|e| *e == "job").count(), 6);
 }

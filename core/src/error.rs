@@ -20,6 +20,8 @@ pub enum Component {
     Explorer,
     /// An [`Updater`](crate::Updater) (computing θ_{i+1}).
     Updater,
+    /// An [`Observer`](crate::Observer) of a Monte Carlo run (e.g. a trial log).
+    Observer,
 }
 
 impl fmt::Display for Component {
@@ -29,6 +31,7 @@ impl fmt::Display for Component {
             Component::Task => "task",
             Component::Explorer => "explorer",
             Component::Updater => "updater",
+            Component::Observer => "observer",
         })
     }
 }

@@ -55,50 +55,82 @@ pub struct TrialEvent<'a> {
 
 /// Watches a Monte Carlo run: a progress bar, a trial log. Observers are called from the
 /// worker threads, so they must be `Sync`; they see every trial of a job in order, but
-/// trials of different jobs interleave in no fixed order.
+/// trials of different jobs interleave in no fixed order. Every hook returns a `Result`:
+/// an observer that fails (a trial log that cannot write) stops the run with its error
+/// instead of letting it go on unrecorded.
 pub trait Observer: Sync {
+    /// Before the first trial: the number of jobs and the trials of each.
+    fn start(&self, _jobs: usize, _trials: usize) -> Result<()> {
+        Ok(())
+    }
+
     /// After every trial and its evaluation.
-    fn trial(&self, _event: &TrialEvent<'_>) {}
+    fn trial(&self, _event: &TrialEvent<'_>) -> Result<()> {
+        Ok(())
+    }
 
     /// After the last trial of job `job`.
-    fn job_done(&self, _job: usize) {}
+    fn job_done(&self, _job: usize) -> Result<()> {
+        Ok(())
+    }
+
+    /// After the last job, when every job succeeded (e.g. to flush what is buffered).
+    fn finish(&self) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// The observer that watches nothing.
 impl Observer for () {}
 
 impl<T: Observer + ?Sized> Observer for &T {
-    fn trial(&self, event: &TrialEvent<'_>) {
-        (**self).trial(event);
+    fn start(&self, jobs: usize, trials: usize) -> Result<()> {
+        (**self).start(jobs, trials)
     }
-    fn job_done(&self, job: usize) {
-        (**self).job_done(job);
+    fn trial(&self, event: &TrialEvent<'_>) -> Result<()> {
+        (**self).trial(event)
+    }
+    fn job_done(&self, job: usize) -> Result<()> {
+        (**self).job_done(job)
+    }
+    fn finish(&self) -> Result<()> {
+        (**self).finish()
     }
 }
 
 /// An observer that may be absent (e.g. a trial log only when asked for).
 impl<T: Observer> Observer for Option<T> {
-    fn trial(&self, event: &TrialEvent<'_>) {
-        if let Some(o) = self {
-            o.trial(event);
-        }
+    fn start(&self, jobs: usize, trials: usize) -> Result<()> {
+        self.as_ref().map_or(Ok(()), |o| o.start(jobs, trials))
     }
-    fn job_done(&self, job: usize) {
-        if let Some(o) = self {
-            o.job_done(job);
-        }
+    fn trial(&self, event: &TrialEvent<'_>) -> Result<()> {
+        self.as_ref().map_or(Ok(()), |o| o.trial(event))
+    }
+    fn job_done(&self, job: usize) -> Result<()> {
+        self.as_ref().map_or(Ok(()), |o| o.job_done(job))
+    }
+    fn finish(&self) -> Result<()> {
+        self.as_ref().map_or(Ok(()), |o| o.finish())
     }
 }
 
-/// Two observers, called in order.
+/// Two observers, called in order; the first error stops the call.
 impl<A: Observer, B: Observer> Observer for (A, B) {
-    fn trial(&self, event: &TrialEvent<'_>) {
-        self.0.trial(event);
-        self.1.trial(event);
+    fn start(&self, jobs: usize, trials: usize) -> Result<()> {
+        self.0.start(jobs, trials)?;
+        self.1.start(jobs, trials)
     }
-    fn job_done(&self, job: usize) {
-        self.0.job_done(job);
-        self.1.job_done(job);
+    fn trial(&self, event: &TrialEvent<'_>) -> Result<()> {
+        self.0.trial(event)?;
+        self.1.trial(event)
+    }
+    fn job_done(&self, job: usize) -> Result<()> {
+        self.0.job_done(job)?;
+        self.1.job_done(job)
+    }
+    fn finish(&self) -> Result<()> {
+        self.0.finish()?;
+        self.1.finish()
     }
 }
 
@@ -133,7 +165,7 @@ pub fn run_series(
             total: stepped.told.total,
             parts: &stepped.parts,
             policy: &eval,
-        });
+        })?;
     }
     Ok(SeriesResult {
         series: learner.series(),
@@ -164,13 +196,16 @@ pub fn run_jobs(
 ) -> Result<Vec<SeriesResult>> {
     let one = |job: usize| -> Result<SeriesResult> {
         let mut learner = build(job)?;
-        let r = run_series(&mut learner, trials, job, observer);
-        observer.job_done(job);
-        r
+        let r = run_series(&mut learner, trials, job, observer)?;
+        observer.job_done(job)?;
+        Ok(r)
     };
+    observer.start(jobs.len(), trials)?;
     let threads = threads.min(jobs.len());
     if threads <= 1 {
-        return jobs.iter().map(|&j| one(j)).collect();
+        let series = jobs.iter().map(|&j| one(j)).collect::<Result<Vec<_>>>()?;
+        observer.finish()?;
+        return Ok(series);
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -180,7 +215,9 @@ pub fn run_jobs(
             requirement: "a thread count the OS can start",
             value: threads as f64,
         })?;
-    pool.install(|| jobs.par_iter().map(|&j| one(j)).collect())
+    let series = pool.install(|| jobs.par_iter().map(|&j| one(j)).collect::<Result<Vec<_>>>())?;
+    observer.finish()?;
+    Ok(series)
 }
 
 /// All series of a run with the mean and standard deviation of the policy cost.

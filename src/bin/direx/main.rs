@@ -345,8 +345,9 @@ fn experiment(
 struct Progress(indicatif::ProgressBar);
 
 impl Observer for Progress {
-    fn trial(&self, _event: &TrialEvent<'_>) {
+    fn trial(&self, _event: &TrialEvent<'_>) -> direx_core::Result<()> {
         self.0.inc(1);
+        Ok(())
     }
 }
 
@@ -521,10 +522,9 @@ fn execute(
         }
     };
     let log_path = log.as_ref().map(|(_, _, path)| path.display().to_string());
-    if let Some((trials, staged_log, path)) = log {
-        trials
-            .finish()
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+    if let Some((trials, staged_log, _)) = log {
+        // The run flushed the log (the observer's finish); dropping it closes the file.
+        drop(trials);
         staged_log.commit()?;
     }
     staged.commit()?;

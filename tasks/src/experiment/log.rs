@@ -1,6 +1,6 @@
 //! The trial log: one JSON line per trial, in job order whatever thread ran which job.
 
-use direx_core::{Exploration, Observer, TrialEvent};
+use direx_core::{Observer, TrialEvent};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::sync::Mutex;
@@ -21,7 +21,6 @@ struct LogState {
     open: BTreeMap<usize, String>,
     done: BTreeMap<usize, String>,
     next: usize,
-    error: Option<std::io::Error>,
 }
 
 impl TrialLog {
@@ -35,37 +34,30 @@ impl TrialLog {
                 open: BTreeMap::new(),
                 done: BTreeMap::new(),
                 next: 0,
-                error: None,
             }),
         }
     }
 
-    /// Flushes what is left and reports the first write error, if any.
-    pub fn finish(self) -> std::io::Result<()> {
-        let mut state = self.state.into_inner().unwrap_or_else(|p| p.into_inner());
-        if let Some(e) = state.error.take() {
-            return Err(e);
-        }
-        let rest: Vec<String> = std::mem::take(&mut state.done).into_values().collect();
-        for text in rest {
+    /// Writes the finished jobs that are next in job order.
+    fn write_ready(state: &mut LogState) -> std::io::Result<()> {
+        while let Some(text) = state.done.remove(&state.next) {
+            state.next += 1;
             state.writer.write_all(text.as_bytes())?;
         }
-        state.writer.flush()
+        Ok(())
     }
 }
 
-/// The log's name for how a trial's θ was produced.
-fn exploration_name(kind: Exploration) -> &'static str {
-    match kind {
-        Exploration::Directed => "directed",
-        Exploration::Random => "random",
-        Exploration::Exploit => "exploit",
-        _ => "other",
-    }
+/// A failed write of the log, as the run reports it.
+fn log_error(e: std::io::Error) -> direx_core::Error {
+    direx_core::Error::component(
+        direx_core::Component::Observer,
+        std::io::Error::new(e.kind(), format!("trial log: {e}")),
+    )
 }
 
 impl Observer for TrialLog {
-    fn trial(&self, e: &TrialEvent<'_>) {
+    fn trial(&self, e: &TrialEvent<'_>) -> direx_core::Result<()> {
         let parts: serde_json::Map<String, serde_json::Value> = e
             .parts
             .iter()
@@ -76,7 +68,7 @@ impl Observer for TrialLog {
             "series": e.series,
             "trial": e.trial,
             "iteration": e.iteration,
-            "exploration": exploration_name(e.exploration),
+            "exploration": e.exploration.name(),
             "total": e.total,
             "parts": parts,
             "policy_total": e.policy.total(),
@@ -85,23 +77,25 @@ impl Observer for TrialLog {
         let buffer = state.open.entry(e.job).or_default();
         buffer.push_str(&line.to_string());
         buffer.push('\n');
+        Ok(())
     }
 
-    fn job_done(&self, job: usize) {
+    /// Hands the job's lines to the writer once every earlier job's are written; a write
+    /// error stops the run.
+    fn job_done(&self, job: usize) -> direx_core::Result<()> {
         let mut state = self.state.lock().unwrap_or_else(|p| p.into_inner());
         let text = state.open.remove(&job).unwrap_or_default();
         state.done.insert(job, text);
-        loop {
-            let next = state.next;
-            let Some(text) = state.done.remove(&next) else {
-                break;
-            };
-            state.next += 1;
-            if state.error.is_none()
-                && let Err(e) = state.writer.write_all(text.as_bytes())
-            {
-                state.error = Some(e);
-            }
+        Self::write_ready(&mut state).map_err(log_error)
+    }
+
+    /// Writes what is left and flushes; a write error is the run's error.
+    fn finish(&self) -> direx_core::Result<()> {
+        let mut state = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        let rest: Vec<String> = std::mem::take(&mut state.done).into_values().collect();
+        for text in rest {
+            state.writer.write_all(text.as_bytes()).map_err(log_error)?;
         }
+        state.writer.flush().map_err(log_error)
     }
 }
