@@ -18,6 +18,7 @@ use std::process::ExitCode;
 
 mod plot;
 mod session_cli;
+mod text;
 
 #[derive(Parser)]
 #[command(
@@ -580,6 +581,7 @@ fn write_outputs(
         plotted,
         scene.as_ref(),
         &title,
+        "policy cost (mean ± std over series)",
     )?);
     if let Some(spec) = &description.sweep {
         let table = SweepTable::of(results, spec).map_err(|e| e.to_string())?;

@@ -472,13 +472,13 @@ fn plot(registry: &Registry, a: &PlotArgs) -> Result<(), String> {
     }
     let costs: Vec<f64> = records.iter().map(|r| r.total).collect();
     // The policy's noiseless cost where the task is simulated, else the trials' own costs.
-    let policy: Vec<f64> = match records
+    let (policy, simulated): (Vec<f64>, bool) = match records
         .iter()
         .map(|r| r.policy_cost)
         .collect::<Option<Vec<f64>>>()
     {
-        Some(p) => p,
-        None => costs.clone(),
+        Some(p) => (p, true),
+        None => (costs.clone(), false),
     };
     let spec = s.spec().clone();
     let record = RunRecord {
@@ -507,7 +507,12 @@ fn plot(registry: &Registry, a: &PlotArgs) -> Result<(), String> {
     let out = a.out.clone().unwrap_or_else(|| a.dir.clone());
     let mut staged = Staged::new(&out)?;
     let title = format!("session {}: {} trials", spec.task, records.len());
-    crate::plot::write_figures(&mut staged, &results, None, &title)?;
+    let y_desc = if simulated {
+        "policy cost (noiseless, after each trial)"
+    } else {
+        "trial cost"
+    };
+    crate::plot::write_figures(&mut staged, &results, None, &title, y_desc)?;
     let written = staged.commit()?;
     let list: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
     report(&format!("wrote {}\n", list.join(", ")))

@@ -195,6 +195,7 @@ impl Experiment for Cup {
                 y_label: "speed [m/s]".into(),
                 x_range: Some([0.0, 1.0]),
                 y_range: None,
+                equal_axes: false,
                 lines,
                 markers,
                 labels: vec![],

@@ -25,6 +25,10 @@ pub struct Panel {
     pub x_range: Option<[f64; 2]>,
     /// The y range; `None` fits the data.
     pub y_range: Option<[f64; 2]>,
+    /// One unit is as long on both axes (a path in the plane); the shorter range grows to
+    /// fill the panel.
+    #[serde(default)]
+    pub equal_axes: bool,
     /// Lines, drawn in order.
     pub lines: Vec<Polyline>,
     /// Markers, drawn after the lines.

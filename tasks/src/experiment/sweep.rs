@@ -361,6 +361,7 @@ impl SweepTable {
                 y_label: "mean policy cost".into(),
                 x_range: Some([0.5, self.rows.len() as f64 + 0.5]),
                 y_range: None,
+                equal_axes: false,
                 lines,
                 markers,
                 labels,

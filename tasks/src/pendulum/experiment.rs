@@ -169,6 +169,7 @@ impl Pendulum {
             y_label: "y [m]".into(),
             x_range: None,
             y_range: None,
+            equal_axes: true,
             lines: vec![
                 Polyline::new(line(self.desired()), Color::Gray(1.0), 1)
                     .dashed()

@@ -221,8 +221,9 @@ impl ViaPoint {
             title,
             x_label: "x [m]".into(),
             y_label: "y [m]".into(),
-            x_range: Some([-0.4, 1.1]),
-            y_range: Some([-0.3, 1.0]),
+            x_range: None,
+            y_range: None,
+            equal_axes: true,
             lines,
             markers: vec![Marker {
                 at: v,
