@@ -92,6 +92,23 @@ pub enum PolicyError {
     /// A DMP file could not be parsed.
     #[error("malformed DMP JSON: {0}")]
     Malformed(String),
+    /// Speed weights so large that the Euler step is unstable at the fastest phase.
+    #[error("speed weights up to {}: {source}", direx_core::validate::Num(*top))]
+    SpeedStep {
+        /// The largest speed weight.
+        top: f64,
+        /// Why the step is unstable.
+        #[source]
+        source: Box<PolicyError>,
+    },
+    /// A phase-ended rollout whose phase never reached its end within the step limit.
+    #[error("the motion did not end within {steps} steps (ν stays near ν_min = {})", direx_core::validate::Num(*nu_min))]
+    NoPhaseEnd {
+        /// The steps taken.
+        steps: usize,
+        /// The speed floor.
+        nu_min: f64,
+    },
 }
 
 impl From<PolicyError> for direx_core::Error {

@@ -30,6 +30,7 @@ pub mod limits;
 mod lsq;
 pub mod policy;
 pub mod speed;
+pub mod tabulated;
 
 pub use basis::Kernels;
 pub use dmp::{Dmp, DmpState, Gains, Sampling};
@@ -39,3 +40,4 @@ pub use fit::{Demo, FitOptions, PhaseModel, Solver, check_time, derivative, fit}
 pub use lsq::Constraints;
 pub use policy::{DmpPolicy, SpeedPolicy};
 pub use speed::{DEFAULT_NU_MIN, SpeedProfile};
+pub use tabulated::PhaseEnd;

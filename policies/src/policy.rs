@@ -107,6 +107,8 @@ pub struct SpeedPolicy {
     kernels: Kernels,
     nu_min: f64,
     sampling: Sampling,
+    /// Set by [`with_phase_end`](Self::with_phase_end): the tabulated, phase-ended rollout.
+    tables: Option<std::sync::Arc<crate::tabulated::Tables>>,
 }
 
 impl SpeedPolicy {
@@ -125,7 +127,105 @@ impl SpeedPolicy {
             kernels,
             nu_min,
             sampling,
+            tables: None,
         })
+    }
+
+    /// This policy with plans that end with the motion rather than at τ's step count:
+    /// every Euler step of `sampling.dt` is recorded from the start until `end.settle`
+    /// seconds after the phase first reaches `end.end_phase`, with ν(x) and the forcing
+    /// term interpolated from tables over u = −ln x (cubic Hermite with exact slopes,
+    /// within 1e-8 of the kernels; beyond the tables the kernels are evaluated exactly).
+    /// The sampling must record every step.
+    pub fn with_phase_end(mut self, end: crate::tabulated::PhaseEnd) -> Result<Self, PolicyError> {
+        if self.sampling.every != 1 {
+            return Err(PolicyError::InvalidSetting {
+                name: "every",
+                requirement: "1 for a phase-ended speed policy (every step is recorded)",
+                value: self.sampling.every as f64,
+            });
+        }
+        self.tables = Some(std::sync::Arc::new(crate::tabulated::Tables::new(
+            &self.dmp,
+            &self.kernels,
+            end,
+        )?));
+        Ok(self)
+    }
+
+    /// The shape DMP (without a speed profile).
+    pub fn dmp(&self) -> &Dmp {
+        &self.dmp
+    }
+
+    /// The speed kernels Ψ_j of eq. (12).
+    pub fn kernels(&self) -> &Kernels {
+        &self.kernels
+    }
+
+    /// The floor of ν.
+    pub fn nu_min(&self) -> f64 {
+        self.nu_min
+    }
+
+    /// ν(x) = max(ν_min, 1 + vᵀΨ̄(x)) for θ = v, eq. (12), evaluated exactly.
+    pub fn nu(&self, theta: &Params, x: f64) -> f64 {
+        crate::tabulated::nu_at(&self.kernels, self.nu_min, theta, x)
+    }
+
+    /// The plan of θ as [`plan`](Policy::plan) renders it, with the policy's own error.
+    pub fn rollout(&self, theta: &Params) -> Result<Plan, PolicyError> {
+        match &self.tables {
+            Some(tables) => crate::tabulated::integrate(
+                &self.dmp,
+                &self.kernels,
+                self.nu_min,
+                self.sampling.dt,
+                tables,
+                theta,
+                false,
+            ),
+            None => {
+                direx_core::validate::same_len("theta", self.n_params(), theta.len())?;
+                self.dmp_with(theta)?.rollout(&self.sampling)
+            }
+        }
+    }
+
+    /// A phase-ended policy's plan with every kernel evaluated at every step instead of
+    /// the tables (the reference the tables are checked against); [`rollout`](Self::rollout)
+    /// for a policy without a phase end.
+    pub fn rollout_exact(&self, theta: &Params) -> Result<Plan, PolicyError> {
+        match &self.tables {
+            Some(tables) => crate::tabulated::integrate(
+                &self.dmp,
+                &self.kernels,
+                self.nu_min,
+                self.sampling.dt,
+                tables,
+                theta,
+                true,
+            ),
+            None => self.rollout(theta),
+        }
+    }
+
+    /// When a phase-ended plan's motion ended: the phase's first crossing of the end
+    /// phase, interpolated between steps; `None` for a plan that never crosses it or a
+    /// policy without a phase end.
+    pub fn duration(&self, plan: &Plan) -> Option<f64> {
+        let e = self.tables.as_ref()?.end.end_phase;
+        let k = plan.phase.iter().position(|&x| x <= e)?;
+        if k == 0 {
+            return Some(0.0);
+        }
+        Some(crate::tabulated::crossing(
+            plan.time[k - 1],
+            plan.phase[k - 1],
+            plan.time[k],
+            plan.phase[k],
+            e,
+        ))
     }
 
     /// The DMP with the speed profile v = θ.
@@ -143,7 +243,7 @@ impl Policy for SpeedPolicy {
 
     fn plan(&self, theta: &Params) -> direx_core::Result<Plan> {
         direx_core::validate::same_len("theta", self.n_params(), theta.len())?;
-        Ok(self.dmp_with(theta)?.rollout(&self.sampling)?)
+        Ok(self.rollout(theta)?)
     }
 
     fn basis(&self) -> Option<&dyn LinearBasis> {

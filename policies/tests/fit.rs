@@ -318,3 +318,71 @@ fn invalid_gains_are_refused() {
         );
     }
 }
+
+/// A phase-ended speed policy records every step until `settle` after the phase crosses
+/// its end, agrees with its exact (untabulated) rollout, and ends where the generic rollout
+/// of the same speed profile passes the end phase.
+#[test]
+fn a_phase_ended_speed_policy_matches_its_exact_rollout_and_the_generic_one() {
+    use direx_core::Policy;
+    use direx_policies::{Kernels, PhaseEnd, Sampling, SpeedPolicy};
+    let t: Vec<f64> = (0..=100).map(|k| k as f64 * 0.01).collect();
+    let y = nalgebra::DMatrix::from_fn(101, 2, |k, j| {
+        let s = t[k];
+        (10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5)) * (j as f64 + 1.0)
+    });
+    let demo = direx_policies::Demo::from_positions(t, y).unwrap();
+    let dmp = direx_policies::fit(
+        &demo,
+        &direx_policies::FitOptions::with_kernels(12).unwrap(),
+    )
+    .unwrap();
+    let kernels = Kernels::spaced(6, dmp.gains().alpha_x).unwrap();
+    let plain = SpeedPolicy::new(
+        dmp.clone(),
+        kernels.clone(),
+        0.2,
+        Sampling::every_step(0.001),
+    )
+    .unwrap();
+    let end = PhaseEnd {
+        end_phase: 0.01,
+        settle: 0.2,
+    };
+    let ended = plain.clone().with_phase_end(end).unwrap();
+    let theta = direx_core::Params::from_vec(vec![0.5, -0.2, 0.8, 0.1, 0.0, -0.3]);
+    let fast = ended.plan(&theta).unwrap();
+    let exact = ended.rollout_exact(&theta).unwrap();
+    assert_eq!(fast.len(), exact.len());
+    let worst = (&fast.position - &exact.position).abs().max();
+    assert!(worst < 1e-6, "tabulated vs exact: {worst}");
+    let te = ended.duration(&fast).unwrap();
+    let last = *fast.time.last().unwrap();
+    assert!(
+        (last - (te + end.settle)).abs() <= 0.001 + 1e-9,
+        "{last} vs {te}"
+    );
+    // The generic rollout of the same profile reaches the end phase at the same time.
+    let generic = plain.plan(&theta).unwrap();
+    let k = generic
+        .phase
+        .iter()
+        .position(|&x| x <= end.end_phase)
+        .unwrap();
+    assert!(
+        (generic.time[k] - te).abs() <= 0.002,
+        "{} vs {te}",
+        generic.time[k]
+    );
+    // Every step is recorded, so a sampling that skips steps is refused.
+    let skipping = Sampling {
+        every: 10,
+        ..Sampling::every_step(0.001)
+    };
+    assert!(
+        SpeedPolicy::new(dmp, kernels, 0.2, skipping)
+            .unwrap()
+            .with_phase_end(end)
+            .is_err()
+    );
+}

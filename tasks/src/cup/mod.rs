@@ -49,13 +49,13 @@ mod sim;
 pub use ilc::{LevelIlc, ModelIlc};
 
 use direx_core::validate::{Check, Num, Valid, at_least, positive, require};
-use direx_core::{
-    IlcModel, LinearBasis, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial, signal,
+use direx_core::{IlcModel, Outcome, Params, Plan, Signal, StreamRng, Task, Trial, signal};
+use direx_policies::{
+    Demo, FitOptions, Gains, Kernels, PhaseEnd, PhaseModel, Sampling, Solver, SpeedPolicy, fit,
 };
-use direx_policies::{Demo, Dmp, FitOptions, Gains, Kernels, PhaseModel, Solver, fit};
 use nalgebra::{DMatrix, Vector2};
 use serde::{Deserialize, Serialize};
-use sim::{PhaseTable, Slosh, hermite, normalised_with_slope};
+use sim::Slosh;
 use std::sync::Arc;
 
 /// ξ, the first root of J₁′ (the first lateral mode of a cylindrical tank).
@@ -327,6 +327,9 @@ pub enum CupError {
     /// A computation the settings do not allow.
     #[error("cup task: {0}")]
     Setup(String),
+    /// The policy refused θ or its rollout.
+    #[error("cup task: {0}")]
+    Policy(#[from] direx_policies::PolicyError),
 }
 
 impl From<CupError> for direx_core::Error {
@@ -370,279 +373,36 @@ pub fn demonstration(duration: f64, dt: f64) -> Result<Demo, CupError> {
     Demo::new(t, y, yd, ydd).map_err(|e| CupError::Setup(format!("demonstration: {e}")))
 }
 
-/// The speed-profile policy of the cup task: θ = v, the plan is the cup's motion at every
-/// Euler step from the start until `settle` after the end.
-#[derive(Debug, Clone)]
-pub struct CupPolicy {
-    dmp: Dmp,
-    speed_kernels: Kernels,
-    /// The forcing term f_d(x) of each DOF.
-    forcing: PhaseTable,
-    /// Ψ̄_j(x) of the speed kernels.
-    speed: PhaseTable,
-    config: CupConfig,
-}
-
-impl CupPolicy {
-    /// The DMP fitted to the demonstration and the speed kernels.
-    fn new(config: &CupConfig) -> Result<Self, CupError> {
-        let demo = demonstration(config.demo_duration, config.dt)?;
-        let gains = Gains::default();
-        let kernels = Kernels::spaced(config.kernels, gains.alpha_x)
-            .map_err(|e| CupError::Setup(e.to_string()))?;
-        let options = FitOptions {
-            gains,
-            kernels: kernels.clone(),
-            constraints: Default::default(),
-            solver: Solver::Direct,
-            phase: PhaseModel::Euler { dt: config.dt },
-        };
-        let dmp = fit(&demo, &options).map_err(|e| CupError::Setup(format!("DMP fit: {e}")))?;
-        let speed_kernels = Kernels::spaced(config.speed_kernels, gains.alpha_x)
-            .map_err(|e| CupError::Setup(e.to_string()))?;
-        // Deep enough for the slowest end (ν_min) plus the settling time at a fast speed.
-        let u_max = -config.end_phase.ln() + gains.alpha_x * 8.0 * config.settle / dmp.tau() + 1.0;
-        let weights = dmp.weights();
-        let k = kernels.len();
-        let (mut p, mut d) = (vec![0.0; k], vec![0.0; k]);
-        let forcing = PhaseTable::new(3, u_max, |x, v, s| {
-            normalised_with_slope(&kernels, x, &mut p, &mut d);
-            for dof in 0..3 {
-                let (mut f, mut df) = (0.0, 0.0);
-                for i in 0..k {
-                    let w = weights[(dof, i)];
-                    f += w * p[i];
-                    df += w * (p[i] + x * d[i]);
-                }
-                v[dof] = x * f;
-                s[dof] = df;
-            }
-        });
-        let speed = PhaseTable::new(speed_kernels.len(), u_max, |x, v, s| {
-            normalised_with_slope(&speed_kernels, x, v, s)
-        });
-        Ok(Self {
-            dmp,
-            speed_kernels,
-            forcing,
-            speed,
-            config: config.clone(),
-        })
-    }
-
-    /// The fitted shape DMP.
-    pub fn dmp(&self) -> &Dmp {
-        &self.dmp
-    }
-
-    /// ν(x) for θ = v, with the floor.
-    pub fn nu(&self, theta: &Params, x: f64) -> f64 {
-        let m = self.speed_kernels.len();
-        let (mut p, mut d) = (vec![0.0; m], vec![0.0; m]);
-        normalised_with_slope(&self.speed_kernels, x, &mut p, &mut d);
-        let raw = 1.0 + theta.iter().zip(&p).map(|(v, p)| v * p).sum::<f64>();
-        raw.max(self.config.nu_min)
-    }
-
-    /// The most Euler steps a plan can take: the slowest motion (ν ≡ ν_min) and its
-    /// settling time, with a margin.
-    fn max_steps(&self) -> usize {
-        let c = &self.config;
-        let to_end = -c.end_phase.ln() * self.dmp.tau() / (self.dmp.gains().alpha_x * c.nu_min);
-        ((to_end + c.settle) / c.dt * 1.05) as usize + 16
-    }
-
-    /// Integrates the DMP with ν(x) from θ = v (see the module docs): the plan holds every
-    /// step's time, phase, position, velocity ẏ = νz/τ and the acceleration held over it.
-    pub fn rollout(&self, theta: &Params) -> Result<Plan, CupError> {
-        self.integrate(theta, false)
-    }
-
-    /// [`rollout`](Self::rollout) with every kernel evaluated at every step instead of the
-    /// tables: the reference the tables are tested against.
-    pub fn rollout_exact(&self, theta: &Params) -> Result<Plan, CupError> {
-        self.integrate(theta, true)
-    }
-
-    fn integrate(&self, theta: &Params, exact: bool) -> Result<Plan, CupError> {
-        let c = &self.config;
-        let m = self.speed_kernels.len();
-        direx_core::validate::same_len("theta", m, theta.len())?;
-        direx_core::validate::finite("theta", theta.as_slice())?;
-        let v = theta.as_slice();
-        let g = self.dmp.gains();
-        let tau = self.dmp.tau();
-        // ν ≤ max(ν_min, 1 + max v): the Euler steps must stay stable at the fastest phase.
-        let top = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let nu_bound = (1.0 + top.max(0.0)).max(c.nu_min);
-        direx_policies::dmp::check_euler(nu_bound * c.dt / tau, g)
-            .map_err(|e| CupError::Setup(format!("speed weights up to {}: {e}", Num(top))))?;
-        let inv_tau = 1.0 / tau;
-        let dt = c.dt;
-        let goal = self.dmp.goal();
-        let start = self.dmp.start();
-        let (mut y, mut z) = ([start[0], start[1], start[2]], [0.0f64; 3]);
-        let mut x = 1.0f64;
-        let mut u = 0.0f64;
-        let cap = self.max_steps();
-        let mut time = Vec::with_capacity(4096);
-        let mut phase = Vec::with_capacity(4096);
-        let mut pos: Vec<[f64; 3]> = Vec::with_capacity(4096);
-        let mut vel: Vec<[f64; 3]> = Vec::with_capacity(4096);
-        let (mut p, mut d) = (vec![0.0; m], vec![0.0; m]);
-        let mut pk = vec![0.0; self.dmp.n_kernels()];
-        let mut dk = vec![0.0; self.dmp.n_kernels()];
-        // The interval of the tables the phase is in, and ν's nodes there.
-        let mut interval = usize::MAX;
-        let mut nu_nodes = ((0.0, 0.0), (0.0, 0.0));
-        let mut end: Option<f64> = None;
-        for k in 0..cap {
-            let t = k as f64 * dt;
-            if let Some(te) = end
-                && t > te + c.settle + 1e-9
-            {
-                break;
-            }
-            // u = −ln x, carried along with x (one log per step costs a third of the
-            // rollout) and recomputed every 256 steps so that rounding cannot drift.
-            if k % 256 == 0 {
-                u = -x.ln();
-            }
-            let cell = if exact || x.is_nan() || x <= 0.0 {
-                None
-            } else {
-                self.forcing.locate(u)
-            };
-            let (nu, f) = match cell {
-                Some((n, s)) => {
-                    if n != interval {
-                        interval = n;
-                        nu_nodes = (self.speed.combined(n, v), self.speed.combined(n + 1, v));
-                    }
-                    let raw = 1.0 + hermite(s, nu_nodes.0, nu_nodes.1);
-                    let mut f = [0.0; 3];
-                    for (dof, fd) in f.iter_mut().enumerate() {
-                        *fd = hermite(s, self.forcing.node(n, dof), self.forcing.node(n + 1, dof));
-                    }
-                    (raw.max(c.nu_min), f)
-                }
-                None => {
-                    // Beyond the table: evaluate the kernels exactly.
-                    normalised_with_slope(&self.speed_kernels, x, &mut p, &mut d);
-                    let raw = 1.0 + v.iter().zip(&p).map(|(a, b)| a * b).sum::<f64>();
-                    normalised_with_slope(self.dmp.kernels(), x, &mut pk, &mut dk);
-                    let w = self.dmp.weights();
-                    let mut f = [0.0; 3];
-                    for (dof, fd) in f.iter_mut().enumerate() {
-                        *fd = x * (0..pk.len()).map(|i| w[(dof, i)] * pk[i]).sum::<f64>();
-                    }
-                    (raw.max(c.nu_min), f)
-                }
-            };
-            let rate = nu * inv_tau;
-            time.push(t);
-            phase.push(x);
-            pos.push(y);
-            vel.push([rate * z[0], rate * z[1], rate * z[2]]);
-            if end.is_none() && x <= c.end_phase {
-                let te = if k == 0 {
-                    0.0
-                } else {
-                    crossing(time[k - 1], phase[k - 1], t, x, c.end_phase)
-                };
-                end = Some(te);
-                if t > te + c.settle + 1e-9 {
-                    break;
-                }
-            }
-            let b = rate * dt;
-            for dof in 0..3 {
-                let z_old = z[dof];
-                z[dof] =
-                    z_old + b * (g.alpha_z * (g.beta_z * (goal[dof] - y[dof]) - z_old) + f[dof]);
-                y[dof] += b * z_old;
-            }
-            let y = b * g.alpha_x;
-            x -= y * x;
-            // −ln(1 − y) by its series: y = α_x ν dt/τ is 0.0015 at ν = 1, and five terms
-            // leave y⁶/6 < 1e-12 for ν ≤ 10; faster steps are re-synchronised as above.
-            u += y * (1.0 + y * (0.5 + y * (1.0 / 3.0 + y * (0.25 + y * 0.2))));
-        }
-        let Some(_) = end else {
-            return Err(CupError::Setup(format!(
-                "the motion did not end within {cap} steps (ν stays near ν_min = {})",
-                c.nu_min
-            )));
-        };
-        let rows = time.len();
-        let position = DMatrix::from_fn(rows, 3, |r, j| pos[r][j]);
-        let velocity = DMatrix::from_fn(rows, 3, |r, j| vel[r][j]);
-        let acceleration = DMatrix::from_fn(rows, 3, |r, j| {
-            if r + 1 < rows {
-                (vel[r + 1][j] - vel[r][j]) / dt
-            } else {
-                0.0
-            }
-        });
-        Ok(Plan {
-            time,
-            phase,
-            position,
-            velocity,
-            acceleration,
-        })
-    }
-
-    /// The crossing time of a plan: when its phase first reached `end_phase`, interpolated.
-    pub fn duration(&self, plan: &Plan) -> Option<f64> {
-        let e = self.config.end_phase;
-        let k = plan.phase.iter().position(|&x| x <= e)?;
-        if k == 0 {
-            return Some(0.0);
-        }
-        Some(crossing(
-            plan.time[k - 1],
-            plan.phase[k - 1],
-            plan.time[k],
-            plan.phase[k],
-            e,
-        ))
-    }
-}
-
-/// When the phase crossed `end` between (t0, x0) and (t1, x1), interpolated linearly (which
-/// keeps the duration, and so the cost, continuous in v).
-fn crossing(t0: f64, x0: f64, t1: f64, x1: f64, end: f64) -> f64 {
-    t0 + (t1 - t0) * (x0 - end) / (x0 - x1)
-}
-
-impl Policy for CupPolicy {
-    fn n_params(&self) -> usize {
-        self.speed_kernels.len()
-    }
-
-    fn plan(&self, theta: &Params) -> direx_core::Result<Plan> {
-        Ok(self.rollout(theta)?)
-    }
-
-    fn basis(&self) -> Option<&dyn LinearBasis> {
-        Some(self)
-    }
-}
-
-impl LinearBasis for CupPolicy {
-    fn blocks(&self) -> usize {
-        1
-    }
-
-    fn per_block(&self) -> usize {
-        self.speed_kernels.len()
-    }
-
-    /// Ψ̄(x) = Ψ(x)/ΣΨ(x), eq. (14).
-    fn activations_into(&self, phase: f64, out: &mut [f64]) {
-        self.speed_kernels.normalised_into(phase, out);
-    }
+/// The cup task's policy: `policies`' speed-profile DMP with θ = v over the speed kernels,
+/// the shape fitted once to the demonstration, and plans that end with the motion (every
+/// Euler step from the start until `settle` after the phase crosses `end_phase`,
+/// [`SpeedPolicy::with_phase_end`]).
+fn speed_policy(config: &CupConfig) -> Result<SpeedPolicy, CupError> {
+    let demo = demonstration(config.demo_duration, config.dt)?;
+    let gains = Gains::default();
+    let kernels = Kernels::spaced(config.kernels, gains.alpha_x)
+        .map_err(|e| CupError::Setup(e.to_string()))?;
+    let options = FitOptions {
+        gains,
+        kernels,
+        constraints: Default::default(),
+        solver: Solver::Direct,
+        phase: PhaseModel::Euler { dt: config.dt },
+    };
+    let dmp = fit(&demo, &options).map_err(|e| CupError::Setup(format!("DMP fit: {e}")))?;
+    let speed_kernels = Kernels::spaced(config.speed_kernels, gains.alpha_x)
+        .map_err(|e| CupError::Setup(e.to_string()))?;
+    let end = PhaseEnd {
+        end_phase: config.end_phase,
+        settle: config.settle,
+    };
+    Ok(SpeedPolicy::new(
+        dmp,
+        speed_kernels,
+        config.nu_min,
+        Sampling::every_step(config.dt),
+    )?
+    .with_phase_end(end)?)
 }
 
 /// What one cup trial did, beyond its cost.
@@ -664,7 +424,7 @@ pub struct CupRun {
 #[derive(Debug, Clone)]
 pub struct Cup {
     config: CupConfig,
-    policy: Arc<CupPolicy>,
+    policy: Arc<SpeedPolicy>,
     slosh: Slosh,
     model_slosh: Slosh,
     theta_1: Params,
@@ -674,7 +434,7 @@ impl Cup {
     /// The task for checked settings (fits the DMP to the demonstration).
     pub fn new(config: Valid<CupConfig>) -> Result<Self, CupError> {
         let config = config.into_inner();
-        let policy = Arc::new(CupPolicy::new(&config)?);
+        let policy = Arc::new(speed_policy(&config)?);
         let slosh_of =
             |l: &Liquid| Slosh::new(l.omega(config.gravity), l.zeta, config.gravity, config.dt);
         let (slosh, model_slosh) = (slosh_of(&config.plant), slosh_of(&config.model));
@@ -694,7 +454,7 @@ impl Cup {
     }
 
     /// The speed policy.
-    pub fn policy(&self) -> &Arc<CupPolicy> {
+    pub fn policy(&self) -> &Arc<SpeedPolicy> {
         &self.policy
     }
 
@@ -841,7 +601,7 @@ impl IlcModel for Cup {
 
     fn to_params(&self, u: &Signal, _trial: &Trial) -> direx_core::Result<Params> {
         let fitted = direx_policies::SpeedProfile::fit(
-            self.policy.speed_kernels.clone(),
+            self.policy.kernels().clone(),
             &u.stamps,
             u.values.as_slice(),
         )?;
