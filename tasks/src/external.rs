@@ -20,10 +20,11 @@
 //! `--demo` fill its `dmp` key. direx cannot simulate the robot, so its [`Task`] refuses to
 //! run: `session run` is for simulated tasks only.
 
+use crate::error::TaskError;
 use crate::experiment::{
     Experiment, LearnerKind, LearnerSettings, Setup, SignalNeed, TaskDef, trajectory_ilc,
 };
-use direx_core::validate::{Check, Invalid, Valid, at_least, positive};
+use direx_core::validate::{Check, Valid, at_least, positive};
 use direx_core::{
     Explorer, IlcModel, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial,
 };
@@ -85,24 +86,17 @@ impl ExternalConfig {
     }
 }
 
-/// Why an external configuration was refused.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum ExternalConfigError {
-    /// No DMP was given.
-    #[error("an external session needs a policy: --dmp FILE or --demo FILE (the `dmp` key)")]
-    NoPolicy,
-    /// A setting out of range.
-    #[error(transparent)]
-    Invalid(#[from] Invalid),
-}
+/// An external configuration without a DMP.
+const NO_POLICY: TaskError = TaskError::Rule(
+    "an external session needs a policy: --dmp FILE or --demo FILE (the `dmp` key)",
+);
 
 impl Check for ExternalConfig {
-    type Error = ExternalConfigError;
+    type Error = TaskError;
 
-    fn validate(&self) -> Result<(), ExternalConfigError> {
+    fn validate(&self) -> Result<(), TaskError> {
         if self.dmp.is_none() {
-            return Err(ExternalConfigError::NoPolicy);
+            return Err(NO_POLICY);
         }
         positive("dt", self.dt)?;
         at_least("every", self.every, 1)?;
@@ -171,9 +165,7 @@ impl TaskDef for External {
 
     fn from_config(config: Valid<ExternalConfig>) -> direx_core::Result<Self> {
         let config = config.into_inner();
-        let file = config.dmp.clone().ok_or_else(|| {
-            direx_core::Error::component(direx_core::Component::Task, ExternalConfigError::NoPolicy)
-        })?;
+        let file = config.dmp.clone().ok_or(NO_POLICY)?;
         let dmp = Dmp::try_from(file)?;
         let sampling = Sampling {
             every: config.every,

@@ -26,15 +26,16 @@
 pub mod arm;
 pub mod cup;
 pub mod demo;
+pub mod error;
 pub mod experiment;
 pub mod external;
 pub mod pendulum;
 pub mod viapoint;
 
 pub use arm::PlanarArm;
+pub use error::TaskError;
 pub use viapoint::{
     Finish, IlcMap, JOINT_PATH, Optimum, OptimumOptions, ViaPoint, ViaPointConfig, ViaPointCost,
-    ViaPointError,
 };
 
 use experiment::Registry;

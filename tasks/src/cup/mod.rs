@@ -48,7 +48,8 @@ mod sim;
 
 pub use ilc::{LevelIlc, ModelIlc};
 
-use direx_core::validate::{Check, Num, Valid, at_least, positive, require};
+use crate::error::{TaskError, policy};
+use direx_core::validate::{Check, Valid, at_least, positive, require};
 use direx_core::{IlcModel, Outcome, Params, Plan, Signal, StreamRng, Task, Trial, signal};
 use direx_policies::{
     Demo, FitOptions, Gains, Kernels, PhaseEnd, PhaseModel, Sampling, Solver, SpeedPolicy, fit,
@@ -174,7 +175,7 @@ impl Default for CupConfig {
 
 impl CupConfig {
     /// Validates the settings.
-    pub fn check(self) -> Result<Valid<Self>, CupError> {
+    pub fn check(self) -> Result<Valid<Self>, TaskError> {
         Check::check(self)
     }
 
@@ -242,9 +243,9 @@ impl Liquid {
 }
 
 impl Check for CupConfig {
-    type Error = CupError;
+    type Error = TaskError;
 
-    fn validate(&self) -> Result<(), CupError> {
+    fn validate(&self) -> Result<(), TaskError> {
         positive("demo_duration", self.demo_duration)?;
         positive("dt", self.dt)?;
         require(
@@ -317,27 +318,6 @@ impl Check for CupConfig {
     }
 }
 
-/// Why the cup task could not be set up or run.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum CupError {
-    /// A setting or vector failed one of the shared checks.
-    #[error("cup task: {0}")]
-    Invalid(#[from] direx_core::Invalid),
-    /// A computation the settings do not allow.
-    #[error("cup task: {0}")]
-    Setup(String),
-    /// The policy refused θ or its rollout.
-    #[error("cup task: {0}")]
-    Policy(#[from] direx_policies::PolicyError),
-}
-
-impl From<CupError> for direx_core::Error {
-    fn from(e: CupError) -> Self {
-        direx_core::Error::component(direx_core::Component::Task, e)
-    }
-}
-
 /// The path p(s), its derivative dp/ds and second derivative d²p/ds².
 pub fn path(s: f64) -> [[f64; 3]; 3] {
     use std::f64::consts::PI;
@@ -350,7 +330,7 @@ pub fn path(s: f64) -> [[f64; 3]; 3] {
 }
 
 /// The demonstration: the path with minimum-jerk timing over `duration`, sampled every `dt`.
-pub fn demonstration(duration: f64, dt: f64) -> Result<Demo, CupError> {
+pub fn demonstration(duration: f64, dt: f64) -> Result<Demo, TaskError> {
     let n = (duration / dt).round() as usize;
     let t: Vec<f64> = (0..=n).map(|k| k as f64 * duration / n as f64).collect();
     let (mut y, mut yd, mut ydd) = (
@@ -370,18 +350,17 @@ pub fn demonstration(duration: f64, dt: f64) -> Result<Demo, CupError> {
             ydd[(k, j)] = ddp[j] * sd * sd + dp[j] * sdd;
         }
     }
-    Demo::new(t, y, yd, ydd).map_err(|e| CupError::Setup(format!("demonstration: {e}")))
+    Demo::new(t, y, yd, ydd).map_err(policy("the demonstration"))
 }
 
 /// The cup task's policy: `policies`' speed-profile DMP with θ = v over the speed kernels,
 /// the shape fitted once to the demonstration, and plans that end with the motion (every
 /// Euler step from the start until `settle` after the phase crosses `end_phase`,
 /// [`SpeedPolicy::with_phase_end`]).
-fn speed_policy(config: &CupConfig) -> Result<SpeedPolicy, CupError> {
+fn speed_policy(config: &CupConfig) -> Result<SpeedPolicy, TaskError> {
     let demo = demonstration(config.demo_duration, config.dt)?;
     let gains = Gains::default();
-    let kernels = Kernels::spaced(config.kernels, gains.alpha_x)
-        .map_err(|e| CupError::Setup(e.to_string()))?;
+    let kernels = Kernels::spaced(config.kernels, gains.alpha_x).map_err(policy("kernels"))?;
     let options = FitOptions {
         gains,
         kernels,
@@ -389,20 +368,21 @@ fn speed_policy(config: &CupConfig) -> Result<SpeedPolicy, CupError> {
         solver: Solver::Direct,
         phase: PhaseModel::Euler { dt: config.dt },
     };
-    let dmp = fit(&demo, &options).map_err(|e| CupError::Setup(format!("DMP fit: {e}")))?;
-    let speed_kernels = Kernels::spaced(config.speed_kernels, gains.alpha_x)
-        .map_err(|e| CupError::Setup(e.to_string()))?;
+    let dmp = fit(&demo, &options).map_err(policy("DMP fit"))?;
+    let speed_kernels =
+        Kernels::spaced(config.speed_kernels, gains.alpha_x).map_err(policy("speed_kernels"))?;
     let end = PhaseEnd {
         end_phase: config.end_phase,
         settle: config.settle,
     };
-    Ok(SpeedPolicy::new(
+    SpeedPolicy::new(
         dmp,
         speed_kernels,
         config.nu_min,
         Sampling::every_step(config.dt),
-    )?
-    .with_phase_end(end)?)
+    )
+    .and_then(|p| p.with_phase_end(end))
+    .map_err(policy("the speed policy"))
 }
 
 /// What one cup trial did, beyond its cost.
@@ -432,7 +412,7 @@ pub struct Cup {
 
 impl Cup {
     /// The task for checked settings (fits the DMP to the demonstration).
-    pub fn new(config: Valid<CupConfig>) -> Result<Self, CupError> {
+    pub fn new(config: Valid<CupConfig>) -> Result<Self, TaskError> {
         let config = config.into_inner();
         let policy = Arc::new(speed_policy(&config)?);
         let slosh_of =
@@ -480,12 +460,12 @@ impl Cup {
     }
 
     /// Runs the slosh model and the sensor along `plan` and scores it (eq. 22).
-    pub fn score(&self, plan: &Plan) -> Result<CupRun, CupError> {
+    pub fn score(&self, plan: &Plan) -> Result<CupRun, TaskError> {
         let c = &self.config;
         let duration = self
             .policy
             .duration(plan)
-            .ok_or_else(|| CupError::Setup("the plan never reaches the end phase".into()))?;
+            .ok_or(TaskError::Rule("the plan never reaches the end phase"))?;
         let levels = self.levels(plan);
         let peaks = window_peaks(&levels, c.window);
         let mut costs = Vec::with_capacity(peaks.len());
@@ -509,12 +489,17 @@ impl Cup {
                     (0, 0.0),
                     |best, (k, l)| if l > best.1 { (k, l) } else { best },
                 );
-        if !(duration.is_finite() && peak_level.is_finite()) {
-            return Err(CupError::Setup(format!(
-                "the rollout is not finite (duration {}, peak level {})",
-                Num(duration),
-                Num(peak_level)
-            )));
+        if !duration.is_finite() {
+            return Err(TaskError::NotFinite {
+                what: "the motion's duration",
+                value: duration,
+            });
+        }
+        if !peak_level.is_finite() {
+            return Err(TaskError::NotFinite {
+                what: "the liquid's peak level",
+                value: peak_level,
+            });
         }
         let column = |v: Vec<f64>| DMatrix::from_vec(v.len(), 1, v);
         let mut outcome = Outcome::new(costs, c.duration_weight * duration)
@@ -548,8 +533,8 @@ impl Cup {
     }
 
     /// Rolls out θ and scores it.
-    pub fn evaluate(&self, theta: &Params) -> Result<CupRun, CupError> {
-        self.score(&self.policy.rollout(theta)?)
+    pub fn evaluate(&self, theta: &Params) -> Result<CupRun, TaskError> {
+        self.score(&self.policy.rollout(theta).map_err(policy("the rollout"))?)
     }
 }
 

@@ -47,6 +47,7 @@ pub mod sim;
 
 pub use sim::{Physical, Response};
 
+use crate::error::TaskError;
 use direx_core::validate::{Check, Valid, at_least, non_negative, positive, require};
 use direx_core::{
     IlcModel, LinearBasis, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial, signal,
@@ -173,24 +174,6 @@ impl Default for PendulumConfig {
     }
 }
 
-/// Errors of the pendulum task.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum PendulumError {
-    /// A setting or vector failed one of the shared checks.
-    #[error("pendulum task: {0}")]
-    Invalid(#[from] direx_core::Invalid),
-    /// A computation the settings do not allow (e.g. a singular fit).
-    #[error("pendulum task: {0}")]
-    Setup(String),
-}
-
-impl From<PendulumError> for direx_core::Error {
-    fn from(e: PendulumError) -> Self {
-        direx_core::Error::component(direx_core::Component::Task, e)
-    }
-}
-
 fn check_physical(p: &Physical) -> Result<(), direx_core::Invalid> {
     positive("m_r", p.m_r)?;
     non_negative("k", p.k)?;
@@ -203,15 +186,15 @@ fn check_physical(p: &Physical) -> Result<(), direx_core::Invalid> {
 
 impl PendulumConfig {
     /// Validates every setting into the form [`Pendulum::new`] takes.
-    pub fn check(self) -> Result<Valid<Self>, PendulumError> {
+    pub fn check(self) -> Result<Valid<Self>, TaskError> {
         Check::check(self)
     }
 }
 
 impl Check for PendulumConfig {
-    type Error = PendulumError;
+    type Error = TaskError;
 
-    fn validate(&self) -> Result<(), PendulumError> {
+    fn validate(&self) -> Result<(), TaskError> {
         check_physical(&self.plant)?;
         check_physical(&self.model)?;
         positive("model k", self.model.k)?;
@@ -446,7 +429,7 @@ impl Pendulum {
         let tolerance = 1e-10 * svd.singular_values.max();
         let fit = svd
             .pseudo_inverse(tolerance)
-            .map_err(|e| PendulumError::Setup(format!("kernel fit: {e}")))?;
+            .map_err(|_| TaskError::Rule("the kernel basis has no pseudo-inverse"))?;
         let lifted = model::lifted(&config.model, n, config.sample_dt, config.steps_per_sample);
         let lifted_basis = &lifted * &phi;
         let mut task = Self {
@@ -596,15 +579,9 @@ impl Pendulum {
     ) -> direx_core::Result<Params> {
         let a = &self.lifted_basis;
         let (n, k) = (a.nrows(), a.ncols());
-        if delta.nrows() != n || e.nrows() != n || theta.len() != 2 * k {
-            return Err(PendulumError::Setup(format!(
-                "norm-optimal ILC: signals of {} and {} rows and θ of {} for {n} samples and {k} kernels",
-                delta.nrows(),
-                e.nrows(),
-                theta.len()
-            ))
-            .into());
-        }
+        direx_core::validate::same_len("norm-optimal ILC: correction rows", n, delta.nrows())?;
+        direx_core::validate::same_len("norm-optimal ILC: error rows", n, e.nrows())?;
+        direx_core::validate::same_len("norm-optimal ILC: theta", 2 * k, theta.len())?;
         let w = self.sample_weights(e);
         let aw = DMatrix::from_fn(n, k, |r, c| a[(r, c)] * w[r]);
         let mut normal = a.transpose() * &aw;
@@ -612,9 +589,9 @@ impl Pendulum {
         for i in 0..k {
             normal[(i, i)] += lambda;
         }
-        let chol = normal.cholesky().ok_or_else(|| {
-            PendulumError::Setup("norm-optimal ILC: the weighted normal matrix is singular".into())
-        })?;
+        let chol = normal
+            .cholesky()
+            .ok_or(TaskError::Singular("norm-optimal ILC"))?;
         let mut next = theta.clone();
         for axis in 0..2 {
             let step = chol.solve(&(aw.transpose() * delta.column(axis)));
@@ -648,11 +625,13 @@ impl Pendulum {
             ("p_r", command),
         ] {
             if m.nrows() != n || m.ncols() != 2 {
-                return Err(PendulumError::Setup(format!(
-                    "time-varying ILC: {name} is {}×{}, expected {n}×2",
-                    m.nrows(),
-                    m.ncols()
-                ))
+                return Err(TaskError::Shape {
+                    what: name,
+                    rows: m.nrows(),
+                    cols: m.ncols(),
+                    expected_rows: n,
+                    expected_cols: 2,
+                }
                 .into());
             }
         }
@@ -707,11 +686,7 @@ impl Pendulum {
         );
         let step = normal
             .cholesky()
-            .ok_or_else(|| {
-                PendulumError::Setup(
-                    "time-varying ILC: the weighted normal matrix is singular".into(),
-                )
-            })?
+            .ok_or(TaskError::Singular("time-varying ILC"))?
             .solve(&jac.tr_mul(&DVector::from_fn(2 * n, |r, _| root[r] * stacked[r])));
         let next = theta + step;
         direx_core::validate::finite("norm-optimal θ", next.as_slice())?;
@@ -780,12 +755,13 @@ impl IlcModel for Pendulum {
     fn to_params(&self, u: &Signal, trial: &Trial) -> direx_core::Result<Params> {
         let current = self.control(trial)?;
         if u.len() != current.len() || u.dim() != 2 {
-            return Err(PendulumError::Setup(format!(
-                "ILC signal is {}×{}, expected {}×2",
-                u.len(),
-                u.dim(),
-                current.len()
-            ))
+            return Err(TaskError::Shape {
+                what: "ILC signal",
+                rows: u.len(),
+                cols: u.dim(),
+                expected_rows: current.len(),
+                expected_cols: 2,
+            }
             .into());
         }
         let mut delta = &u.values - &current.values;

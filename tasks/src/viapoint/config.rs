@@ -1,6 +1,6 @@
 //! The via-point task's settings and how its ILC correction becomes θ.
 
-use super::ViaPointError;
+use crate::error::TaskError;
 use direx_core::validate::{Check, Valid, at_least, finite, non_negative, positive, require};
 use serde::{Deserialize, Serialize};
 
@@ -110,15 +110,15 @@ impl ViaPointConfig {
     /// Validates every setting (counts ≥ 1, lengths and times > 0, weights ≥ 0, the
     /// via-point finite and t_via within the motion, a positive definite norm-optimal
     /// metric) into the form [`ViaPoint::new`](super::ViaPoint::new) takes.
-    pub fn check(self) -> Result<Valid<Self>, ViaPointError> {
+    pub fn check(self) -> Result<Valid<Self>, TaskError> {
         Check::check(self)
     }
 }
 
 impl Check for ViaPointConfig {
-    type Error = ViaPointError;
+    type Error = TaskError;
 
-    fn validate(&self) -> Result<(), ViaPointError> {
+    fn validate(&self) -> Result<(), TaskError> {
         at_least("dof", self.dof, 1)?;
         at_least("kernels", self.kernels, 1)?;
         at_least("every", self.every, 1)?;
@@ -142,8 +142,8 @@ impl Check for ViaPointConfig {
             positive("optimum_finish", w)?;
         }
         if self.ilc_map == IlcMap::NormOptimal && self.k_a == 0.0 && self.k_u == 0.0 {
-            return Err(ViaPointError::Setup(
-                "norm-optimal ILC needs a positive definite metric: k_a > 0 or k_u > 0".into(),
+            return Err(TaskError::Rule(
+                "norm-optimal ILC needs a positive definite metric: k_a > 0 or k_u > 0",
             ));
         }
         Ok(())

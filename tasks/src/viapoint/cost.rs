@@ -1,7 +1,8 @@
 //! The via-point cost, eqs. (19)–(20), and the task that runs a plan and measures what
 //! ILC needs.
 
-use super::{JOINT_PATH, ViaPoint, ViaPointError};
+use super::{JOINT_PATH, ViaPoint};
+use crate::error::TaskError;
 use direx_core::{Outcome, Params, Plan, Policy, Signal, StreamRng, Task, signal};
 use nalgebra::{DMatrix, Vector2};
 use serde::{Deserialize, Serialize};
@@ -79,22 +80,8 @@ impl Task for ViaPoint {
     ) -> direx_core::Result<Outcome> {
         let c = &self.config;
         let expected = c.dof * c.kernels;
-        if theta.len() != expected {
-            return Err(ViaPointError::DimensionMismatch {
-                what: "theta",
-                expected,
-                found: theta.len(),
-            }
-            .into());
-        }
-        if plan.dof() != c.dof {
-            return Err(ViaPointError::DimensionMismatch {
-                what: "plan DOF",
-                expected: c.dof,
-                found: plan.dof(),
-            }
-            .into());
-        }
+        direx_core::validate::same_len("theta", expected, theta.len()).map_err(TaskError::from)?;
+        direx_core::validate::same_len("plan DOF", c.dof, plan.dof()).map_err(TaskError::from)?;
         let (costs, parts) = self.costs(plan, theta);
         let n = plan.len();
         let mut tip = DMatrix::zeros(n, 2);

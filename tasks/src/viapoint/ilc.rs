@@ -2,7 +2,8 @@
 //! norm-optimal step or by the paper's IK and refit ([`IlcMap`]).
 
 use super::affine::Affine;
-use super::{IlcMap, JOINT_PATH, ViaPoint, ViaPointConfig, ViaPointError};
+use super::{IlcMap, JOINT_PATH, ViaPoint, ViaPointConfig};
+use crate::error::TaskError;
 use direx_core::{IlcModel, Params, Signal, Trial};
 use direx_policies::PhaseModel;
 use nalgebra::{DMatrix, DVector, Vector2};
@@ -24,7 +25,7 @@ impl NormOptimalParts {
         affine: &Affine,
         joint_weights: &[f64],
         via_index: usize,
-    ) -> Result<Self, ViaPointError> {
+    ) -> Result<Self, TaskError> {
         let k = config.kernels;
         let n = affine.position.nrows() as f64;
         let a = &affine.acceleration;
@@ -39,11 +40,9 @@ impl NormOptimalParts {
                 m[(j, j)] += config.k_u * n;
             }
             m *= w / wsum;
-            let chol = m.cholesky().ok_or_else(|| {
-                ViaPointError::Setup(
-                    "norm-optimal ILC needs a positive definite metric: k_a > 0 or k_u > 0".into(),
-                )
-            })?;
+            let chol = m.cholesky().ok_or(TaskError::Rule(
+                "norm-optimal ILC needs a positive definite metric: k_a > 0 or k_u > 0",
+            ))?;
             let d = chol.solve(&p);
             gain.push(p.dot(&d));
             direction.push(d);
@@ -69,35 +68,27 @@ impl ViaPoint {
     ) -> direx_core::Result<Params> {
         let c = &self.config;
         let Some(parts) = &self.ilc_parts else {
-            return Err(ViaPointError::Setup(
-                "the norm-optimal ILC step needs ilc_map = norm-optimal".into(),
-            )
-            .into());
+            return Err(
+                TaskError::Rule("the norm-optimal ILC step needs ilc_map = norm-optimal").into(),
+            );
         };
         let v = self.via_index;
         if v >= u.len() {
-            return Err(ViaPointError::DimensionMismatch {
+            return Err(TaskError::from(direx_core::Invalid::Length {
                 what: "ILC signal rows (they must reach t_vp)",
                 expected: v + 1,
                 found: u.len(),
-            }
+            })
             .into());
         }
-        if theta.len() != c.dof * c.kernels {
-            return Err(ViaPointError::DimensionMismatch {
-                what: "trial theta",
-                expected: c.dof * c.kernels,
-                found: theta.len(),
-            }
-            .into());
-        }
+        direx_core::validate::same_len("trial theta", c.dof * c.kernels, theta.len())
+            .map_err(TaskError::from)?;
         let q: Vec<f64> = q_path.values.row(v).iter().copied().collect();
         let x = self.arm.tip(&q);
         let delta = Vector2::new(u.values[(v, 0)] - x[0], u.values[(v, 1)] - x[1]);
         if !(delta.iter().all(|d| d.is_finite()) && theta.iter().all(|t| t.is_finite())) {
-            return Err(ViaPointError::Setup(
-                "norm-optimal ILC: the corrected path, joint path or theta is not finite at t_vp"
-                    .into(),
+            return Err(TaskError::Rule(
+                "norm-optimal ILC: the corrected path, joint path or theta is not finite at t_vp",
             )
             .into());
         }
@@ -121,11 +112,10 @@ impl ViaPoint {
             let pz = parts.response.dot(zi);
             delta += Vector2::new(jac[(0, i)], jac[(1, i)]) * pz;
         }
-        let lambda = s.cholesky().map(|ch| ch.solve(&delta)).ok_or_else(|| {
-            ViaPointError::Setup(format!(
-                "norm-optimal ILC: the tip cannot move at t_vp in posture {q:?}"
-            ))
-        })?;
+        let lambda = s
+            .cholesky()
+            .map(|ch| ch.solve(&delta))
+            .ok_or_else(|| TaskError::Stuck { posture: q.clone() })?;
         let mut next = theta.clone();
         for (i, d) in parts.direction.iter().enumerate() {
             let scale = jac[(0, i)] * lambda[0] + jac[(1, i)] * lambda[1];
@@ -150,11 +140,23 @@ impl IlcModel for ViaPoint {
                 id: trial.id,
             })?;
         let c = &self.config;
-        if u.len() != q_path.len() || u.dim() != 2 || q_path.dim() != c.dof {
-            return Err(ViaPointError::DimensionMismatch {
-                what: "ILC signal rows",
-                expected: q_path.len(),
-                found: u.len(),
+        if u.len() != q_path.len() || u.dim() != 2 {
+            return Err(TaskError::Shape {
+                what: "ILC signal",
+                rows: u.len(),
+                cols: u.dim(),
+                expected_rows: q_path.len(),
+                expected_cols: 2,
+            }
+            .into());
+        }
+        if q_path.dim() != c.dof {
+            return Err(TaskError::Shape {
+                what: "joint path",
+                rows: q_path.len(),
+                cols: q_path.dim(),
+                expected_rows: q_path.len(),
+                expected_cols: c.dof,
             }
             .into());
         }
@@ -359,7 +361,10 @@ mod tests {
             .norm_optimal(&short(&tip), &short(&q_path), &theta)
             .unwrap_err();
         assert!(e.to_string().contains("must reach t_vp"), "{e}");
-        assert!(e.to_string().contains("has length 10, expected 30"), "{e}");
+        assert!(
+            e.to_string().contains("expected length 30, found 10"),
+            "{e}"
+        );
         let mut bad = tip.clone();
         bad.values[(task.via_index(), 1)] = f64::NAN;
         let e = task.norm_optimal(&bad, &q_path, &theta).unwrap_err();
@@ -368,7 +373,7 @@ mod tests {
             .norm_optimal(&tip, &q_path, &DVector::zeros(3))
             .unwrap_err();
         assert!(e.to_string().contains("trial theta"), "{e}");
-        assert!(e.to_string().contains("has length 3, expected 50"), "{e}");
+        assert!(e.to_string().contains("expected length 50, found 3"), "{e}");
     }
 
     /// A recorded trial of `theta` on `task`, with the signals the ILC model reads.

@@ -90,35 +90,6 @@ pub struct ViaPoint {
     ilc_parts: Option<NormOptimalParts>,
 }
 
-/// Errors of the via-point task: its set-up, its ILC step and its reference optimum.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum ViaPointError {
-    /// The settings or the state do not allow the computation (e.g. a singular metric),
-    /// with what is wrong.
-    #[error("via-point task: {0}")]
-    Setup(String),
-    /// A setting or vector failed one of the shared checks.
-    #[error("via-point task: {0}")]
-    Invalid(#[from] direx_core::Invalid),
-    /// θ or a signal has the wrong size.
-    #[error("via-point task: {what} has length {found}, expected {expected}")]
-    DimensionMismatch {
-        /// What.
-        what: &'static str,
-        /// Expected length.
-        expected: usize,
-        /// Found length.
-        found: usize,
-    },
-}
-
-impl From<ViaPointError> for direx_core::Error {
-    fn from(e: ViaPointError) -> Self {
-        direx_core::Error::component(direx_core::Component::Task, e)
-    }
-}
-
 impl ViaPoint {
     /// Builds the task from checked settings ([`ViaPointConfig::check`]): the arm, the DMP
     /// policy and θ₁ fitted to the minimum-jerk motion.

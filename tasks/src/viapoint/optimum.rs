@@ -16,7 +16,8 @@
 //! (see the README), which no robot user would accept as a via-point motion.
 
 use super::affine::Affine;
-use super::{ViaPoint, ViaPointCost, ViaPointError};
+use super::{ViaPoint, ViaPointCost};
+use crate::error::TaskError;
 use direx_core::validate::{at_least, finite, non_negative, positive, same_len};
 use direx_core::{Params, Policy};
 use nalgebra::{DMatrix, DVector, Vector2};
@@ -155,7 +156,7 @@ impl ViaPoint {
             }
             Ok(())
         };
-        check().map_err(ViaPointError::from)?;
+        check().map_err(TaskError::from)?;
         let mut theta = start.clone();
         let (mut r, mut jac) = residuals(self, options.finish, theta.as_slice());
         let mut cost = r.norm_squared();
