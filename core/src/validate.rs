@@ -1,9 +1,10 @@
 //! One vocabulary for validating settings and data, shared by every direx crate.
 //!
 //! The checks return [`Invalid`], a small `Copy` error naming the offending setting or
-//! vector (and the index of the first bad entry); each crate's error enum converts it into
-//! its own `InvalidSetting { name, requirement, value }`, `NotFinite` and
-//! `DimensionMismatch` variants, so a message reads the same whichever crate raised it.
+//! vector (and the index of the first bad entry). Every crate above this one nests it
+//! unchanged (`Invalid(#[from] direx_core::Invalid)` in its error enum), so a message reads
+//! the same whichever crate raised it; this crate's own [`Error`](crate::Error) spells the
+//! three cases as its variants.
 //!
 //! Configurations are validated the same way everywhere: a raw, serialisable config has a
 //! `check(self)` that returns the validated form (the part ready to use, or [`Valid`]`<T>`
@@ -65,10 +66,11 @@ pub enum Invalid {
     },
 }
 
-/// Implements `From<`[`Invalid`]`>` for a crate's error enum, given the names of its
-/// variants for a bad setting (`{ name, requirement, value }`), a non-finite entry
-/// (`{ what, index, value }`) and a wrong length (`{ what, expected, found }`), so every
-/// crate reports the shared checks in its own type without repeating the mapping.
+/// Implements `From<`[`Invalid`]`>` for an error enum that spells the shared checks as its
+/// own variants, given their names for a bad setting (`{ name, requirement, value }`), a
+/// non-finite entry (`{ what, index, value }`) and a wrong length (`{ what, expected,
+/// found }`): what [`Error`](crate::Error) does. Crates above `direx-core` nest [`Invalid`]
+/// instead.
 #[macro_export]
 macro_rules! impl_from_invalid {
     ($error:ty, $setting:ident, $not_finite:ident, $length:ident) => {

@@ -4,16 +4,10 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum ExplorerError {
-    /// A scalar setting is out of range.
-    #[error("{name} must be {requirement}, got {}", direx_core::validate::Num(*value))]
-    InvalidSetting {
-        /// The setting (paper symbol where there is one, e.g. `kappa`).
-        name: &'static str,
-        /// The rule it breaks.
-        requirement: &'static str,
-        /// The value given.
-        value: f64,
-    },
+    /// A setting or vector failed one of the shared checks (which setting or vector,
+    /// which index, which length).
+    #[error(transparent)]
+    Invalid(#[from] direx_core::Invalid),
     /// The covariance Σ is not square, not symmetric or not positive definite.
     #[error("covariance Σ is not symmetric positive definite: {0}")]
     NotPositiveDefinite(String),
@@ -28,29 +22,9 @@ pub enum ExplorerError {
         /// What the configuration says.
         configured: usize,
     },
-    /// A vector holds NaN or ±inf.
-    #[error("{what}[{index}] is not finite ({})", direx_core::validate::Num(*value))]
-    NotFinite {
-        /// Which vector.
-        what: &'static str,
-        /// Index of the first bad entry.
-        index: usize,
-        /// The bad value.
-        value: f64,
-    },
-    /// A vector has the wrong length.
-    #[error("{what}: expected length {expected}, found {found}")]
-    Length {
-        /// What was measured.
-        what: &'static str,
-        /// The length required.
-        expected: usize,
-        /// The length given.
-        found: usize,
-    },
-    /// θ_i has a different length than Σ.
+    /// θ_i has a different length than Σ is wide.
     #[error("θ has length {theta} but Σ is {sigma}×{sigma}")]
-    DimensionMismatch {
+    SigmaSize {
         /// Length of θ_i.
         theta: usize,
         /// Size of Σ.
@@ -63,8 +37,6 @@ impl From<ExplorerError> for direx_core::Error {
         direx_core::Error::component(direx_core::Component::Explorer, e)
     }
 }
-
-direx_core::impl_from_invalid!(ExplorerError, InvalidSetting, NotFinite, Length);
 
 /// The result type of `direx-explorers`.
 pub type Result<T, E = ExplorerError> = std::result::Result<T, E>;

@@ -68,7 +68,7 @@ impl GaussianConfig {
             }
             Covariance::Diagonal(d) => {
                 if d.len() != n {
-                    return Err(ExplorerError::DimensionMismatch {
+                    return Err(ExplorerError::SigmaSize {
                         theta: n,
                         sigma: d.len(),
                     });
@@ -161,7 +161,7 @@ impl Explorer for Gaussian {
         rng: &mut StreamRng,
     ) -> direx_core::Result<Explored> {
         if ctx.theta.len() != self.config.n_params {
-            return Err(ExplorerError::DimensionMismatch {
+            return Err(ExplorerError::SigmaSize {
                 theta: ctx.theta.len(),
                 sigma: self.config.n_params,
             }
@@ -172,7 +172,7 @@ impl Explorer for Gaussian {
             Some(a) => {
                 // The updater adapts Σ = A Aᵀ (PI-BB, CMA-ES): sample with it, no decay on top.
                 if a.nrows() != self.config.n_params || a.ncols() != self.config.n_params {
-                    return Err(ExplorerError::DimensionMismatch {
+                    return Err(ExplorerError::SigmaSize {
                         theta: ctx.theta.len(),
                         sigma: a.nrows(),
                     }
@@ -286,15 +286,18 @@ mod tests {
         ));
         assert!(matches!(
             bad(Covariance::Isotropic(1.0), 0.0),
-            Err(ExplorerError::InvalidSetting { name: "decay", .. })
+            Err(ExplorerError::Invalid(direx_core::Invalid::Setting {
+                name: "decay",
+                ..
+            }))
         ));
         assert!(matches!(
             bad(Covariance::Isotropic(1.0), f64::NAN),
-            Err(ExplorerError::InvalidSetting { .. })
+            Err(ExplorerError::Invalid(direx_core::Invalid::Setting { .. }))
         ));
         assert!(matches!(
             bad(Covariance::Diagonal(vec![1.0]), 1.0),
-            Err(ExplorerError::DimensionMismatch { theta: 2, sigma: 1 })
+            Err(ExplorerError::SigmaSize { theta: 2, sigma: 1 })
         ));
         let asym = Covariance::Full(vec![vec![1.0, 0.5], vec![0.4, 1.0]]);
         assert!(

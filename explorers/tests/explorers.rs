@@ -133,15 +133,24 @@ fn ilc_end_rule_and_gain_validation() {
     let model: Arc<dyn IlcModel> = Arc::new(Identity);
     assert!(matches!(
         IlcConfig::new(0.0, 0.4).check(),
-        Err(ExplorerError::InvalidSetting { name: "kappa", .. })
+        Err(ExplorerError::Invalid(direx_core::Invalid::Setting {
+            name: "kappa",
+            ..
+        }))
     ));
     assert!(matches!(
         IlcConfig::new(1.5, 0.4).check(),
-        Err(ExplorerError::InvalidSetting { name: "kappa", .. })
+        Err(ExplorerError::Invalid(direx_core::Invalid::Setting {
+            name: "kappa",
+            ..
+        }))
     ));
     assert!(matches!(
         IlcConfig::new(1.0, f64::NAN).check(),
-        Err(ExplorerError::InvalidSetting { name: "eta", .. })
+        Err(ExplorerError::Invalid(direx_core::Invalid::Setting {
+            name: "eta",
+            ..
+        }))
     ));
     // Hold vs zero past the end: with shift 3 the last three samples differ.
     let mut l = Learner::builder()

@@ -13,11 +13,11 @@ pub struct Kernels {
 /// At most [`MAX_KERNELS`](crate::limits::MAX_KERNELS) kernels, checked before allocating.
 fn check_count(n: usize) -> Result<()> {
     if n > crate::limits::MAX_KERNELS {
-        return Err(PolicyError::InvalidSetting {
+        return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
             name: "kernel count",
             requirement: "at most 10000 (limits::MAX_KERNELS)",
             value: n as f64,
-        });
+        }));
     }
     Ok(())
 }
@@ -27,11 +27,11 @@ impl Kernels {
     pub fn new(centers: Vec<f64>, widths: Vec<f64>) -> Result<Self> {
         check_count(centers.len())?;
         if centers.is_empty() {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "kernel count",
                 requirement: ">= 1",
                 value: 0.0,
-            });
+            }));
         }
         same("kernel widths", centers.len(), widths.len())?;
         finite("centers", &centers)?;
@@ -48,11 +48,11 @@ impl Kernels {
         positive("alpha_x", alpha_x)?;
         check_count(n)?;
         if n == 0 {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "kernel count",
                 requirement: ">= 1",
                 value: 0.0,
-            });
+            }));
         }
         if n == 1 {
             return Self::new(vec![(-alpha_x / 2.0).exp()], vec![1.0]);
@@ -194,22 +194,25 @@ mod tests {
     fn invalid_kernels_are_rejected() {
         assert!(matches!(
             Kernels::new(vec![], vec![]),
-            Err(PolicyError::InvalidSetting { .. })
+            Err(PolicyError::Invalid(direx_core::Invalid::Setting { .. }))
         ));
         assert!(matches!(
             Kernels::new(vec![0.5], vec![1.0, 2.0]),
-            Err(PolicyError::DimensionMismatch { .. })
+            Err(PolicyError::Invalid(direx_core::Invalid::Length { .. }))
         ));
         assert!(matches!(
             Kernels::new(vec![0.5], vec![0.0]),
-            Err(PolicyError::InvalidSetting { name: "widths", .. })
+            Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+                name: "widths",
+                ..
+            }))
         ));
         assert!(matches!(
             Kernels::new(vec![f64::NAN], vec![1.0]),
-            Err(PolicyError::NotFinite {
+            Err(PolicyError::Invalid(direx_core::Invalid::NotFinite {
                 what: "centers",
                 ..
-            })
+            }))
         ));
         assert!(Kernels::spaced(0, 1.0).is_err());
     }

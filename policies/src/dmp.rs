@@ -92,20 +92,20 @@ impl Sampling {
     pub(crate) fn steps(&self, tau: f64) -> Result<usize> {
         positive("dt", self.dt)?;
         if self.every == 0 {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "every",
                 requirement: ">= 1",
                 value: 0.0,
-            });
+            }));
         }
         let t = positive("duration", self.duration.unwrap_or(tau))?;
         let n = (t / self.dt).round();
         if !(1.0..=crate::limits::MAX_STEPS as f64).contains(&n) {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "dt",
                 requirement: "such that duration / dt is 1 to 1e7 Euler steps (limits::MAX_STEPS)",
                 value: self.dt,
-            });
+            }));
         }
         Ok(n as usize)
     }
@@ -155,18 +155,18 @@ impl Dmp {
         gains.check()?;
         let d = start.len();
         if d == 0 {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "dof",
                 requirement: ">= 1",
                 value: 0.0,
-            });
+            }));
         }
         if d > crate::limits::MAX_DOF {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "dof",
                 requirement: "at most 1000 (limits::MAX_DOF)",
                 value: d as f64,
-            });
+            }));
         }
         same("goal length", d, goal.len())?;
         same("weight rows (DOF)", d, weights.nrows())?;
@@ -360,30 +360,30 @@ impl Dmp {
             Some(s) => {
                 let m = (n_steps as f64 / s.nu_min()).ceil() + 16.0;
                 if m > crate::limits::MAX_STEPS as f64 {
-                    return Err(PolicyError::InvalidSetting {
+                    return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                         name: "nu_min",
                         requirement: "large enough that duration / (nu_min dt) is at most 1e7 Euler steps (limits::MAX_STEPS)",
                         value: s.nu_min(),
-                    });
+                    }));
                 }
                 m as usize
             }
             None => n_steps,
         };
         if !crate::limits::table_fits(max_steps + 1, k) {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "dt",
                 requirement: "such that steps × kernels is at most 5e7 (limits::MAX_TABLE_VALUES)",
                 value: dt,
-            });
+            }));
         }
         let rows_max = max_steps / sampling.every + 1;
         if !crate::limits::table_fits(rows_max, dof) {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "dt",
                 requirement: "such that recorded samples × DOF is at most 5e7 (limits::MAX_TABLE_VALUES); record fewer steps with a larger `every`",
                 value: dt,
-            });
+            }));
         }
         let nu_max = self.speed.as_ref().map_or(1.0, SpeedProfile::nu_bound);
         check_euler(nu_max * dt * inv_tau, self.gains)?;
@@ -421,11 +421,11 @@ impl Dmp {
                 let mut n = 0usize;
                 loop {
                     if x <= 0.0 {
-                        return Err(PolicyError::InvalidSetting {
+                        return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                             name: "dt",
                             requirement: "small enough that nu * alpha_x * dt / tau < 1",
                             value: dt,
-                        });
+                        }));
                     }
                     let (nu, nu_dot) = match &self.speed {
                         Some(s) => {
@@ -457,11 +457,11 @@ impl Dmp {
         let every = sampling.every;
         let rows = (steps - 1) / every + usize::from(sampling.include_start);
         if rows == 0 {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "every",
                 requirement: "at most the number of steps",
                 value: every as f64,
-            });
+            }));
         }
         let mut out = Recorder::new(dof, rows);
         let first_due = if sampling.include_start { 0 } else { every };
@@ -673,11 +673,11 @@ pub fn check_euler(b: f64, gains: Gains) -> Result<()> {
     } = gains;
     let phase_step = b * alpha_x;
     if phase_step.is_nan() || phase_step >= 1.0 {
-        return Err(PolicyError::InvalidSetting {
+        return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
             name: "nu * dt / tau",
             requirement: "small enough that nu * alpha_x * dt / tau < 1 (the phase's Euler step; a smaller dt)",
             value: b,
-        });
+        }));
     }
     // Eigenvalues of the 2 × 2 step matrix: λ² − (2 − bα_z)λ + (1 − bα_z + b²α_zβ_z) = 0.
     let trace = 2.0 - b * alpha_z;
@@ -691,11 +691,11 @@ pub fn check_euler(b: f64, gains: Gains) -> Result<()> {
     };
     let resolved = b * alpha_z <= 1.0 && radius < 1.0;
     if !resolved {
-        return Err(PolicyError::InvalidSetting {
+        return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
             name: "nu * dt / tau",
             requirement: "small enough that nu * alpha_z * dt / tau <= 1 and the transformation system's Euler step is stable (a smaller dt, a larger tau, or smaller alpha_z, beta_z)",
             value: b,
-        });
+        }));
     }
     Ok(())
 }
@@ -822,11 +822,11 @@ impl PhaseCache {
         let n_steps = sampling.steps(dmp.tau)?;
         let k = dmp.n_kernels();
         if !crate::limits::table_fits(n_steps + 1, k) {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "dt",
                 requirement: "such that steps × kernels is at most 5e7 (limits::MAX_TABLE_VALUES)",
                 value: sampling.dt,
-            });
+            }));
         }
         let mut x = Vec::with_capacity(n_steps + 1);
         let mut g = vec![0.0; (n_steps + 1) * k];

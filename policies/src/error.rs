@@ -4,36 +4,10 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum PolicyError {
-    /// A value that must be finite is NaN or infinite.
-    #[error("{what}[{index}] is not finite ({})", direx_core::validate::Num(*value))]
-    NotFinite {
-        /// Which input (e.g. `demo.y`, `weights`).
-        what: &'static str,
-        /// Flat index of the first bad entry (row-major for matrices).
-        index: usize,
-        /// The bad value.
-        value: f64,
-    },
-    /// Sizes that must agree do not.
-    #[error("{what}: expected {expected}, found {found}")]
-    DimensionMismatch {
-        /// What was measured.
-        what: &'static str,
-        /// The size required.
-        expected: usize,
-        /// The size given.
-        found: usize,
-    },
-    /// A scalar setting is out of range.
-    #[error("{name} must be {requirement}, got {}", direx_core::validate::Num(*value))]
-    InvalidSetting {
-        /// The setting (paper symbol, e.g. `tau`, `alpha_z`, `dt`).
-        name: &'static str,
-        /// The rule it breaks.
-        requirement: &'static str,
-        /// The value given.
-        value: f64,
-    },
+    /// A setting or vector failed one of the shared checks (which setting or vector,
+    /// which index, which length).
+    #[error(transparent)]
+    Invalid(#[from] direx_core::Invalid),
     /// Sample times are not strictly increasing.
     #[error("time is not strictly increasing at sample {index}: {} then {}", direx_core::validate::Num(*previous), direx_core::validate::Num(*value))]
     NonIncreasingTime {
@@ -119,7 +93,5 @@ impl From<PolicyError> for direx_core::Error {
 
 /// The result type of `direx-policies`.
 pub type Result<T, E = PolicyError> = std::result::Result<T, E>;
-
-direx_core::impl_from_invalid!(PolicyError, InvalidSetting, NotFinite, DimensionMismatch);
 
 pub(crate) use direx_core::validate::{finite, positive, same_len as same};

@@ -44,11 +44,11 @@ fn finite_matrix(what: &'static str, m: &DMatrix<f64>) -> Result<()> {
     // Report a row-major index so it reads as (sample, DOF).
     match m.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
-        Some(i) => Err(PolicyError::NotFinite {
+        Some(i) => Err(PolicyError::Invalid(direx_core::Invalid::NotFinite {
             what,
             index: (i % m.nrows()) * m.ncols() + i / m.nrows(),
             value: m[i],
-        }),
+        })),
     }
 }
 
@@ -104,11 +104,11 @@ impl Demo {
     pub fn new(t: Vec<f64>, y: DMatrix<f64>, yd: DMatrix<f64>, ydd: DMatrix<f64>) -> Result<Self> {
         check_time(&t)?;
         if y.ncols() == 0 {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "dof",
                 requirement: ">= 1",
                 value: 0.0,
-            });
+            }));
         }
         for (what, m) in [("demo.y", &y), ("demo.yd", &yd), ("demo.ydd", &ydd)] {
             same(what, t.len(), m.nrows())?;
@@ -177,11 +177,11 @@ impl PhaseModel {
             PhaseModel::Euler { dt } => {
                 let factor = 1.0 - alpha_x * dt / tau;
                 if !(dt.is_finite() && dt > 0.0 && factor > 0.0) {
-                    return Err(PolicyError::InvalidSetting {
+                    return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                         name: "dt",
                         requirement: "finite, > 0 and < tau/alpha_x",
                         value: dt,
-                    });
+                    }));
                 }
                 Ok(factor.powf(t / dt))
             }
@@ -226,11 +226,11 @@ pub fn fit(demo: &Demo, options: &FitOptions) -> Result<Dmp> {
     let t0 = demo.t[0];
     let tau = demo.t[demo.t.len() - 1] - t0;
     if !tau.is_finite() {
-        return Err(PolicyError::InvalidSetting {
+        return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
             name: "demonstration duration",
             requirement: "finite",
             value: tau,
-        });
+        }));
     }
     if tau <= 0.0 {
         return Err(PolicyError::ZeroDuration);
@@ -264,11 +264,11 @@ pub(crate) fn weights_for(
         });
     }
     if !crate::limits::table_fits(n, k) || !crate::limits::table_fits(n, d) {
-        return Err(PolicyError::InvalidSetting {
+        return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
             name: "samples × kernels",
             requirement: "at most 5e7 (limits::MAX_TABLE_VALUES); fit fewer kernels or subsample the demonstration",
             value: n as f64 * k as f64,
-        });
+        }));
     }
     let Gains {
         alpha_z,

@@ -139,11 +139,11 @@ impl SpeedPolicy {
     /// The sampling must record every step.
     pub fn with_phase_end(mut self, end: crate::tabulated::PhaseEnd) -> Result<Self, PolicyError> {
         if self.sampling.every != 1 {
-            return Err(PolicyError::InvalidSetting {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
                 name: "every",
                 requirement: "1 for a phase-ended speed policy (every step is recorded)",
                 value: self.sampling.every as f64,
-            });
+            }));
         }
         self.tables = Some(std::sync::Arc::new(crate::tabulated::Tables::new(
             &self.dmp,
@@ -283,11 +283,11 @@ impl IlcModel for SpeedPolicy {
 
     fn to_params(&self, u: &Signal, _trial: &Trial) -> direx_core::Result<Params> {
         if u.dim() != 1 {
-            return Err(PolicyError::DimensionMismatch {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Length {
                 what: "speed signal columns",
                 expected: 1,
                 found: u.dim(),
-            }
+            })
             .into());
         }
         let fitted = SpeedProfile::fit(self.kernels.clone(), &u.stamps, u.values.as_slice())?;

@@ -114,11 +114,11 @@ impl SpeedProfile {
         if self.weights.len() == self.kernels.len() {
             Ok(())
         } else {
-            Err(PolicyError::DimensionMismatch {
+            Err(PolicyError::Invalid(direx_core::Invalid::Length {
                 what: "speed weights",
                 expected: self.kernels.len(),
                 found: self.weights.len(),
-            })
+            }))
         }
     }
 }

@@ -244,21 +244,21 @@ fn bad_input_gives_typed_errors() {
     nan[(7, 1)] = f64::NAN;
     assert!(matches!(
         Demo::from_positions(t.clone(), nan),
-        Err(PolicyError::NotFinite {
+        Err(PolicyError::Invalid(direx_core::Invalid::NotFinite {
             what: "demo.y",
             index: 15,
             ..
-        })
+        }))
     ));
     let mut inf_t = t.clone();
     inf_t[3] = f64::INFINITY;
     assert!(matches!(
         Demo::from_positions(inf_t, y.clone()),
-        Err(PolicyError::NotFinite {
+        Err(PolicyError::Invalid(direx_core::Invalid::NotFinite {
             what: "t",
             index: 3,
             ..
-        })
+        }))
     ));
     let mut back = t.clone();
     back[10] = back[9];
@@ -268,7 +268,7 @@ fn bad_input_gives_typed_errors() {
     ));
     assert!(matches!(
         Demo::from_positions(t[..40].to_vec(), y.clone()),
-        Err(PolicyError::DimensionMismatch { .. })
+        Err(PolicyError::Invalid(direx_core::Invalid::Length { .. }))
     ));
     assert!(matches!(
         Demo::from_positions(vec![0.0], DMatrix::zeros(1, 1)),
@@ -317,7 +317,10 @@ fn bad_input_gives_typed_errors() {
             DVector::zeros(1),
             DVector::zeros(1)
         ),
-        Err(PolicyError::InvalidSetting { name: "tau", .. })
+        Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+            name: "tau",
+            ..
+        }))
     ));
     let dmp = Dmp::zero(
         1.0,
@@ -332,14 +335,17 @@ fn bad_input_gives_typed_errors() {
             duration: Some(0.0),
             ..Sampling::every_step(0.01)
         }),
-        Err(PolicyError::InvalidSetting {
+        Err(PolicyError::Invalid(direx_core::Invalid::Setting {
             name: "duration",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         dmp.rollout(&Sampling::every_step(f64::NAN)),
-        Err(PolicyError::InvalidSetting { name: "dt", .. })
+        Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+            name: "dt",
+            ..
+        }))
     ));
     let policy = DmpPolicy::new(dmp, Sampling::every_step(0.01)).unwrap();
     assert!(matches!(
@@ -684,10 +690,10 @@ fn the_euler_stability_check_uses_dt_over_tau() {
     // α_z dt/τ = 25 · 0.005/0.1 = 1.25 > 1: refused; 25 · 0.05/10 = 0.125: fine.
     assert!(matches!(
         dmp(0.1).rollout(&Sampling::every_step(0.005)),
-        Err(PolicyError::InvalidSetting {
+        Err(PolicyError::Invalid(direx_core::Invalid::Setting {
             name: "nu * dt / tau",
             ..
-        })
+        }))
     ));
     assert!(dmp(10.0).rollout(&Sampling::every_step(0.05)).is_ok());
 }
@@ -790,7 +796,10 @@ fn runs_are_bounded_before_integrating_and_an_overflow_is_named() {
     );
     assert!(matches!(
         crawling.rollout(&Sampling::every_step(0.001)),
-        Err(PolicyError::InvalidSetting { name: "nu_min", .. })
+        Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+            name: "nu_min",
+            ..
+        }))
     ));
     // At the default floor ν_min = 0.05 a 10⁵-step run may last up to 2·10⁶ steps: inside
     // the 10⁷-step limit, so it runs.

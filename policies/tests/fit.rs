@@ -58,7 +58,10 @@ fn sample_times_must_be_finite_strictly_increasing_and_at_least_two() {
     }
     assert!(matches!(
         check_time(&[0.0, f64::NAN]),
-        Err(PolicyError::NotFinite { what: "t", .. })
+        Err(PolicyError::Invalid(direx_core::Invalid::NotFinite {
+            what: "t",
+            ..
+        }))
     ));
 }
 
@@ -69,14 +72,16 @@ fn a_non_finite_demo_value_is_named_by_sample_and_dof() {
     let mut y = DMatrix::from_element(5, 2, 0.5);
     y[(3, 1)] = f64::NAN;
     match Demo::from_positions(t.clone(), y) {
-        Err(PolicyError::NotFinite { what, index, .. }) => assert_eq!((what, index), ("demo.y", 7)),
+        Err(PolicyError::Invalid(direx_core::Invalid::NotFinite { what, index, .. })) => {
+            assert_eq!((what, index), ("demo.y", 7))
+        }
         other => panic!("{other:?}"),
     }
     let y = DMatrix::from_element(5, 2, 0.5);
     let mut ydd = DMatrix::zeros(5, 2);
     ydd[(4, 0)] = f64::INFINITY;
     match Demo::new(t.clone(), y.clone(), DMatrix::zeros(5, 2), ydd) {
-        Err(PolicyError::NotFinite { what, index, .. }) => {
+        Err(PolicyError::Invalid(direx_core::Invalid::NotFinite { what, index, .. })) => {
             assert_eq!((what, index), ("demo.ydd", 8))
         }
         other => panic!("{other:?}"),
@@ -89,7 +94,10 @@ fn a_non_finite_demo_value_is_named_by_sample_and_dof() {
             DMatrix::zeros(5, 0),
             DMatrix::zeros(5, 0)
         ),
-        Err(PolicyError::InvalidSetting { name: "dof", .. })
+        Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+            name: "dof",
+            ..
+        }))
     ));
     assert!(matches!(
         Demo::new(
@@ -98,14 +106,14 @@ fn a_non_finite_demo_value_is_named_by_sample_and_dof() {
             DMatrix::zeros(4, 2),
             DMatrix::zeros(5, 2)
         ),
-        Err(PolicyError::DimensionMismatch {
+        Err(PolicyError::Invalid(direx_core::Invalid::Length {
             what: "demo.yd",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         Demo::new(t, y, DMatrix::zeros(5, 2), DMatrix::zeros(5, 1)),
-        Err(PolicyError::DimensionMismatch { .. })
+        Err(PolicyError::Invalid(direx_core::Invalid::Length { .. }))
     ));
 }
 
@@ -181,7 +189,10 @@ fn eq_8_with_one_kernel_is_the_closed_form_regression() {
         assert!(
             matches!(
                 fit(&demo, &options(PhaseModel::Euler { dt: bad })),
-                Err(PolicyError::InvalidSetting { name: "dt", .. })
+                Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+                    name: "dt",
+                    ..
+                }))
             ),
             "dt = {bad}"
         );
@@ -195,7 +206,10 @@ fn eq_8_with_one_kernel_is_the_closed_form_regression() {
     };
     assert!(matches!(
         fit(&demo, &quarter),
-        Err(PolicyError::InvalidSetting { name: "dt", .. })
+        Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+            name: "dt",
+            ..
+        }))
     ));
     assert!(
         fit(
@@ -232,11 +246,11 @@ fn a_fit_needs_a_sample_per_kernel_and_a_table_within_the_limit() {
     // 10⁴ samples × 10⁴ kernels is past the 5·10⁷ table limit: refused before allocating.
     let many = FitOptions::with_kernels(10_000).unwrap();
     match fit(&demo(10_000), &many) {
-        Err(PolicyError::InvalidSetting {
+        Err(PolicyError::Invalid(direx_core::Invalid::Setting {
             name: "samples × kernels",
             value,
             ..
-        }) => assert_eq!(value, 1e8),
+        })) => assert_eq!(value, 1e8),
         other => panic!("{:?}", other.map(|_| ())),
     }
 }
@@ -265,17 +279,17 @@ fn refit_reproduces_a_rollouts_weights_and_checks_its_trajectory() {
     assert!((&other - &theta).amax() > 1.0);
     assert!(matches!(
         dmp.refit(&plan.time[1..], &plan.position, PhaseModel::Analytic),
-        Err(PolicyError::DimensionMismatch { .. })
+        Err(PolicyError::Invalid(direx_core::Invalid::Length { .. }))
     ));
     let mut bad = plan.position.clone();
     bad[(7, 0)] = f64::NAN;
     assert!(matches!(
         dmp.refit(&plan.time, &bad, PhaseModel::Analytic),
-        Err(PolicyError::NotFinite {
+        Err(PolicyError::Invalid(direx_core::Invalid::NotFinite {
             what: "trajectory",
             index: 7,
             ..
-        })
+        }))
     ));
 }
 
@@ -313,7 +327,7 @@ fn invalid_gains_are_refused() {
             nalgebra::DVector::from_vec(vec![1.0]),
         );
         assert!(
-            matches!(r, Err(PolicyError::InvalidSetting { name: n, .. }) if n == name),
+            matches!(r, Err(PolicyError::Invalid(direx_core::Invalid::Setting { name: n, .. })) if n == name),
             "{name}: {r:?}"
         );
     }

@@ -231,26 +231,26 @@ impl CmaEs {
         let s = &self.strategy;
         let n = s.n;
         if thetas.len() != s.lambda || costs.len() != s.lambda {
-            return Err(UpdaterError::DimensionMismatch {
+            return Err(UpdaterError::Invalid(direx_core::Invalid::Length {
                 what: "CMA-ES generation (samples)",
                 expected: s.lambda,
                 found: thetas.len().min(costs.len()),
-            });
+            }));
         }
         if m.len() != n {
-            return Err(UpdaterError::DimensionMismatch {
+            return Err(UpdaterError::Invalid(direx_core::Invalid::Length {
                 what: "CMA-ES mean",
                 expected: n,
                 found: m.len(),
-            });
+            }));
         }
         for t in thetas {
             if t.len() != n {
-                return Err(UpdaterError::DimensionMismatch {
+                return Err(UpdaterError::Invalid(direx_core::Invalid::Length {
                     what: "CMA-ES sample",
                     expected: n,
                     found: t.len(),
-                });
+                }));
             }
         }
         let mut order: Vec<usize> = (0..s.lambda).collect();
@@ -314,11 +314,11 @@ impl CmaEs {
         }
         st.sigma = sigma * ((s.c_sigma / s.d_sigma) * (ps_norm / s.chi_n - 1.0)).exp();
         if !(st.sigma.is_finite() && st.sigma > 0.0) {
-            return Err(UpdaterError::NotFinite {
+            return Err(UpdaterError::Invalid(direx_core::Invalid::NotFinite {
                 what: "CMA-ES step size sigma",
                 index: 0,
                 value: st.sigma,
-            });
+            }));
         }
         if st.generation - st.decomposed_at >= s.eigen_gap as u64 {
             decompose(st, self.config.diagonal)?;
@@ -366,11 +366,11 @@ fn decompose(st: &mut State, diagonal: bool) -> Result<()> {
         }
     }
     if let Some(i) = st.c.iter().position(|v| !v.is_finite()) {
-        return Err(UpdaterError::NotFinite {
+        return Err(UpdaterError::Invalid(direx_core::Invalid::NotFinite {
             what: "CMA-ES covariance C",
             index: i,
             value: st.c[i],
-        });
+        }));
     }
     let eig = st.c.clone().symmetric_eigen();
     if eig.eigenvalues.iter().any(|&e| e.is_nan() || e <= 0.0) {

@@ -4,16 +4,10 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum UpdaterError {
-    /// A scalar setting is out of range.
-    #[error("{name} must be {requirement}, got {}", direx_core::validate::Num(*value))]
-    InvalidSetting {
-        /// The setting (paper symbol where there is one, e.g. `h`, `lambda`).
-        name: &'static str,
-        /// The rule it breaks.
-        requirement: &'static str,
-        /// The value given.
-        value: f64,
-    },
+    /// A setting or vector failed one of the shared checks (which setting or vector,
+    /// which index, which length).
+    #[error(transparent)]
+    Invalid(#[from] direx_core::Invalid),
     /// The update was asked for with no trials to draw on.
     #[error("no trials to update from")]
     NoTrials,
@@ -29,26 +23,6 @@ pub enum UpdaterError {
         /// The trial's iteration.
         iteration: usize,
     },
-    /// A vector holds NaN or ±inf.
-    #[error("{what}[{index}] is not finite ({})", direx_core::validate::Num(*value))]
-    NotFinite {
-        /// Which vector.
-        what: &'static str,
-        /// Index of the first bad entry.
-        index: usize,
-        /// The bad value.
-        value: f64,
-    },
-    /// Parameter vectors (θ_i, a trial's θ_k, the policy's basis) disagree in length.
-    #[error("{what} has {found} parameters, expected {expected}")]
-    DimensionMismatch {
-        /// What has the wrong length.
-        what: &'static str,
-        /// The length of θ_i.
-        expected: usize,
-        /// The length found.
-        found: usize,
-    },
 }
 
 impl From<UpdaterError> for direx_core::Error {
@@ -56,8 +30,6 @@ impl From<UpdaterError> for direx_core::Error {
         direx_core::Error::component(direx_core::Component::Updater, e)
     }
 }
-
-direx_core::impl_from_invalid!(UpdaterError, InvalidSetting, NotFinite, DimensionMismatch);
 
 /// The result type of `direx-updaters`.
 pub type Result<T, E = UpdaterError> = std::result::Result<T, E>;

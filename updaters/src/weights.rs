@@ -24,11 +24,11 @@ pub(crate) fn trial_fits(trial: &Trial, n: usize) -> Result<()> {
     if trial.theta.len() == n {
         Ok(())
     } else {
-        Err(UpdaterError::DimensionMismatch {
+        Err(UpdaterError::Invalid(direx_core::Invalid::Length {
             what: "a trial's theta",
             expected: n,
             found: trial.theta.len(),
-        })
+        }))
     }
 }
 
@@ -38,11 +38,11 @@ pub(crate) fn basis_fits(basis: &dyn LinearBasis, n: usize) -> Result<()> {
     if found == n {
         Ok(())
     } else {
-        Err(UpdaterError::DimensionMismatch {
+        Err(UpdaterError::Invalid(direx_core::Invalid::Length {
             what: "the policy basis",
             expected: n,
             found,
-        })
+        }))
     }
 }
 

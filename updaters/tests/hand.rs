@@ -733,7 +733,7 @@ fn a_trial_whose_theta_has_another_length_is_a_typed_error_for_every_updater() {
     ];
     for mut u in updaters {
         let e = u.update(&ctx).unwrap_err().to_string();
-        assert!(e.contains("has 3 parameters, expected 2"), "{e}");
+        assert!(e.contains("expected length 2, found 3"), "{e}");
     }
     // Per-step PoWER also checks the basis against θ_i.
     let mut per_step = PowerConfig {
@@ -752,7 +752,7 @@ fn a_trial_whose_theta_has_another_length_is_a_typed_error_for_every_updater() {
         .to_string();
     // 3 blocks × 2 kernels (a product that is not also the sum).
     assert!(
-        e.contains("the policy basis has 6 parameters, expected 2"),
+        e.contains("the policy basis: expected length 2, found 6"),
         "{e}"
     );
 }
@@ -829,7 +829,7 @@ fn pi_bb_keeps_its_adapted_covariance_positive_definite_and_checks_its_settings(
         ),
     ] {
         assert!(
-            matches!(with(covariance), Err(UpdaterError::InvalidSetting { name: n, .. }) if n == name),
+            matches!(with(covariance), Err(UpdaterError::Invalid(direx_core::Invalid::Setting { name: n, .. })) if n == name),
             "{name}: {covariance:?}"
         );
     }
@@ -855,6 +855,9 @@ fn pi_bb_keeps_its_adapted_covariance_positive_definite_and_checks_its_settings(
             ..Default::default()
         }
         .check(),
-        Err(UpdaterError::InvalidSetting { name: "h", .. })
+        Err(UpdaterError::Invalid(direx_core::Invalid::Setting {
+            name: "h",
+            ..
+        }))
     ));
 }

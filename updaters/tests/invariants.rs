@@ -402,21 +402,30 @@ fn n_best_one_and_invalid_configs() {
 
     assert!(matches!(
         RwrConfig { h: 0.0 }.check(),
-        Err(UpdaterError::InvalidSetting { name: "h", .. })
+        Err(UpdaterError::Invalid(direx_core::Invalid::Setting {
+            name: "h",
+            ..
+        }))
     ));
     assert!(matches!(
         Pi2Config {
             temperature: Temperature::Fixed(-1.0)
         }
         .check(),
-        Err(UpdaterError::InvalidSetting { name: "lambda", .. })
+        Err(UpdaterError::Invalid(direx_core::Invalid::Setting {
+            name: "lambda",
+            ..
+        }))
     ));
     assert!(matches!(
         Pi2Config {
             temperature: Temperature::Spread(f64::NAN)
         }
         .check(),
-        Err(UpdaterError::InvalidSetting { name: "h", .. })
+        Err(UpdaterError::Invalid(direx_core::Invalid::Setting {
+            name: "h",
+            ..
+        }))
     ));
     assert!(matches!(
         Pi2BatchConfig {
@@ -424,10 +433,10 @@ fn n_best_one_and_invalid_configs() {
             ..Default::default()
         }
         .check(),
-        Err(UpdaterError::InvalidSetting {
+        Err(UpdaterError::Invalid(direx_core::Invalid::Setting {
             name: "rollouts",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         PiBbConfig {
@@ -439,7 +448,10 @@ fn n_best_one_and_invalid_configs() {
             ..Default::default()
         }
         .check(),
-        Err(UpdaterError::InvalidSetting { name: "floor", .. })
+        Err(UpdaterError::Invalid(direx_core::Invalid::Setting {
+            name: "floor",
+            ..
+        }))
     ));
     assert!(matches!(
         PiBbConfig {
@@ -450,7 +462,10 @@ fn n_best_one_and_invalid_configs() {
             ..Default::default()
         }
         .check(),
-        Err(UpdaterError::InvalidSetting { name: "gamma", .. })
+        Err(UpdaterError::Invalid(direx_core::Invalid::Setting {
+            name: "gamma",
+            ..
+        }))
     ));
     assert!(matches!(
         PowerConfig {
@@ -458,7 +473,10 @@ fn n_best_one_and_invalid_configs() {
             ..Default::default()
         }
         .check(),
-        Err(UpdaterError::InvalidSetting { name: "h", .. })
+        Err(UpdaterError::Invalid(direx_core::Invalid::Setting {
+            name: "h",
+            ..
+        }))
     ));
 }
 
@@ -632,7 +650,7 @@ fn pi2_rejects_mismatched_parameter_lengths() {
             iteration: 2,
         };
         let err = pi2.update(&ctx).unwrap_err().to_string();
-        assert!(err.contains("parameters, expected"), "{what}: {err}");
+        assert!(err.contains("expected length"), "{what}: {err}");
     }
 }
 
