@@ -25,7 +25,7 @@ mod store;
 
 pub use direx_tasks::experiment::SignalNeed;
 pub use direx_tasks::external::{External, ExternalConfig};
-pub use store::SCHEMA_VERSION;
+pub use store::{SCHEMA_VERSION, StoreError};
 
 use direx_core::{
     Exploration, History, Learner, Outcome, PendingSlot, Proposal, ProposalId, Snapshot, Trial,
@@ -59,8 +59,8 @@ pub enum SessionError {
         supported: i64,
     },
     /// SQLite failed, or the database is not a well-formed session.
-    #[error("{0}")]
-    Store(String),
+    #[error(transparent)]
+    Store(#[from] StoreError),
     /// A proposal id this session never issued.
     #[error("unknown proposal id {0}: this session has not issued it")]
     UnknownId(u64),
@@ -106,13 +106,7 @@ pub enum SessionError {
 pub type Result<T, E = SessionError> = std::result::Result<T, E>;
 
 fn store_err(e: rusqlite::Error) -> SessionError {
-    SessionError::Store(store::sql_message(&e))
-}
-
-impl From<String> for SessionError {
-    fn from(message: String) -> Self {
-        SessionError::Store(message)
-    }
+    SessionError::Store(StoreError::Sql(e))
 }
 
 /// Everything a session is created from; stored with it and never changed.
@@ -234,8 +228,10 @@ fn experiment_of(spec: &mut SessionSpec, registry: &Registry) -> Result<Instance
     if let Some(legacy) = spec.external.take()
         && spec.config.is_null()
     {
-        spec.config =
-            serde_json::to_value(legacy).map_err(|e| SessionError::Store(e.to_string()))?;
+        spec.config = serde_json::to_value(legacy).map_err(|source| StoreError::Json {
+            what: "its description",
+            source,
+        })?;
     }
     let entry = registry.get(&spec.task)?;
     Ok(entry.build(spec.config.clone())?)
@@ -249,12 +245,10 @@ fn state_json(learner: &Learner) -> String {
 
 /// The learner as the store holds it, and the revision it reflects.
 fn load(conn: &Connection, experiment: &Instance, spec: &SessionSpec) -> Result<(Learner, i64)> {
-    let (revision, json) = store::state(conn)?
-        .ok_or_else(|| SessionError::Store("the session database has no learner state".into()))?;
-    let mut snap: Snapshot = serde_json::from_str(&json).map_err(|e| {
-        SessionError::Store(format!(
-            "the session database is corrupted: learner state: {e}"
-        ))
+    let (revision, json) = store::state(conn)?.ok_or(StoreError::NoState)?;
+    let mut snap: Snapshot = serde_json::from_str(&json).map_err(|source| StoreError::Json {
+        what: "learner state",
+        source,
     })?;
     let proposals = store::live_proposals(conn, snap.iteration, spec.series)?;
     let mut told: std::collections::BTreeMap<u64, Outcome> = Default::default();
@@ -344,8 +338,10 @@ impl Session {
             spec.seed,
             spec.series,
         )?;
-        std::fs::create_dir_all(dir)
-            .map_err(|e| SessionError::Store(format!("{}: cannot create: {e}", dir.display())))?;
+        std::fs::create_dir_all(dir).map_err(|source| StoreError::Io {
+            path: dir.to_owned(),
+            source,
+        })?;
         let path = dir.join(DATABASE);
         if path.exists() {
             return Err(SessionError::Exists(dir.to_owned()));
@@ -361,8 +357,10 @@ impl Session {
             let tx = conn
                 .transaction_with_behavior(TransactionBehavior::Immediate)
                 .map_err(store_err)?;
-            let text =
-                serde_json::to_string(&spec).map_err(|e| SessionError::Store(e.to_string()))?;
+            let text = serde_json::to_string(&spec).map_err(|source| StoreError::Json {
+                what: "its description",
+                source,
+            })?;
             tx.execute("INSERT INTO session (id, spec) VALUES (1, ?1)", [text])
                 .map_err(store_err)?;
             store::write_state(&tx, 0, &state_json(&learner)).map_err(store_err)?;
@@ -375,7 +373,10 @@ impl Session {
                 if e.kind() == std::io::ErrorKind::AlreadyExists {
                     SessionError::Exists(dir.to_owned())
                 } else {
-                    SessionError::Store(format!("{}: {e}", path.display()))
+                    SessionError::Store(StoreError::Io {
+                        path: path.clone(),
+                        source: e,
+                    })
                 }
             })?;
             // The new directory entry itself must survive a power cut.
@@ -425,11 +426,11 @@ impl Session {
         let text: String = conn
             .query_row("SELECT spec FROM session WHERE id = 1", [], |r| r.get(0))
             .map_err(store_err)?;
-        let mut spec: SessionSpec = serde_json::from_str(&text).map_err(|e| {
-            SessionError::Store(format!(
-                "the session database is corrupted: its description: {e}"
-            ))
-        })?;
+        let mut spec: SessionSpec =
+            serde_json::from_str(&text).map_err(|source| StoreError::Json {
+                what: "its description",
+                source,
+            })?;
         let experiment = experiment_of(&mut spec, registry)?;
         Self::attach(dir, conn, spec, experiment)
     }

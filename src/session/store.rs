@@ -64,7 +64,76 @@ pub(crate) const MIGRATIONS: [&str; 2] = [
     "ALTER TABLE trials ADD COLUMN policy_cost REAL;",
 ];
 
-/// Why the store failed.
+/// Why the session store failed: SQLite itself, or a database that is not a well-formed
+/// session (each case names what is wrong).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StoreError {
+    /// SQLite refused or failed (busy past the timeout, not a database, corrupted,
+    /// read-only, …).
+    #[error("{}", sql_message(.0))]
+    Sql(#[from] rusqlite::Error),
+    /// A stored vector whose bytes are not whole f64s.
+    #[error("the session database is corrupted: {what} holds {bytes} bytes, not whole f64s")]
+    Blob {
+        /// Which vector.
+        what: &'static str,
+        /// Its length in bytes.
+        bytes: usize,
+    },
+    /// A stored matrix whose values do not fill its rows.
+    #[error("the session database is corrupted: {what} has {values} values for {rows} rows")]
+    Rows {
+        /// Which matrix.
+        what: &'static str,
+        /// Values stored.
+        values: usize,
+        /// Rows it should have.
+        rows: usize,
+    },
+    /// A stored signal whose values do not fill its stamps × columns.
+    #[error(
+        "the session database is corrupted: signal `{name}` of trial {trial} has {values} values for {stamps} stamps × {columns}"
+    )]
+    Signal {
+        /// The signal's name.
+        name: String,
+        /// The trial.
+        trial: i64,
+        /// Values stored.
+        values: usize,
+        /// Stamps stored.
+        stamps: usize,
+        /// Columns stored.
+        columns: i64,
+    },
+    /// An exploration kind this build does not know.
+    #[error("the session database is corrupted: unknown exploration `{0}`")]
+    Exploration(String),
+    /// A stored JSON document that does not parse.
+    #[error("the session database is corrupted: {what}: {source}")]
+    Json {
+        /// Which document.
+        what: &'static str,
+        /// Why it does not parse.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The database holds no learner state.
+    #[error("the session database has no learner state")]
+    NoState,
+    /// A file of the session directory could not be created or linked.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// Why SQLite failed, in the words a user at the robot needs.
 pub(crate) fn sql_message(e: &rusqlite::Error) -> String {
     use rusqlite::ErrorCode;
     match e.sqlite_error_code() {
@@ -129,12 +198,12 @@ pub(crate) fn blob(values: &[f64]) -> Vec<u8> {
 }
 
 /// Little-endian bytes as f64s, or why they are not.
-pub(crate) fn floats(bytes: &[u8], what: &str) -> Result<Vec<f64>, String> {
+pub(crate) fn floats(bytes: &[u8], what: &'static str) -> Result<Vec<f64>, StoreError> {
     if !bytes.len().is_multiple_of(8) {
-        return Err(format!(
-            "the session database is corrupted: {what} holds {} bytes, not whole f64s",
-            bytes.len()
-        ));
+        return Err(StoreError::Blob {
+            what,
+            bytes: bytes.len(),
+        });
     }
     Ok(bytes
         .chunks_exact(8)
@@ -143,21 +212,22 @@ pub(crate) fn floats(bytes: &[u8], what: &str) -> Result<Vec<f64>, String> {
 }
 
 /// A samples × columns matrix from its column-major blob.
-fn matrix(bytes: &[u8], rows: usize, what: &str) -> Result<DMatrix<f64>, String> {
+fn matrix(bytes: &[u8], rows: usize, what: &'static str) -> Result<DMatrix<f64>, StoreError> {
     let v = floats(bytes, what)?;
     if rows == 0 || !v.len().is_multiple_of(rows) {
         if v.is_empty() {
             return Ok(DMatrix::zeros(rows, 0));
         }
-        return Err(format!(
-            "the session database is corrupted: {what} has {} values for {rows} rows",
-            v.len()
-        ));
+        return Err(StoreError::Rows {
+            what,
+            values: v.len(),
+            rows,
+        });
     }
     Ok(DMatrix::from_vec(rows, v.len() / rows, v))
 }
 
-fn exploration_of(name: &str) -> Result<Exploration, String> {
+fn exploration_of(name: &str) -> Result<Exploration, StoreError> {
     [
         Exploration::Directed,
         Exploration::Random,
@@ -165,7 +235,7 @@ fn exploration_of(name: &str) -> Result<Exploration, String> {
     ]
     .into_iter()
     .find(|e| e.name() == name)
-    .ok_or_else(|| format!("the session database is corrupted: unknown exploration `{name}`"))
+    .ok_or_else(|| StoreError::Exploration(name.to_owned()))
 }
 
 pub(crate) fn insert_proposal(
@@ -199,35 +269,30 @@ pub(crate) fn live_proposals(
     conn: &Connection,
     iteration: usize,
     series: u64,
-) -> Result<Vec<Proposal>, String> {
-    let mut stmt = conn
-        .prepare_cached(
-            "SELECT id, iteration, slot, attempt, exploration, theta, plan_time, plan_phase,
+) -> Result<Vec<Proposal>, StoreError> {
+    let mut stmt = conn.prepare_cached(
+        "SELECT id, iteration, slot, attempt, exploration, theta, plan_time, plan_phase,
                  plan_position, plan_velocity, plan_acceleration
              FROM proposals WHERE iteration = ?1 AND status != 'abandoned' ORDER BY id",
-        )
-        .map_err(|e| sql_message(&e))?;
-    let rows = stmt
-        .query_map([iteration as i64], |r| {
-            Ok((
-                r.get::<_, i64>(0)?,
-                r.get::<_, i64>(1)?,
-                r.get::<_, i64>(2)?,
-                r.get::<_, i64>(3)?,
-                r.get::<_, String>(4)?,
-                r.get::<_, Vec<u8>>(5)?,
-                r.get::<_, Vec<u8>>(6)?,
-                r.get::<_, Vec<u8>>(7)?,
-                r.get::<_, Vec<u8>>(8)?,
-                r.get::<_, Vec<u8>>(9)?,
-                r.get::<_, Vec<u8>>(10)?,
-            ))
-        })
-        .map_err(|e| sql_message(&e))?;
+    )?;
+    let rows = stmt.query_map([iteration as i64], |r| {
+        Ok((
+            r.get::<_, i64>(0)?,
+            r.get::<_, i64>(1)?,
+            r.get::<_, i64>(2)?,
+            r.get::<_, i64>(3)?,
+            r.get::<_, String>(4)?,
+            r.get::<_, Vec<u8>>(5)?,
+            r.get::<_, Vec<u8>>(6)?,
+            r.get::<_, Vec<u8>>(7)?,
+            r.get::<_, Vec<u8>>(8)?,
+            r.get::<_, Vec<u8>>(9)?,
+            r.get::<_, Vec<u8>>(10)?,
+        ))
+    })?;
     let mut out = Vec::new();
     for row in rows {
-        let (id, it, slot, attempt, expl, theta, time, phase, pos, vel, acc) =
-            row.map_err(|e| sql_message(&e))?;
+        let (id, it, slot, attempt, expl, theta, time, phase, pos, vel, acc) = row?;
         let time = floats(&time, "plan time")?;
         let n = time.len();
         out.push(Proposal {
@@ -307,36 +372,33 @@ pub(crate) fn insert_trial(
 }
 
 /// Every told trial, in id order, with its signals.
-pub(crate) fn trials(conn: &Connection) -> Result<Vec<TrialRow>, String> {
-    let sql = |e: rusqlite::Error| sql_message(&e);
+pub(crate) fn trials(conn: &Connection) -> Result<Vec<TrialRow>, StoreError> {
     let mut signals: std::collections::BTreeMap<u64, Vec<(String, Signal)>> = Default::default();
     {
-        let mut stmt = conn
-            .prepare_cached(
-                "SELECT trial, name, cols, stamps, vals FROM signals ORDER BY trial, name",
-            )
-            .map_err(sql)?;
-        let rows = stmt
-            .query_map([], |r| {
-                Ok((
-                    r.get::<_, i64>(0)?,
-                    r.get::<_, String>(1)?,
-                    r.get::<_, i64>(2)?,
-                    r.get::<_, Vec<u8>>(3)?,
-                    r.get::<_, Vec<u8>>(4)?,
-                ))
-            })
-            .map_err(sql)?;
+        let mut stmt = conn.prepare_cached(
+            "SELECT trial, name, cols, stamps, vals FROM signals ORDER BY trial, name",
+        )?;
+        let rows = stmt.query_map([], |r| {
+            Ok((
+                r.get::<_, i64>(0)?,
+                r.get::<_, String>(1)?,
+                r.get::<_, i64>(2)?,
+                r.get::<_, Vec<u8>>(3)?,
+                r.get::<_, Vec<u8>>(4)?,
+            ))
+        })?;
         for row in rows {
-            let (trial, name, cols, stamps, vals) = row.map_err(sql)?;
+            let (trial, name, cols, stamps, vals) = row?;
             let stamps = floats(&stamps, "signal stamps")?;
             let v = floats(&vals, "signal values")?;
             if cols <= 0 || v.len() != stamps.len() * cols as usize {
-                return Err(format!(
-                    "the session database is corrupted: signal `{name}` of trial {trial} has {} values for {} stamps × {cols}",
-                    v.len(),
-                    stamps.len()
-                ));
+                return Err(StoreError::Signal {
+                    name,
+                    trial,
+                    values: v.len(),
+                    stamps: stamps.len(),
+                    columns: cols,
+                });
             }
             let values = DMatrix::from_vec(stamps.len(), cols as usize, v);
             signals
@@ -345,35 +407,32 @@ pub(crate) fn trials(conn: &Connection) -> Result<Vec<TrialRow>, String> {
                 .push((name, Signal::new(stamps, values)));
         }
     }
-    let mut stmt = conn
-        .prepare_cached(
-            "SELECT t.id, t.iteration, t.base, t.costs, t.terminal, t.phase, t.parts, p.theta,
+    let mut stmt = conn.prepare_cached(
+        "SELECT t.id, t.iteration, t.base, t.costs, t.terminal, t.phase, t.parts, p.theta,
                  p.exploration
              FROM trials t JOIN proposals p ON p.id = t.id ORDER BY t.id",
-        )
-        .map_err(sql)?;
-    let rows = stmt
-        .query_map([], |r| {
-            Ok((
-                r.get::<_, i64>(0)?,
-                r.get::<_, i64>(1)?,
-                r.get::<_, Vec<u8>>(2)?,
-                r.get::<_, Vec<u8>>(3)?,
-                r.get::<_, f64>(4)?,
-                r.get::<_, Vec<u8>>(5)?,
-                r.get::<_, String>(6)?,
-                r.get::<_, Vec<u8>>(7)?,
-                r.get::<_, String>(8)?,
-            ))
-        })
-        .map_err(sql)?;
+    )?;
+    let rows = stmt.query_map([], |r| {
+        Ok((
+            r.get::<_, i64>(0)?,
+            r.get::<_, i64>(1)?,
+            r.get::<_, Vec<u8>>(2)?,
+            r.get::<_, Vec<u8>>(3)?,
+            r.get::<_, f64>(4)?,
+            r.get::<_, Vec<u8>>(5)?,
+            r.get::<_, String>(6)?,
+            r.get::<_, Vec<u8>>(7)?,
+            r.get::<_, String>(8)?,
+        ))
+    })?;
     let mut out = Vec::new();
     for row in rows {
-        let (id, iteration, base, costs, terminal, phase, parts, theta, exploration) =
-            row.map_err(sql)?;
-        let parts: Vec<CostPart> = serde_json::from_str(&parts).map_err(|e| {
-            format!("the session database is corrupted: cost parts of trial {id}: {e}")
-        })?;
+        let (id, iteration, base, costs, terminal, phase, parts, theta, exploration) = row?;
+        let parts: Vec<CostPart> =
+            serde_json::from_str(&parts).map_err(|source| StoreError::Json {
+                what: "a trial's cost parts",
+                source,
+            })?;
         let mut outcome = Outcome {
             costs: floats(&costs, "costs")?,
             terminal,
@@ -397,20 +456,19 @@ pub(crate) fn trials(conn: &Connection) -> Result<Vec<TrialRow>, String> {
 }
 
 /// The stored state row: its revision and the learner's state JSON.
-pub(crate) fn state(conn: &Connection) -> Result<Option<(i64, String)>, String> {
-    conn.query_row(
-        "SELECT revision, learner FROM state WHERE id = 1",
-        [],
-        |r| Ok((r.get(0)?, r.get(1)?)),
-    )
-    .optional()
-    .map_err(|e| sql_message(&e))
+pub(crate) fn state(conn: &Connection) -> Result<Option<(i64, String)>, StoreError> {
+    Ok(conn
+        .query_row(
+            "SELECT revision, learner FROM state WHERE id = 1",
+            [],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+        .optional()?)
 }
 
 /// The stored revision alone.
-pub(crate) fn revision(conn: &Connection) -> Result<i64, String> {
-    conn.query_row("SELECT revision FROM state WHERE id = 1", [], |r| r.get(0))
-        .map_err(|e| sql_message(&e))
+pub(crate) fn revision(conn: &Connection) -> Result<i64, StoreError> {
+    Ok(conn.query_row("SELECT revision FROM state WHERE id = 1", [], |r| r.get(0))?)
 }
 
 pub(crate) fn write_state(
@@ -430,39 +488,34 @@ pub(crate) fn write_state(
 pub(crate) fn proposal_status(
     conn: &Connection,
     id: u64,
-) -> Result<Option<(String, Option<String>)>, String> {
-    conn.query_row(
-        "SELECT status, reason FROM proposals WHERE id = ?1",
-        [id as i64],
-        |r| Ok((r.get(0)?, r.get(1)?)),
-    )
-    .optional()
-    .map_err(|e| sql_message(&e))
+) -> Result<Option<(String, Option<String>)>, StoreError> {
+    Ok(conn
+        .query_row(
+            "SELECT status, reason FROM proposals WHERE id = ?1",
+            [id as i64],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+        .optional()?)
 }
 
 /// Every told trial's id, iteration, exploration, total and policy cost, in id order.
-pub(crate) fn records(conn: &Connection) -> Result<Vec<crate::session::Record>, String> {
-    let sql = |e: rusqlite::Error| sql_message(&e);
-    let mut stmt = conn
-        .prepare_cached(
-            "SELECT t.id, t.iteration, p.exploration, t.total, t.policy_cost
+pub(crate) fn records(conn: &Connection) -> Result<Vec<crate::session::Record>, StoreError> {
+    let mut stmt = conn.prepare_cached(
+        "SELECT t.id, t.iteration, p.exploration, t.total, t.policy_cost
              FROM trials t JOIN proposals p ON p.id = t.id ORDER BY t.id",
-        )
-        .map_err(sql)?;
-    let rows = stmt
-        .query_map([], |r| {
-            Ok((
-                r.get::<_, i64>(0)?,
-                r.get::<_, i64>(1)?,
-                r.get::<_, String>(2)?,
-                r.get::<_, f64>(3)?,
-                r.get::<_, Option<f64>>(4)?,
-            ))
-        })
-        .map_err(sql)?;
+    )?;
+    let rows = stmt.query_map([], |r| {
+        Ok((
+            r.get::<_, i64>(0)?,
+            r.get::<_, i64>(1)?,
+            r.get::<_, String>(2)?,
+            r.get::<_, f64>(3)?,
+            r.get::<_, Option<f64>>(4)?,
+        ))
+    })?;
     let mut out = Vec::new();
     for row in rows {
-        let (id, iteration, exploration, total, policy_cost) = row.map_err(sql)?;
+        let (id, iteration, exploration, total, policy_cost) = row?;
         out.push(crate::session::Record {
             id: id as u64,
             iteration: iteration as usize,
