@@ -240,6 +240,76 @@ pub fn parse_demo_csv(text: &str, file: &str) -> Result<Demo, InputError> {
     Demo::new(t, y, yd, ydd).map_err(to_input)
 }
 
+/// A CSV file of numbers: its header when the first row is not numeric, and its rows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NumberTable {
+    /// The header's fields, if the file has one.
+    pub header: Option<Vec<String>>,
+    /// The rows, all of the same length.
+    pub rows: Vec<Vec<f64>>,
+}
+
+/// Parses CSV rows of finite numbers (`#` lines are comments, blank lines are skipped, a
+/// first row that is not all numbers is the header), naming the file, row and column of a
+/// bad value: what `session tell` reads for costs and signals.
+pub fn parse_numbers_csv(text: &str, file: &str) -> Result<NumberTable, InputError> {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .comment(Some(b'#'))
+        .from_reader(text.as_bytes());
+    let mut header: Option<Vec<String>> = None;
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    for record in reader.records() {
+        let record = record.map_err(|e| InputError::new(file, None, None, e.to_string()))?;
+        let row = record.position().map_or(0, |p| p.line() as usize);
+        if record.iter().all(str::is_empty) {
+            continue;
+        }
+        if rows.is_empty() && header.is_none() && record.iter().any(|f| f.parse::<f64>().is_err()) {
+            header = Some(record.iter().map(str::to_owned).collect());
+            continue;
+        }
+        let mut values = Vec::with_capacity(record.len());
+        for (c, field) in record.iter().enumerate() {
+            let column = (c + 1).to_string();
+            let v: f64 = field.parse().map_err(|_| {
+                InputError::new(
+                    file,
+                    Some(row),
+                    Some(&column),
+                    format!("not a number: `{}`", echo(field)),
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(InputError::new(
+                    file,
+                    Some(row),
+                    Some(&column),
+                    format!("not finite: {}", echo(field)),
+                ));
+            }
+            values.push(v);
+        }
+        if let Some(first) = rows.first().map(Vec::len)
+            && first != values.len()
+        {
+            return Err(InputError::new(
+                file,
+                Some(row),
+                None,
+                format!("{} fields, expected {first}", values.len()),
+            ));
+        }
+        rows.push(values);
+    }
+    if rows.is_empty() {
+        return Err(InputError::new(file, None, None, "no numbers"));
+    }
+    Ok(NumberTable { header, rows })
+}
+
 /// Writes a plan as CSV `t,y1..yD,yd1..ydD,ydd1..yddD`, one row per sample, numbers in
 /// Rust's shortest round-trip form.
 pub fn write_plan_csv(plan: &Plan, mut out: impl Write) -> std::io::Result<()> {
@@ -393,4 +463,27 @@ pub fn write_atomic(
     let (staged, temp) = Staged::beside(path)?;
     write_file(&temp, write).map_err(|e| format!("{}: {e}", path.display()))?;
     staged.commit().map(|_| ())
+}
+
+#[cfg(test)]
+mod number_tests {
+    use super::*;
+
+    #[test]
+    fn numbers_read_with_header_comments_and_named_errors() {
+        let t = parse_numbers_csv("# costs\nt, e1\n0, 0.5\n\n0.1, -1e-3\n", "e.csv").unwrap();
+        assert_eq!(t.header, Some(vec!["t".to_owned(), "e1".to_owned()]));
+        assert_eq!(t.rows, vec![vec![0.0, 0.5], vec![0.1, -1e-3]]);
+        let plain = parse_numbers_csv("1\n2\n3\n", "c.csv").unwrap();
+        assert_eq!(plain.header, None);
+        assert_eq!(plain.rows.len(), 3);
+        let e = parse_numbers_csv("t,e\n0,1\n0.1,x\n", "e.csv").unwrap_err();
+        assert_eq!((e.row, e.column.as_deref()), (Some(3), Some("2")), "{e}");
+        assert!(e.to_string().contains("not a number: `x`"), "{e}");
+        let e = parse_numbers_csv("1,2\n3\n", "e.csv").unwrap_err();
+        assert!(e.to_string().contains("row 2: 1 fields, expected 2"), "{e}");
+        let e = parse_numbers_csv("1\nNaN\n", "e.csv").unwrap_err();
+        assert!(e.to_string().contains("not finite"), "{e}");
+        assert!(parse_numbers_csv("# nothing\n", "e.csv").is_err());
+    }
 }

@@ -2,7 +2,7 @@
 
 use super::{ConfigArgs, OverrideArgs, read_text, report};
 use clap::{Args, Subcommand};
-use direx::io::{Staged, read_demo_csv, write_plan_csv};
+use direx::io::{Staged, parse_numbers_csv, read_demo_csv, write_plan_csv};
 use direx::session::{External, Session, SessionSpec};
 use direx_core::validate::Num;
 use direx_core::{Outcome, Proposal, Signal, signal};
@@ -309,59 +309,11 @@ fn ask(registry: &Registry, a: &AskArgs) -> Result<(), String> {
     report(&String::from_utf8_lossy(&out))
 }
 
-/// A CSV file's header, if it has one, and its rows of numbers.
-type Table = (Option<Vec<String>>, Vec<Vec<f64>>);
-
-/// The numbers of a CSV file: rows of fields, an optional non-numeric header first. Returns
-/// the header (if any) and the rows, naming the file, row and column of a bad value.
-fn read_numbers(path: &Path) -> Result<Table, String> {
-    let name = path.display().to_string();
+/// The numbers of a CSV file ([`parse_numbers_csv`]).
+fn read_numbers(path: &Path) -> Result<(Option<Vec<String>>, Vec<Vec<f64>>), String> {
     let text = read_text(path)?;
-    let mut header = None;
-    let mut rows = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        if rows.is_empty() && header.is_none() && fields.iter().any(|f| f.parse::<f64>().is_err()) {
-            header = Some(fields.iter().map(|f| f.to_string()).collect());
-            continue;
-        }
-        let mut row = Vec::with_capacity(fields.len());
-        for (c, f) in fields.iter().enumerate() {
-            let v: f64 = f.parse().map_err(|_| {
-                format!(
-                    "{name}: row {}, column {}: not a number: `{f}`",
-                    n + 1,
-                    c + 1
-                )
-            })?;
-            if !v.is_finite() {
-                return Err(format!(
-                    "{name}: row {}, column {}: not finite: {f}",
-                    n + 1,
-                    c + 1
-                ));
-            }
-            row.push(v);
-        }
-        if let Some(first) = rows.first().map(|r: &Vec<f64>| r.len())
-            && first != row.len()
-        {
-            return Err(format!(
-                "{name}: row {}: {} fields, expected {first}",
-                n + 1,
-                row.len()
-            ));
-        }
-        rows.push(row);
-    }
-    if rows.is_empty() {
-        return Err(format!("{name}: no numbers"));
-    }
-    Ok((header, rows))
+    let table = parse_numbers_csv(&text, &path.display().to_string()).map_err(|e| e.to_string())?;
+    Ok((table.header, table.rows))
 }
 
 fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
