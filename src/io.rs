@@ -151,22 +151,7 @@ pub fn parse_demo_csv(text: &str, file: &str) -> Result<Demo, InputError> {
             ));
         }
         for (c, field) in record.iter().enumerate() {
-            let v: f64 = field.parse().map_err(|_| {
-                InputError::new(
-                    file,
-                    Some(row),
-                    Some(&header[c]),
-                    format!("not a number: `{}`", echo(field)),
-                )
-            })?;
-            if !v.is_finite() {
-                return Err(InputError::new(
-                    file,
-                    Some(row),
-                    Some(&header[c]),
-                    format!("not finite: {}", echo(field)),
-                ));
-            }
+            let v = finite_field(field, file, row, &header[c])?;
             if c == 0 {
                 if let Some(&prev) = t.last()
                     && v <= prev
@@ -240,6 +225,27 @@ pub fn parse_demo_csv(text: &str, file: &str) -> Result<Demo, InputError> {
     Demo::new(t, y, yd, ydd).map_err(to_input)
 }
 
+/// A CSV field as a finite number, or the error naming its file, row and column.
+fn finite_field(field: &str, file: &str, row: usize, column: &str) -> Result<f64, InputError> {
+    let v: f64 = field.parse().map_err(|_| {
+        InputError::new(
+            file,
+            Some(row),
+            Some(column),
+            format!("not a number: `{}`", echo(field)),
+        )
+    })?;
+    if !v.is_finite() {
+        return Err(InputError::new(
+            file,
+            Some(row),
+            Some(column),
+            format!("not finite: {}", echo(field)),
+        ));
+    }
+    Ok(v)
+}
+
 /// A CSV file of numbers: its header when the first row is not numeric, and its rows.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NumberTable {
@@ -273,24 +279,7 @@ pub fn parse_numbers_csv(text: &str, file: &str) -> Result<NumberTable, InputErr
         }
         let mut values = Vec::with_capacity(record.len());
         for (c, field) in record.iter().enumerate() {
-            let column = (c + 1).to_string();
-            let v: f64 = field.parse().map_err(|_| {
-                InputError::new(
-                    file,
-                    Some(row),
-                    Some(&column),
-                    format!("not a number: `{}`", echo(field)),
-                )
-            })?;
-            if !v.is_finite() {
-                return Err(InputError::new(
-                    file,
-                    Some(row),
-                    Some(&column),
-                    format!("not finite: {}", echo(field)),
-                ));
-            }
-            values.push(v);
+            values.push(finite_field(field, file, row, &(c + 1).to_string())?);
         }
         if let Some(first) = rows.first().map(Vec::len)
             && first != values.len()

@@ -175,16 +175,8 @@ impl SpeedPolicy {
 
     /// The plan of θ as [`plan`](Policy::plan) renders it, with the policy's own error.
     pub fn rollout(&self, theta: &Params) -> Result<Plan, PolicyError> {
-        match &self.tables {
-            Some(tables) => crate::tabulated::integrate(
-                &self.dmp,
-                &self.kernels,
-                self.nu_min,
-                self.sampling.dt,
-                tables,
-                theta,
-                false,
-            ),
+        match self.phase_ended(theta, false) {
+            Some(plan) => plan,
             None => {
                 direx_core::validate::same_len("theta", self.n_params(), theta.len())?;
                 self.dmp_with(theta)?.rollout(&self.sampling)
@@ -196,18 +188,22 @@ impl SpeedPolicy {
     /// the tables (the reference the tables are checked against); [`rollout`](Self::rollout)
     /// for a policy without a phase end.
     pub fn rollout_exact(&self, theta: &Params) -> Result<Plan, PolicyError> {
-        match &self.tables {
-            Some(tables) => crate::tabulated::integrate(
-                &self.dmp,
-                &self.kernels,
-                self.nu_min,
-                self.sampling.dt,
-                tables,
-                theta,
-                true,
-            ),
-            None => self.rollout(theta),
-        }
+        self.phase_ended(theta, true)
+            .unwrap_or_else(|| self.rollout(theta))
+    }
+
+    /// The phase-ended rollout (tabulated, or `exact`), or `None` without a phase end.
+    fn phase_ended(&self, theta: &Params, exact: bool) -> Option<Result<Plan, PolicyError>> {
+        let tables = self.tables.as_ref()?;
+        Some(crate::tabulated::integrate(
+            &self.dmp,
+            &self.kernels,
+            self.nu_min,
+            self.sampling.dt,
+            tables,
+            theta,
+            exact,
+        ))
     }
 
     /// When a phase-ended plan's motion ended: the phase's first crossing of the end

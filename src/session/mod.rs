@@ -389,15 +389,7 @@ impl Session {
         result?;
         let conn = store::connect(&path, false).map_err(store_err)?;
         // The learner just written is the stored one: no reload.
-        Ok(Session {
-            dir: dir.to_owned(),
-            conn,
-            spec,
-            experiment,
-            learner,
-            revision: 0,
-            needs: Default::default(),
-        })
+        Ok(Self::assembled(dir, conn, spec, experiment, learner, 0))
     }
 
     /// Opens the session in `dir` (built-in registry) and rebuilds its learner.
@@ -448,7 +440,21 @@ impl Session {
             tx.commit().map_err(store_err)?;
             loaded
         };
-        Ok(Session {
+        Ok(Self::assembled(
+            dir, conn, spec, experiment, learner, revision,
+        ))
+    }
+
+    /// The session of its parts, its learner as of store revision `revision`.
+    fn assembled(
+        dir: &Path,
+        conn: Connection,
+        spec: SessionSpec,
+        experiment: Instance,
+        learner: Learner,
+        revision: i64,
+    ) -> Session {
+        Session {
             dir: dir.to_owned(),
             conn,
             spec,
@@ -456,7 +462,7 @@ impl Session {
             learner,
             revision,
             needs: Default::default(),
-        })
+        }
     }
 
     /// What the session was created from.

@@ -2,7 +2,7 @@
 
 use super::{ConfigArgs, OverrideArgs, read_text, report};
 use clap::{Args, Subcommand};
-use direx::io::{Staged, parse_numbers_csv, read_demo_csv, write_plan_csv};
+use direx::io::{NumberTable, Staged, parse_numbers_csv, read_demo_csv, write_plan_csv};
 use direx::session::{External, Session, SessionSpec};
 use direx_core::validate::Num;
 use direx_core::{Outcome, Proposal, Signal, signal};
@@ -310,10 +310,9 @@ fn ask(registry: &Registry, a: &AskArgs) -> Result<(), String> {
 }
 
 /// The numbers of a CSV file ([`parse_numbers_csv`]).
-fn read_numbers(path: &Path) -> Result<(Option<Vec<String>>, Vec<Vec<f64>>), String> {
+fn read_numbers(path: &Path) -> Result<NumberTable, String> {
     let text = read_text(path)?;
-    let table = parse_numbers_csv(&text, &path.display().to_string()).map_err(|e| e.to_string())?;
-    Ok((table.header, table.rows))
+    parse_numbers_csv(&text, &path.display().to_string()).map_err(|e| e.to_string())
 }
 
 fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
@@ -323,7 +322,7 @@ fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
             Num(a.terminal)
         ));
     }
-    let (_, rows) = read_numbers(&a.costs)?;
+    let rows = read_numbers(&a.costs)?.rows;
     let costs: Vec<f64> = if rows.len() == 1 {
         rows[0].clone()
     } else if rows.iter().all(|r| r.len() == 1) {
@@ -346,7 +345,7 @@ fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
             return Err(format!("--signal expects NAME=FILE, got `{given}`"));
         };
         let path = Path::new(file);
-        let (header, rows) = read_numbers(path)?;
+        let NumberTable { header, rows } = read_numbers(path)?;
         let stamped = header
             .as_ref()
             .and_then(|h| h.first())

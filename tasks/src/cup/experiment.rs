@@ -24,11 +24,7 @@ impl TaskDef for Cup {
 /// The cup task on the experiment path (registered as `cup`).
 impl Experiment for Cup {
     fn setup(self: Arc<Self>) -> Setup {
-        Setup {
-            policy: self.policy().clone(),
-            theta_1: self.theta_1().clone(),
-            task: self,
-        }
+        Setup::new(self.policy().clone(), self.theta_1().clone(), self)
     }
 
     fn title(&self) -> Option<String> {

@@ -126,6 +126,17 @@ pub trait Experiment: Send + Sync + 'static {
     }
 }
 
+impl Setup {
+    /// The parts of a run: `policy` renders θ, starting from `theta_1`, on `task`.
+    pub fn new(policy: Arc<dyn Policy>, theta_1: Params, task: Arc<dyn Task>) -> Self {
+        Self {
+            policy,
+            theta_1,
+            task,
+        }
+    }
+}
+
 /// A task built from one resolved configuration: its registry name, the configuration as
 /// recorded in `results.json`, the [`Experiment`] and its [`Setup`] (built once). Every
 /// generic function of the experiment path (running, evaluating, assembling learners,

@@ -24,11 +24,7 @@ impl TaskDef for Pendulum {
 /// The pendulum task on the experiment path (registered as `pendulum`).
 impl Experiment for Pendulum {
     fn setup(self: Arc<Self>) -> Setup {
-        Setup {
-            policy: self.policy().clone(),
-            theta_1: self.theta_1().clone(),
-            task: self,
-        }
+        Setup::new(self.policy().clone(), self.theta_1().clone(), self)
     }
 
     fn title(&self) -> Option<String> {
