@@ -354,6 +354,52 @@ mod tests {
     }
 }
 
+/// Why an output file could not be written or moved into place; names the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum OutputError {
+    /// The output directory cannot be created.
+    #[error("{}: cannot create: {source}", path.display())]
+    CreateDir {
+        /// The directory.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The output directory is a file.
+    #[error("{}: not a directory", .0.display())]
+    NotADirectory(std::path::PathBuf),
+    /// An output path without a file name.
+    #[error("{}: not a file name", .0.display())]
+    NotAFileName(std::path::PathBuf),
+    /// Writing the file failed.
+    #[error("{}: {source}", path.display())]
+    Write {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Moving the written file over the old one failed.
+    #[error("{}: cannot replace: {source}", path.display())]
+    Replace {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// The one-line message the command line prints.
+impl From<OutputError> for String {
+    fn from(e: OutputError) -> Self {
+        e.to_string()
+    }
+}
+
 /// Output files written next to their final place and moved there only once every one of
 /// them was written, so a failure leaves the previous outputs as they were (a rename within
 /// one directory replaces a file atomically).
@@ -365,11 +411,13 @@ pub struct Staged {
 
 impl Staged {
     /// Outputs to go into `dir` (created if missing).
-    pub fn new(dir: &Path) -> Result<Self, String> {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+    pub fn new(dir: &Path) -> Result<Self, OutputError> {
+        std::fs::create_dir_all(dir).map_err(|source| OutputError::CreateDir {
+            path: dir.to_owned(),
+            source,
+        })?;
         if !dir.is_dir() {
-            return Err(format!("{}: not a directory", dir.display()));
+            return Err(OutputError::NotADirectory(dir.to_owned()));
         }
         Ok(Self {
             dir: dir.to_owned(),
@@ -379,7 +427,7 @@ impl Staged {
 
     /// Staging for the one file `path`, in its directory; returns the temporary path to
     /// write it to.
-    pub fn beside(path: &Path) -> Result<(Self, std::path::PathBuf), String> {
+    pub fn beside(path: &Path) -> Result<(Self, std::path::PathBuf), OutputError> {
         let dir = match path.parent() {
             Some(p) if !p.as_os_str().is_empty() => p,
             _ => Path::new("."),
@@ -387,7 +435,7 @@ impl Staged {
         let name = path
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
-            .ok_or_else(|| format!("{}: not a file name", path.display()))?;
+            .ok_or_else(|| OutputError::NotAFileName(path.to_owned()))?;
         let mut staged = Self::new(dir)?;
         let temp = staged.path(&name);
         Ok((staged, temp))
@@ -406,18 +454,23 @@ impl Staged {
         &mut self,
         name: &str,
         write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
-    ) -> Result<(), String> {
+    ) -> Result<(), OutputError> {
         let path = self.path(name);
-        write_file(&path, write).map_err(|e| format!("{}: {e}", self.dir.join(name).display()))
+        write_file(&path, write).map_err(|source| OutputError::Write {
+            path: self.dir.join(name),
+            source,
+        })
     }
 
     /// Moves every staged file into place.
-    pub fn commit(mut self) -> Result<Vec<std::path::PathBuf>, String> {
+    pub fn commit(mut self) -> Result<Vec<std::path::PathBuf>, OutputError> {
         let staged = std::mem::take(&mut self.staged);
         let mut done = Vec::with_capacity(staged.len());
         for (temp, final_path) in staged {
-            std::fs::rename(&temp, &final_path)
-                .map_err(|e| format!("{}: cannot replace: {e}", final_path.display()))?;
+            std::fs::rename(&temp, &final_path).map_err(|source| OutputError::Replace {
+                path: final_path.clone(),
+                source,
+            })?;
             done.push(final_path);
         }
         Ok(done)
@@ -448,9 +501,12 @@ fn write_file(
 pub fn write_atomic(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
-) -> Result<(), String> {
+) -> Result<(), OutputError> {
     let (staged, temp) = Staged::beside(path)?;
-    write_file(&temp, write).map_err(|e| format!("{}: {e}", path.display()))?;
+    write_file(&temp, write).map_err(|source| OutputError::Write {
+        path: path.to_owned(),
+        source,
+    })?;
     staged.commit().map(|_| ())
 }
 

@@ -287,10 +287,10 @@ fn a_task_of_ones_own_runs_through_the_same_path() {
     let reply = score_line(&experiment, "[2, 2, 1, 0]").unwrap();
     assert_eq!(reply["total"], 5.0);
     assert_eq!(reply["worst"], 4.0);
+    let short = score_line(&experiment, "[1]").unwrap_err().to_string();
     assert!(
-        score_line(&experiment, "[1]")
-            .unwrap_err()
-            .contains("expected 4")
+        short.contains("theta: expected length 4, found 1"),
+        "{short}"
     );
     assert!(experiment.optimum().is_none());
 }

@@ -99,7 +99,7 @@ proptest! {
         let experiment = Instance::build::<DemoTask>(direx_core::Check::check(direx_tasks::demo::ViaPoint2::default()).unwrap()).unwrap();
         match score_line(&experiment, &line) {
             Ok(reply) => prop_assert!(reply["total"].as_f64().is_some_and(f64::is_finite), "{reply}"),
-            Err(e) => prop_assert!(!e.is_empty()),
+            Err(e) => prop_assert!(!e.to_string().is_empty()),
         }
     }
 

@@ -195,7 +195,12 @@ fn eval_scores_each_line_and_reports_bad_ones() {
     }
     assert!((sum - total).abs() <= 1e-9 * total, "{sum} vs {total}");
     assert_eq!(lines[1]["line"], 2);
-    assert!(lines[1]["error"].as_str().unwrap().contains("expected 50"));
+    assert!(
+        lines[1]["error"]
+            .as_str()
+            .unwrap()
+            .contains("theta: expected length 50")
+    );
     assert_eq!(lines[2]["line"], 3);
     assert!(
         lines[2]["error"]

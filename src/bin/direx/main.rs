@@ -243,7 +243,7 @@ fn emit(
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), String> {
     match path {
-        Some(p) => write_atomic(p, write),
+        Some(p) => Ok(write_atomic(p, write)?),
         None => {
             let stdout = std::io::stdout();
             let mut lock = stdout.lock();
@@ -361,7 +361,7 @@ fn learners(a: &RunArgs, experiment: &Instance) -> Result<Vec<LearnerKind>, Stri
     };
     names
         .iter()
-        .map(|n| n.trim().parse::<LearnerKind>())
+        .map(|n| n.trim().parse::<LearnerKind>().map_err(|e| e.to_string()))
         .collect()
 }
 
@@ -743,7 +743,7 @@ fn eval_task(registry: &Registry, a: &EvalArgs) -> Result<(), String> {
             continue;
         }
         let reply = score_line(&experiment, text.trim())
-            .unwrap_or_else(|e| serde_json::json!({ "line": number, "error": e }));
+            .unwrap_or_else(|e| serde_json::json!({ "line": number, "error": e.to_string() }));
         if write_line(&mut out, &reply)? {
             return Ok(());
         }

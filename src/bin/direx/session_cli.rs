@@ -7,7 +7,9 @@ use direx::session::{External, Session, SessionSpec};
 use direx_core::validate::Num;
 use direx_core::{Outcome, Proposal, Signal, signal};
 use direx_policies::{DmpFile, FitOptions, fit};
-use direx_tasks::experiment::{LearnerKind, Registry, Results, RunRecord, TaskDef};
+use direx_tasks::experiment::{
+    ExperimentError, LearnerKind, Registry, Results, RunRecord, TaskDef,
+};
 use nalgebra::DMatrix;
 use std::path::{Path, PathBuf};
 
@@ -236,7 +238,7 @@ fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
     let config = experiment.config_json();
     // The learner and its preset come from the experiment itself.
     let learner: LearnerKind = match &a.learner {
-        Some(name) => name.parse()?,
+        Some(name) => name.parse().map_err(|e: ExperimentError| e.to_string())?,
         None if experiment
             .directed(&experiment.preset(LearnerKind::IlcPi2))
             .is_some() =>

@@ -86,18 +86,18 @@ impl std::fmt::Display for LearnerKind {
 }
 
 impl FromStr for LearnerKind {
-    type Err = String;
+    type Err = ExperimentError;
 
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self> {
         LearnerKind::ALL
             .into_iter()
             .find(|k| k.name() == s)
             .ok_or_else(|| {
                 let names: Vec<&str> = LearnerKind::ALL.iter().map(|k| k.name()).collect();
-                format!(
-                    "unknown learner `{s}` (expected one of {})",
-                    names.join(", ")
-                )
+                ExperimentError::UnknownLearner {
+                    name: s.to_owned(),
+                    known: names.join(", "),
+                }
             })
     }
 }

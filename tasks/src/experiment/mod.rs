@@ -30,9 +30,9 @@ pub use run::{
     RunSpec, Variant, evaluate, run, run_description, score_line,
 };
 pub use scene::{Color, Label, Marker, MarkerShape, Panel, Polyline, Scene};
-pub use shard::{MAX_SHARDS, PARTIAL_SCHEMA, Partial, Shard, merge, run_shard};
+pub use shard::{MAX_SHARDS, PARTIAL_SCHEMA, Partial, Shard, ShardError, merge, run_shard};
 pub use sweep::{
-    GridKey, MAX_GRID_POINTS, SweepRow, SweepSpec, SweepTable, expand_grid, parse_grid,
+    GridError, GridKey, MAX_GRID_POINTS, SweepRow, SweepSpec, SweepTable, expand_grid, parse_grid,
 };
 
 use direx_core::validate::Valid;
@@ -118,10 +118,7 @@ pub trait Experiment: Send + Sync + 'static {
 
     /// Scores one non-array `eval` input line (e.g. raw command samples), when the task
     /// accepts such input; `None` (the default) accepts θ arrays only.
-    fn evaluate_input(
-        &self,
-        _input: &serde_json::Value,
-    ) -> Option<std::result::Result<direx_core::Outcome, String>> {
+    fn evaluate_input(&self, _input: &serde_json::Value) -> Option<Result<direx_core::Outcome>> {
         None
     }
 }
@@ -319,6 +316,14 @@ pub enum ExperimentError {
         /// The registered names, comma-separated.
         known: String,
     },
+    /// No learner of that name.
+    #[error("unknown learner `{name}` (expected one of {known})")]
+    UnknownLearner {
+        /// The name given.
+        name: String,
+        /// The learners' names, comma-separated.
+        known: String,
+    },
     /// A configuration key the task does not have.
     #[error("{task}: unknown setting `{key}` (valid keys: {valid})")]
     UnknownKey {
@@ -330,25 +335,57 @@ pub enum ExperimentError {
         valid: String,
     },
     /// A configuration value that does not fit its key.
-    #[error("{task}: bad value for `{key}`: {message} (valid keys: {valid})")]
+    #[error("{task}: bad value for `{key}`: {source} (valid keys: {valid})")]
     BadValue {
         /// The task.
         task: &'static str,
         /// The key.
         key: String,
-        /// What is wrong.
-        message: String,
+        /// Why the value does not fit.
+        #[source]
+        source: serde_json::Error,
         /// The valid keys, comma-separated.
         valid: String,
     },
-    /// A configuration that is not a JSON object or does not parse.
-    #[error("{task}: {message}")]
+    /// A configuration that does not parse or breaks one of the task's rules.
+    #[error("{task}: {source}")]
     BadConfig {
         /// The task.
         task: &'static str,
-        /// What is wrong.
-        message: String,
+        /// What is wrong (the parser's or the task's own check's error).
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
+    /// A configuration, or a `--config` file, that is not a JSON object.
+    #[error("{task}: {what} must be a JSON object")]
+    NotObject {
+        /// The task.
+        task: &'static str,
+        /// What (the task's defaults, or the `--config` file).
+        what: &'static str,
+    },
+    /// A `--set` that is not `key=value`.
+    #[error("{task}: --set expects key=value, got `{given}` (valid keys: {valid})")]
+    SetSyntax {
+        /// The task.
+        task: &'static str,
+        /// What was given.
+        given: String,
+        /// The valid keys, comma-separated.
+        valid: String,
+    },
+    /// An `eval` input line that is not what the task reads.
+    #[error("{what}: {source}")]
+    EvalInput {
+        /// What the line should have been.
+        what: &'static str,
+        /// Why it is not.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// An `eval` input object without the key the task reads.
+    #[error("expected a θ array or an object with key `{0}`")]
+    EvalKey(&'static str),
     /// A learner that needs a directed explorer, on a task that has none.
     #[error("task `{task}` has no directed explorer, so learner `{learner}` cannot run on it")]
     NoDirected {
@@ -371,11 +408,11 @@ pub enum ExperimentError {
         trial: usize,
     },
     /// A shard that cannot be named, or parts that do not merge.
-    #[error("{0}")]
-    Shard(String),
+    #[error(transparent)]
+    Shard(#[from] ShardError),
     /// A sweep's grid that cannot be read.
-    #[error("{0}")]
-    Grid(String),
+    #[error(transparent)]
+    Grid(#[from] GridError),
     /// A run setting out of range.
     #[error(transparent)]
     Invalid(#[from] direx_core::Invalid),

@@ -24,7 +24,7 @@ pub trait TaskEntry: Send + Sync {
     fn normalise(
         &self,
         config: &serde_json::Value,
-    ) -> std::result::Result<serde_json::Value, String>;
+    ) -> std::result::Result<serde_json::Value, serde_json::Error>;
 
     /// The task built from a configuration (validated first).
     fn build(&self, config: serde_json::Value) -> Result<Instance>;
@@ -56,7 +56,7 @@ impl<T> Default for Entry<T> {
 
 impl<T: TaskDef> TaskEntry for Entry<T>
 where
-    <T::Config as Check>::Error: std::fmt::Display,
+    <T::Config as Check>::Error: std::error::Error + Send + Sync + 'static,
 {
     fn name(&self) -> &'static str {
         T::NAME
@@ -73,21 +73,20 @@ where
     fn normalise(
         &self,
         config: &serde_json::Value,
-    ) -> std::result::Result<serde_json::Value, String> {
-        let parsed: T::Config =
-            serde_json::from_value(config.clone()).map_err(|e| e.to_string())?;
-        serde_json::to_value(parsed).map_err(|e| e.to_string())
+    ) -> std::result::Result<serde_json::Value, serde_json::Error> {
+        let parsed: T::Config = serde_json::from_value(config.clone())?;
+        serde_json::to_value(parsed)
     }
 
     fn build(&self, config: serde_json::Value) -> Result<Instance> {
         let parsed: T::Config =
             serde_json::from_value(config).map_err(|e| ExperimentError::BadConfig {
                 task: T::NAME,
-                message: e.to_string(),
+                source: Box::new(e),
             })?;
         let valid = parsed.check().map_err(|e| ExperimentError::BadConfig {
             task: T::NAME,
-            message: e.to_string(),
+            source: Box::new(e),
         })?;
         Ok(Instance::build::<T>(valid)?)
     }
@@ -104,7 +103,7 @@ impl Registry {
     #[must_use]
     pub fn with<T: TaskDef>(mut self) -> Self
     where
-        <T::Config as Check>::Error: std::fmt::Display,
+        <T::Config as Check>::Error: std::error::Error + Send + Sync + 'static,
     {
         self.register(Box::new(Entry::<T>::default()));
         self
@@ -151,9 +150,9 @@ pub fn resolve_config(
     let task = entry.name();
     let mut config = entry.default_config();
     let Some(object) = config.as_object_mut() else {
-        return Err(ExperimentError::BadConfig {
+        return Err(ExperimentError::NotObject {
             task,
-            message: "the task's configuration is not a JSON object".into(),
+            what: "the task's default configuration",
         });
     };
     let keys: Vec<String> = object.keys().cloned().collect();
@@ -166,18 +165,19 @@ pub fn resolve_config(
     let mut given: Vec<(String, serde_json::Value)> = Vec::new();
     if let Some(file) = file {
         let serde_json::Value::Object(map) = file else {
-            return Err(ExperimentError::BadConfig {
+            return Err(ExperimentError::NotObject {
                 task,
-                message: "--config: the file must hold a JSON object".into(),
+                what: "--config: the file",
             });
         };
         given.extend(map);
     }
     for set in sets {
         let Some((key, value)) = set.split_once('=') else {
-            return Err(ExperimentError::BadConfig {
+            return Err(ExperimentError::SetSyntax {
                 task,
-                message: format!("--set expects key=value, got `{set}` (valid keys: {valid})"),
+                given: set.clone(),
+                valid: valid.clone(),
             });
         };
         let key = key.trim();
@@ -192,14 +192,17 @@ pub fn resolve_config(
         object.insert(key.clone(), value);
         entry
             .normalise(&serde_json::Value::Object(object.clone()))
-            .map_err(|message| ExperimentError::BadValue {
+            .map_err(|source| ExperimentError::BadValue {
                 task,
                 key,
-                message,
+                source,
                 valid: valid.clone(),
             })?;
     }
     entry
         .normalise(&config)
-        .map_err(|message| ExperimentError::BadConfig { task, message })
+        .map_err(|e| ExperimentError::BadConfig {
+            task,
+            source: Box::new(e),
+        })
 }

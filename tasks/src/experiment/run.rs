@@ -395,22 +395,22 @@ fn checked(outcome: Outcome) -> Result<Outcome> {
 /// One line of `direx eval <task>`: a JSON array θ scored by [`evaluate`], as the JSON
 /// object `{"total": C, "<part>": value, …}` with the task's named cost parts; or what is
 /// wrong with the line (not JSON numbers, wrong length, a failing rollout).
-pub fn score_line(
-    experiment: &Instance,
-    line: &str,
-) -> std::result::Result<serde_json::Value, String> {
+pub fn score_line(experiment: &Instance, line: &str) -> Result<serde_json::Value> {
     let value: serde_json::Value =
-        serde_json::from_str(line).map_err(|e| format!("not JSON: {e}"))?;
+        serde_json::from_str(line).map_err(|source| ExperimentError::EvalInput {
+            what: "not JSON",
+            source,
+        })?;
     let outcome = match experiment.evaluate_input(&value) {
-        Some(scored) if !value.is_array() => checked(scored?).map_err(|e| e.to_string())?,
+        Some(scored) if !value.is_array() => checked(scored?)?,
         _ => {
-            let values: Vec<f64> = serde_json::from_value(value)
-                .map_err(|e| format!("not a JSON array of numbers: {e}"))?;
-            let n = experiment.policy().n_params();
-            if values.len() != n {
-                return Err(format!("theta has {} entries, expected {n}", values.len()));
-            }
-            evaluate(experiment, &Params::from_vec(values)).map_err(|e| e.to_string())?
+            let values: Vec<f64> =
+                serde_json::from_value(value).map_err(|source| ExperimentError::EvalInput {
+                    what: "not a JSON array of numbers",
+                    source,
+                })?;
+            same_len("theta", experiment.policy().n_params(), values.len())?;
+            evaluate(experiment, &Params::from_vec(values))?
         }
     };
     let mut reply = serde_json::Map::new();

@@ -29,25 +29,132 @@ impl std::fmt::Display for Shard {
     }
 }
 
-/// Why a shard could not be named or found.
-fn shard_error(message: String) -> ExperimentError {
-    ExperimentError::Shard(message)
+/// Why a shard could not be named or found, or parts do not merge.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ShardError {
+    /// A shard outside 0 ≤ index < count ≤ [`MAX_SHARDS`].
+    #[error("shard {index}/{count}: need 0 <= index < count <= {MAX_SHARDS}")]
+    Range {
+        /// The index given.
+        index: usize,
+        /// The count given.
+        count: usize,
+    },
+    /// `--shard` text that is not `i/n`.
+    #[error("--shard `{0}`: expected i/n, e.g. 0/4, or auto")]
+    Syntax(String),
+    /// A scheduler variable that is not a count.
+    #[error("{name}=`{value}` is not a non-negative integer")]
+    Variable {
+        /// The variable.
+        name: &'static str,
+        /// Its value.
+        value: String,
+    },
+    /// A Slurm array task below the array's first index.
+    #[error("SLURM_ARRAY_TASK_ID={id} is below SLURM_ARRAY_TASK_MIN={min}")]
+    BelowMin {
+        /// The task's id.
+        id: usize,
+        /// The array's first index.
+        min: usize,
+    },
+    /// The scheduler's environment does not say what `--shard auto` needs.
+    #[error("{0}")]
+    Environment(&'static str),
+    /// `merge` with nothing to merge.
+    #[error("merge: no parts given")]
+    NoParts,
+    /// A part written by another version of the partial format.
+    #[error("{part}: partial schema {schema}, this direx reads {PARTIAL_SCHEMA}")]
+    Schema {
+        /// The part.
+        part: String,
+        /// Its schema.
+        schema: u32,
+    },
+    /// A part whose description was changed after it was written.
+    #[error("{part}: its description does not match its hash {hash} (edited or corrupted)")]
+    Tampered {
+        /// The part.
+        part: String,
+        /// The hash it carries.
+        hash: String,
+    },
+    /// Parts of two different runs.
+    #[error("{part} belongs to another run than {first} (run hash {hash} vs {first_hash})")]
+    OtherRun {
+        /// The part.
+        part: String,
+        /// The first part.
+        first: String,
+        /// The part's run hash.
+        hash: String,
+        /// The first part's.
+        first_hash: String,
+    },
+    /// Parts that split the run into different numbers of shards.
+    #[error(
+        "{part} is shard {shard} but {first} is shard {first_shard}: the parts split the run differently"
+    )]
+    Split {
+        /// The part.
+        part: String,
+        /// Its shard.
+        shard: Shard,
+        /// The first part.
+        first: String,
+        /// Its shard.
+        first_shard: Shard,
+    },
+    /// One shard given by two parts.
+    #[error("shard {shard} is given twice: {first} and {second}")]
+    Twice {
+        /// The shard.
+        shard: Shard,
+        /// The first part holding it.
+        first: String,
+        /// The second.
+        second: String,
+    },
+    /// A part whose jobs are not its shard's.
+    #[error("{part}: its jobs are not those of shard {shard} of {total} jobs")]
+    Jobs {
+        /// The part.
+        part: String,
+        /// Its shard.
+        shard: Shard,
+        /// The run's jobs.
+        total: usize,
+    },
+    /// Shards no part holds.
+    #[error("shards missing: {} (of {count})", missing.join(", "))]
+    Missing {
+        /// The missing shards, `i/n`.
+        missing: Vec<String>,
+        /// The shard count.
+        count: usize,
+    },
+}
+
+/// A shard error as the experiment path's.
+fn shard_error(e: ShardError) -> ExperimentError {
+    ExperimentError::Shard(e)
 }
 
 impl Shard {
     /// Slice `index` of `count`; `index < count ≤` [`MAX_SHARDS`].
     pub fn new(index: usize, count: usize) -> Result<Self> {
         if count == 0 || count > MAX_SHARDS || index >= count {
-            return Err(shard_error(format!(
-                "shard {index}/{count}: need 0 <= index < count <= {MAX_SHARDS}"
-            )));
+            return Err(shard_error(ShardError::Range { index, count }));
         }
         Ok(Self { index, count })
     }
 
     /// `i/n`, as `--shard` takes it.
     pub fn parse(text: &str) -> Result<Self> {
-        let bad = || shard_error(format!("--shard `{text}`: expected i/n, e.g. 0/4, or auto"));
+        let bad = || shard_error(ShardError::Syntax(text.to_owned()));
         let (i, n) = text.split_once('/').ok_or_else(bad)?;
         let i = i.trim().parse().map_err(|_| bad())?;
         let n = n.trim().parse().map_err(|_| bad())?;
@@ -60,11 +167,14 @@ impl Shard {
     /// start at 0), or a Kubernetes Indexed Job's `JOB_COMPLETION_INDEX` with the count
     /// given as `shards` (`--shards N`; it overrides Slurm's count too).
     pub fn from_env(var: &dyn Fn(&str) -> Option<String>, shards: Option<usize>) -> Result<Self> {
-        let number = |name: &str| -> Result<Option<usize>> {
+        let number = |name: &'static str| -> Result<Option<usize>> {
             match var(name) {
                 None => Ok(None),
                 Some(v) => v.trim().parse().map(Some).map_err(|_| {
-                    shard_error(format!("{name}=`{v}` is not a non-negative integer"))
+                    shard_error(ShardError::Variable {
+                        name,
+                        value: v.clone(),
+                    })
                 }),
             }
         };
@@ -74,39 +184,34 @@ impl Shard {
                 number("SLURM_ARRAY_TASK_MAX")?,
             );
             let first = min.unwrap_or(0);
-            let index = id.checked_sub(first).ok_or_else(|| {
-                shard_error(format!(
-                    "SLURM_ARRAY_TASK_ID={id} is below SLURM_ARRAY_TASK_MIN={first}"
-                ))
-            })?;
+            let index = id
+                .checked_sub(first)
+                .ok_or_else(|| shard_error(ShardError::BelowMin { id, min: first }))?;
             let count = match (shards, number("SLURM_ARRAY_TASK_COUNT")?, max) {
                 (Some(n), _, _) | (None, Some(n), _) => n,
                 (None, None, Some(max)) => max + 1 - first.min(max + 1),
                 (None, None, None) => {
-                    return Err(shard_error(
+                    return Err(shard_error(ShardError::Environment(
                         "SLURM_ARRAY_TASK_ID is set but neither SLURM_ARRAY_TASK_COUNT nor \
-                         SLURM_ARRAY_TASK_MAX is; give --shards N"
-                            .into(),
-                    ));
+                         SLURM_ARRAY_TASK_MAX is; give --shards N",
+                    )));
                 }
             };
             return Self::new(index, count);
         }
         if let Some(index) = number("JOB_COMPLETION_INDEX")? {
             let count = shards.ok_or_else(|| {
-                shard_error(
+                shard_error(ShardError::Environment(
                     "JOB_COMPLETION_INDEX is set; give the number of shards (the Job's \
-                     completions) with --shards N"
-                        .into(),
-                )
+                     completions) with --shards N",
+                ))
             })?;
             return Self::new(index, count);
         }
-        Err(shard_error(
+        Err(shard_error(ShardError::Environment(
             "--shard auto: neither SLURM_ARRAY_TASK_ID (a Slurm job array) nor \
-             JOB_COMPLETION_INDEX (a Kubernetes Indexed Job) is set"
-                .into(),
-        ))
+             JOB_COMPLETION_INDEX (a Kubernetes Indexed Job) is set",
+        )))
     }
 
     /// The jobs of a run with `total` jobs that this slice holds, in order.
@@ -171,41 +276,35 @@ pub fn run_shard(
 /// differently; a shard given twice; shards missing; a part whose jobs are not its slice.
 pub fn merge(parts: &[Partial], names: &[String]) -> Result<Results> {
     let name = |k: usize| names.get(k).cloned().unwrap_or_else(|| format!("part {k}"));
-    let first = parts
-        .first()
-        .ok_or_else(|| shard_error("merge: no parts given".into()))?;
+    let first = parts.first().ok_or(shard_error(ShardError::NoParts))?;
     for (k, p) in parts.iter().enumerate() {
         if p.schema != PARTIAL_SCHEMA {
-            return Err(shard_error(format!(
-                "{}: partial schema {}, this direx reads {PARTIAL_SCHEMA}",
-                name(k),
-                p.schema
-            )));
+            return Err(shard_error(ShardError::Schema {
+                part: name(k),
+                schema: p.schema,
+            }));
         }
         if p.description.hash() != p.hash {
-            return Err(shard_error(format!(
-                "{}: its description does not match its hash {} (edited or corrupted)",
-                name(k),
-                p.hash
-            )));
+            return Err(shard_error(ShardError::Tampered {
+                part: name(k),
+                hash: p.hash.clone(),
+            }));
         }
         if p.hash != first.hash {
-            return Err(shard_error(format!(
-                "{} belongs to another run than {} (run hash {} vs {})",
-                name(k),
-                name(0),
-                p.hash,
-                first.hash
-            )));
+            return Err(shard_error(ShardError::OtherRun {
+                part: name(k),
+                first: name(0),
+                hash: p.hash.clone(),
+                first_hash: first.hash.clone(),
+            }));
         }
         if p.shard.count != first.shard.count {
-            return Err(shard_error(format!(
-                "{} is shard {} but {} is shard {}: the parts split the run differently",
-                name(k),
-                p.shard,
-                name(0),
-                first.shard
-            )));
+            return Err(shard_error(ShardError::Split {
+                part: name(k),
+                shard: p.shard,
+                first: name(0),
+                first_shard: first.shard,
+            }));
         }
     }
     let count = first.shard.count;
@@ -214,20 +313,19 @@ pub fn merge(parts: &[Partial], names: &[String]) -> Result<Results> {
     let mut owner: Vec<Option<usize>> = vec![None; count];
     for (k, p) in parts.iter().enumerate() {
         if let Some(other) = owner[p.shard.index] {
-            return Err(shard_error(format!(
-                "shard {} is given twice: {} and {}",
-                p.shard,
-                name(other),
-                name(k)
-            )));
+            return Err(shard_error(ShardError::Twice {
+                shard: p.shard,
+                first: name(other),
+                second: name(k),
+            }));
         }
         owner[p.shard.index] = Some(k);
         if p.jobs != p.shard.jobs(total) || p.series.len() != p.jobs.len() {
-            return Err(shard_error(format!(
-                "{}: its jobs are not those of shard {} of {total} jobs",
-                name(k),
-                p.shard
-            )));
+            return Err(shard_error(ShardError::Jobs {
+                part: name(k),
+                shard: p.shard,
+                total,
+            }));
         }
     }
     let missing: Vec<String> = owner
@@ -237,10 +335,7 @@ pub fn merge(parts: &[Partial], names: &[String]) -> Result<Results> {
         .map(|(i, _)| format!("{i}/{count}"))
         .collect();
     if !missing.is_empty() {
-        return Err(shard_error(format!(
-            "shards missing: {} (of {count})",
-            missing.join(", ")
-        )));
+        return Err(shard_error(ShardError::Missing { missing, count }));
     }
     let mut by_job: Vec<Option<SeriesResult>> = vec![None; total];
     for p in parts {

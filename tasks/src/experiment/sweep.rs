@@ -78,8 +78,61 @@ impl GridKey {
     }
 }
 
-fn grid_error(message: String) -> ExperimentError {
-    ExperimentError::Grid(message)
+/// Why a sweep's grid or table settings cannot be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum GridError {
+    /// A `--grid` argument that is not `key=v1,v2,…`.
+    #[error("--grid `{0}`: expected key=v1,v2,…")]
+    Syntax(String),
+    /// A key the grid does not vary.
+    #[error("--grid: unknown key `{key}` (valid keys: {valid})")]
+    UnknownKey {
+        /// The key given.
+        key: String,
+        /// The valid keys, comma-separated.
+        valid: String,
+    },
+    /// A key given twice.
+    #[error("--grid: `{0}` is given twice")]
+    Twice(&'static str),
+    /// A value that is not a number.
+    #[error("--grid {key}: `{value}` is not a number")]
+    NotNumber {
+        /// The key.
+        key: &'static str,
+        /// The value given.
+        value: String,
+    },
+    /// A value its key cannot take.
+    #[error("--grid {key}: `{value}` is not {requirement}")]
+    BadValue {
+        /// The key.
+        key: &'static str,
+        /// The value given.
+        value: String,
+        /// What the key needs.
+        requirement: &'static str,
+    },
+    /// A grid of more than [`MAX_GRID_POINTS`] points.
+    #[error("--grid: more than {MAX_GRID_POINTS} points")]
+    TooLarge,
+    /// A table trial outside the run.
+    #[error("--at {trial}: the trials run from 1 to {iterations}")]
+    At {
+        /// The trial asked for.
+        trial: usize,
+        /// The run's trials.
+        iterations: usize,
+    },
+    /// A threshold that is not finite.
+    #[error("--threshold must be finite, got {}", direx_core::validate::Num(*.0))]
+    Threshold(f64),
+}
+
+/// A grid error as the experiment path's.
+fn grid_error(e: GridError) -> ExperimentError {
+    ExperimentError::Grid(e)
 }
 
 /// Reads `--grid key=v1,v2,…` arguments: each key once, finite values (whole non-negative
@@ -90,44 +143,38 @@ pub fn parse_grid(args: &[String]) -> Result<Vec<(GridKey, Vec<f64>)>> {
     for arg in args {
         let (key, values) = arg
             .split_once('=')
-            .ok_or_else(|| grid_error(format!("--grid `{arg}`: expected key=v1,v2,…")))?;
+            .ok_or_else(|| grid_error(GridError::Syntax(arg.clone())))?;
         let key = GridKey::ALL
             .into_iter()
             .find(|k| k.name() == key.trim())
             .ok_or_else(|| {
-                grid_error(format!(
-                    "--grid: unknown key `{}` (valid keys: {})",
-                    key.trim(),
-                    names.join(", ")
-                ))
+                grid_error(GridError::UnknownKey {
+                    key: key.trim().to_owned(),
+                    valid: names.join(", "),
+                })
             })?;
         if axes.iter().any(|(k, _)| *k == key) {
-            return Err(grid_error(format!(
-                "--grid: `{}` is given twice",
-                key.name()
-            )));
+            return Err(grid_error(GridError::Twice(key.name())));
         }
         let mut parsed = Vec::new();
         for v in values.split(',') {
             let x: f64 = v.trim().parse().map_err(|_| {
-                grid_error(format!(
-                    "--grid {}: `{}` is not a number",
-                    key.name(),
-                    v.trim()
-                ))
+                grid_error(GridError::NotNumber {
+                    key: key.name(),
+                    value: v.trim().to_owned(),
+                })
             })?;
             let whole = x >= 0.0 && x.fract() == 0.0 && x < 1e9;
             if !x.is_finite() || (key.is_count() && !whole) {
-                return Err(grid_error(format!(
-                    "--grid {}: `{}` is not {}",
-                    key.name(),
-                    v.trim(),
-                    if key.is_count() {
+                return Err(grid_error(GridError::BadValue {
+                    key: key.name(),
+                    value: v.trim().to_owned(),
+                    requirement: if key.is_count() {
                         "a whole non-negative number"
                     } else {
                         "finite"
-                    }
-                )));
+                    },
+                }));
             }
             parsed.push(x);
         }
@@ -138,9 +185,7 @@ pub fn parse_grid(args: &[String]) -> Result<Vec<(GridKey, Vec<f64>)>> {
         .try_fold(1usize, |n, (_, v)| n.checked_mul(v.len()))
         .filter(|&n| n <= MAX_GRID_POINTS);
     if points.is_none() {
-        return Err(grid_error(format!(
-            "--grid: more than {MAX_GRID_POINTS} points"
-        )));
+        return Err(grid_error(GridError::TooLarge));
     }
     Ok(axes)
 }
@@ -180,17 +225,15 @@ impl SweepSpec {
     /// `iterations`, and a finite threshold.
     pub fn check(&self, iterations: usize) -> Result<()> {
         if let Some(&t) = self.at.iter().find(|&&t| t == 0 || t > iterations) {
-            return Err(grid_error(format!(
-                "--at {t}: the trials run from 1 to {iterations}"
-            )));
+            return Err(grid_error(GridError::At {
+                trial: t,
+                iterations,
+            }));
         }
         if let Some(c) = self.threshold
             && !c.is_finite()
         {
-            return Err(grid_error(format!(
-                "--threshold must be finite, got {}",
-                direx_core::validate::Num(c)
-            )));
+            return Err(grid_error(GridError::Threshold(c)));
         }
         Ok(())
     }

@@ -3,8 +3,8 @@
 
 use super::{Pendulum, PendulumConfig, PendulumIlcMap};
 use crate::experiment::{
-    Color, Experiment, Learned, LearnerKind, LearnerSettings, Panel, Polyline, Scene, Setup,
-    SignalNeed, TaskDef, trajectory_ilc,
+    Color, Experiment, ExperimentError, Learned, LearnerKind, LearnerSettings, Panel, Polyline,
+    Result, Scene, Setup, SignalNeed, TaskDef, trajectory_ilc,
 };
 use direx_core::validate::Valid;
 use direx_core::{Explorer, Outcome, Params};
@@ -120,15 +120,18 @@ impl Experiment for Pendulum {
     }
 
     /// `{"p_r": [[x, y], …]}`: the command samples given directly, one per t_k.
-    fn evaluate_input(&self, input: &serde_json::Value) -> Option<Result<Outcome, String>> {
+    fn evaluate_input(&self, input: &serde_json::Value) -> Option<Result<Outcome>> {
         let object = input.as_object()?;
         Some((|| {
-            let rows = object
-                .get("p_r")
-                .ok_or("expected a θ array or an object with key `p_r`")?;
-            let command: Vec<[f64; 2]> = serde_json::from_value(rows.clone())
-                .map_err(|e| format!("p_r must be rows [x, y] of numbers: {e}"))?;
-            self.outcome(&command).map_err(|e| e.to_string())
+            let rows = object.get("p_r").ok_or(ExperimentError::EvalKey("p_r"))?;
+            let command: Vec<[f64; 2]> =
+                serde_json::from_value(rows.clone()).map_err(|source| {
+                    ExperimentError::EvalInput {
+                        what: "p_r must be rows [x, y] of numbers",
+                        source,
+                    }
+                })?;
+            Ok(self.outcome(&command)?)
         })())
     }
 
