@@ -3,13 +3,11 @@
 use super::{ConfigArgs, OverrideArgs, read_text, report};
 use clap::{Args, Subcommand};
 use direx::io::{NumberTable, Staged, parse_numbers_csv, read_demo_csv, write_plan_csv};
-use direx::session::{External, Session, SessionSpec};
+use direx::session::{Session, SessionSpec};
 use direx_core::validate::Num;
 use direx_core::{Outcome, Proposal, Signal, signal};
 use direx_policies::{DmpFile, FitOptions, fit};
-use direx_tasks::experiment::{
-    ExperimentError, LearnerKind, Registry, Results, RunRecord, TaskDef,
-};
+use direx_tasks::experiment::{ExperimentError, LearnerKind, Registry, Results, RunRecord};
 use nalgebra::DMatrix;
 use std::path::{Path, PathBuf};
 
@@ -182,50 +180,40 @@ fn open(registry: &Registry, dir: &Path) -> Result<Session, String> {
 fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
     let overrides = a.learner_flags.overrides();
     let mut sets: Vec<String> = Vec::new();
-    if a.task == External::NAME {
-        let dmp: Option<DmpFile> = match (&a.dmp, &a.demo) {
-            (Some(path), _) => {
-                let text = read_text(path)?;
-                let dmp = direx_policies::Dmp::from_json(&text)
-                    .map_err(|e| format!("{}: {e}", path.display()))?;
-                Some(dmp.into())
-            }
-            (None, Some(path)) => {
-                let demo = read_demo_csv(path).map_err(|e| e.to_string())?;
-                let options = FitOptions::with_kernels(a.basis)
-                    .map_err(|e| format!("--basis {}: {e}", a.basis))?;
-                Some(
-                    fit(&demo, &options)
-                        .map_err(|e| format!("{}: {e}", path.display()))?
-                        .into(),
-                )
-            }
-            (None, None) => None,
-        };
-        // The policy flags are settings of the external task, applied before `--set`.
-        if let Some(dmp) = dmp {
-            let json = serde_json::to_string(&dmp).map_err(|e| e.to_string())?;
-            sets.push(format!("dmp={json}"));
+    // The policy flags are aliases of task settings, applied before `--set`: `dmp` (from
+    // --dmp or --demo), `speed`, `dt` and `every`. A task without such a key refuses them
+    // by name, as it refuses an unknown --set.
+    let dmp: Option<DmpFile> = match (&a.dmp, &a.demo) {
+        (Some(path), _) => {
+            let text = read_text(path)?;
+            let dmp = direx_policies::Dmp::from_json(&text)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+            Some(dmp.into())
         }
-        if let Some(m) = a.speed {
-            sets.push(format!("speed={m}"));
+        (None, Some(path)) => {
+            let demo = read_demo_csv(path).map_err(|e| e.to_string())?;
+            let options = FitOptions::with_kernels(a.basis)
+                .map_err(|e| format!("--basis {}: {e}", a.basis))?;
+            Some(
+                fit(&demo, &options)
+                    .map_err(|e| format!("{}: {e}", path.display()))?
+                    .into(),
+            )
         }
-        if let Some(dt) = a.dt {
-            sets.push(format!("dt={dt}"));
-        }
-        if let Some(every) = a.every {
-            sets.push(format!("every={every}"));
-        }
-    } else if a.dmp.is_some()
-        || a.demo.is_some()
-        || a.speed.is_some()
-        || a.dt.is_some()
-        || a.every.is_some()
-    {
-        return Err(format!(
-            "--dmp, --demo, --speed, --dt and --every are for external sessions; `{}` brings its own policy",
-            a.task
-        ));
+        (None, None) => None,
+    };
+    if let Some(dmp) = dmp {
+        let json = serde_json::to_string(&dmp).map_err(|e| e.to_string())?;
+        sets.push(format!("dmp={json}"));
+    }
+    if let Some(m) = a.speed {
+        sets.push(format!("speed={m}"));
+    }
+    if let Some(dt) = a.dt {
+        sets.push(format!("dt={dt}"));
+    }
+    if let Some(every) = a.every {
+        sets.push(format!("every={every}"));
     }
     sets.extend(a.set.iter().cloned());
     let args = ConfigArgs {
