@@ -525,3 +525,78 @@ fn sessions_stored_before_external_was_a_task_still_open_and_go_on() {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+/// The robot's outcome for proposal `p` of an external session: the sagging wrist's error,
+/// with or without the error signal.
+fn sagging(p: &direx_core::Proposal, desired: &DMatrix<f64>, with_signal: bool) -> Outcome {
+    let n = p.plan.len();
+    let e = DMatrix::from_fn(n, 2, |k, j| {
+        let sag = if j == 1 { 0.02 } else { 0.0 };
+        desired[(k, j)] - (p.plan.position[(k, j)] - sag)
+    });
+    let costs: Vec<f64> = (0..n).map(|k| e.row(k).norm_squared()).collect();
+    let outcome = Outcome::new(costs, 0.0);
+    if with_signal {
+        outcome.with_signal(signal::ILC_ERROR, Signal::new(p.plan.time.clone(), e))
+    } else {
+        outcome
+    }
+}
+
+#[test]
+fn a_directed_tell_without_its_signal_is_refused_and_writes_nothing() {
+    let dir = scratch("unsignalled");
+    let mut s = external_session(&dir, ExternalConfig::new(demo_dmp()), None);
+    let p = s.ask().unwrap();
+    assert_eq!(p.exploration, direx_core::Exploration::Directed);
+    let desired = p.plan.position.clone();
+    let e = s
+        .tell(p.id.index, sagging(&p, &desired, false))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("a directed trial needs signal `ilc.error`")
+            && e.contains("--signal ilc.error=FILE"),
+        "{e}"
+    );
+    // Nothing was written: the proposal is still pending and takes the full tell.
+    assert_eq!(s.status().unwrap().trials, 0);
+    assert_eq!(s.pending().unwrap().unwrap().id, p.id);
+    s.tell(p.id.index, sagging(&p, &desired, true)).unwrap();
+    let next = s.ask().unwrap();
+    assert_ne!(next.theta, p.theta, "ILC learned from the told error");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_session_holding_a_trial_without_its_signal_opens_and_goes_on() {
+    let dir = scratch("poisoned");
+    let mut s = external_session(&dir, ExternalConfig::new(demo_dmp()), None);
+    let first = s.ask().unwrap();
+    let desired = first.plan.position.clone();
+    s.tell(first.id.index, sagging(&first, &desired, true))
+        .unwrap();
+    let second = s.ask().unwrap();
+    s.tell(second.id.index, sagging(&second, &desired, true))
+        .unwrap();
+    drop(s);
+    // As an older direx let it happen: the last trial's signal is gone.
+    let c = rusqlite::Connection::open(dir.join("session.db")).unwrap();
+    c.execute(
+        "DELETE FROM signals WHERE trial = ?1",
+        [second.id.index as i64],
+    )
+    .unwrap();
+    drop(c);
+    let mut s = Session::open(&dir).unwrap();
+    assert_eq!(s.status().unwrap().trials, 2);
+    // ILC goes on from the last trial that has its signal (the first), so the next
+    // directed proposal is the one the first trial's error gave.
+    let next = s.ask().unwrap();
+    assert_eq!(next.exploration, direx_core::Exploration::Directed);
+    assert_eq!(next.theta, second.theta);
+    s.tell(next.id.index, sagging(&next, &desired, true))
+        .unwrap();
+    assert_eq!(s.status().unwrap().trials, 3);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -152,6 +152,20 @@ fn the_robot_loop_by_hand_new_ask_tell_status_plot() {
         std::fs::write(dir.join("costs.csv"), costs).unwrap();
         std::fs::write(dir.join("error.csv"), error).unwrap();
         let id = p["id"].to_string();
+        // A directed trial told without its error is refused whole: ILC would have
+        // nothing to learn from, and every later ask would fail.
+        fails(
+            &[
+                "session",
+                "tell",
+                s,
+                "--id",
+                &id,
+                "--costs",
+                dir.join("costs.csv").to_str().unwrap(),
+            ],
+            "a directed trial needs signal `ilc.error`",
+        );
         let signal = format!("ilc.error={}", dir.join("error.csv").display());
         let told: serde_json::Value = serde_json::from_str(&ok(&[
             "session",

@@ -151,17 +151,25 @@ impl Explorer for Ilc {
     }
 }
 
-/// An ILC proposal: θ_i when there is no trial yet, else the model's θ for the signal
-/// `corrected` computes from the last trial.
+/// An ILC proposal: the model's θ for the signal `corrected` computes from the most recent
+/// trial that carries the signals ILC reads, or θ_i when no trial does (none yet, or a
+/// robot session's trials told without them: those count for the updater, not for ILC).
 fn directed(
     ctx: &ExploreContext<'_>,
     model: &dyn IlcModel,
     corrected: impl Fn(&Trial) -> direx_core::Result<Signal>,
 ) -> direx_core::Result<Explored> {
-    let theta = match ctx.history.last() {
-        None => ctx.theta.clone(),
-        Some(last) => model.to_params(&corrected(last)?, last)?,
-    };
+    let mut theta = ctx.theta.clone();
+    for trial in ctx.history.trials().iter().rev() {
+        match corrected(trial) {
+            Ok(u) => {
+                theta = model.to_params(&u, trial)?;
+                break;
+            }
+            Err(direx_core::Error::MissingSignal { .. }) => continue,
+            Err(e) => return Err(e),
+        }
+    }
     Ok(Explored {
         theta,
         kind: Exploration::Directed,

@@ -717,6 +717,18 @@ fn prepare(
         }
     }
     outcome.check().map_err(|p| bad(p.to_string()))?;
+    // The next directed proposal is computed from this trial's signals: a directed trial
+    // told without them would leave ILC nothing to learn from.
+    if proposal.exploration == Exploration::Directed
+        && let Some(need) = needs
+            .iter()
+            .find(|n| !outcome.signals.contains_key(&n.name))
+    {
+        return Err(bad(format!(
+            "a directed trial needs signal `{}` ({} column(s): {}); tell it with --signal {}=FILE",
+            need.name, need.columns, need.meaning, need.name
+        )));
+    }
     Ok(outcome)
 }
 
