@@ -220,6 +220,67 @@ fn the_robot_loop_by_hand_new_ask_tell_status_plot() {
         serde_json::from_str(&ok(&["session", "status", s, "--format", "json"])).unwrap();
     assert!(st["pending"].is_null());
     assert_eq!(st["abandoned"], 1);
+    // Wrong ids get the reason: abandoned, already told, never issued.
+    let costs = dir.join("costs.csv");
+    let costs = costs.to_str().unwrap();
+    fails(
+        &["session", "tell", s, "--id", "4", "--costs", costs],
+        "proposal 4 was abandoned (e-stop)",
+    );
+    fails(
+        &["session", "tell", s, "--id", "1", "--costs", costs],
+        "proposal 1 was already told",
+    );
+    fails(
+        &["session", "tell", s, "--id", "99", "--costs", costs],
+        "unknown proposal id 99",
+    );
+    // Costs and a signal both from standard input cannot be.
+    fails(
+        &[
+            "session",
+            "tell",
+            s,
+            "--id",
+            "5",
+            "--costs",
+            "-",
+            "--signal",
+            "ilc.error=-",
+        ],
+        "only one of --costs and the --signal files can be `-`",
+    );
+    // The costs from standard input, the error from a file: the next proposal is told.
+    let p: serde_json::Value = serde_json::from_str(&ok(&["session", "ask", s])).unwrap();
+    let n = p["plan"]["time"].as_array().unwrap().len();
+    let stdin_costs: String = (0..n).map(|_| "0.5\n").collect();
+    let error: String = std::iter::once("ex,ey\n".to_owned())
+        .chain((0..n).map(|_| "0.001,0.002\n".to_owned()))
+        .collect();
+    std::fs::write(dir.join("error.csv"), error).unwrap();
+    let signal = format!("ilc.error={}", dir.join("error.csv").display());
+    let id = p["id"].to_string();
+    let (code, out, err) = direx(
+        &[
+            "session", "tell", s, "--id", &id, "--costs", "-", "--signal", &signal,
+        ],
+        &stdin_costs,
+    );
+    assert_eq!(code, 0, "{out}{err}");
+    let told: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(told["total"].as_f64().unwrap(), 0.5 * n as f64);
+    // Every cost in the text status has seven significant digits.
+    let text = ok(&["session", "status", s]);
+    let best = text
+        .split("best cost ")
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap();
+    let mantissa = best.split('e').next().unwrap();
+    let digits = mantissa.chars().filter(char::is_ascii_digit).count();
+    assert!(mantissa.contains('.') && digits == 7, "{text}");
     let wrote = ok(&["session", "plot", s]);
     for name in ["convergence.png", "convergence.svg"] {
         assert!(wrote.contains(name), "{wrote}");

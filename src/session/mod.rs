@@ -64,6 +64,15 @@ pub enum SessionError {
     /// A proposal id this session never issued.
     #[error("unknown proposal id {0}: this session has not issued it")]
     UnknownId(u64),
+    /// A proposal that is not the pending one (issued, but neither told nor abandoned,
+    /// and not the one the session waits for).
+    #[error("proposal {id} is not pending; {}", pending.map_or("none is (ask for one)".to_owned(), |p| format!("the pending one is {p}")))]
+    NotPending {
+        /// The id given.
+        id: u64,
+        /// The pending proposal's id, if one is pending.
+        pending: Option<u64>,
+    },
     /// A proposal told before.
     #[error("proposal {0} was already told")]
     AlreadyTold(u64),
@@ -487,6 +496,23 @@ impl Session {
         Ok(self.learner.pending().first().map(|p| (*p).clone()))
     }
 
+    /// Proposal `id` if it is the pending one, else why not: already told, abandoned,
+    /// never issued, or not pending (naming the pending one). Nothing is written.
+    pub fn pending_for(&mut self, id: u64) -> Result<Proposal> {
+        let (tx, _) = begin!(self, read)?;
+        still_pending(&tx, id)?;
+        drop(tx);
+        self.learner
+            .pending()
+            .into_iter()
+            .find(|p| p.id.index == id)
+            .cloned()
+            .ok_or_else(|| SessionError::NotPending {
+                id,
+                pending: self.learner.pending().first().map(|p| p.id.index),
+            })
+    }
+
     /// The pending proposal, or a new one: one transaction.
     pub fn ask(&mut self) -> Result<Proposal> {
         let (tx, revision) = begin!(self)?;
@@ -538,7 +564,10 @@ impl Session {
             .into_iter()
             .find(|p| p.id.index == id)
             .cloned()
-            .ok_or(SessionError::UnknownId(id))?;
+            .ok_or_else(|| SessionError::NotPending {
+                id,
+                pending: self.learner.pending().first().map(|p| p.id.index),
+            })?;
         let outcome = prepare(self.experiment.on_robot(), &needs, &proposal, outcome)?;
         let base = self.learner.theta().clone();
         let told = self.learner.tell(proposal.id, outcome.clone())?;

@@ -6,6 +6,7 @@ use direx::io::{NumberTable, Staged, parse_numbers_csv, read_demo_csv, write_pla
 use direx::session::{Session, SessionSpec};
 use direx_core::validate::Num;
 use direx_core::{Outcome, Proposal, Signal, signal};
+use direx_policies::limits::MAX_FILE_BYTES;
 use direx_policies::{DmpFile, FitOptions, fit};
 use direx_tasks::experiment::{ExperimentError, LearnerKind, Registry, Results, RunRecord};
 use nalgebra::DMatrix;
@@ -95,15 +96,16 @@ pub(crate) struct TellArgs {
     /// The proposal's id, as `ask` printed it.
     #[arg(long)]
     id: u64,
-    /// The per-step costs r(1..N): one number per line (an optional header line), one per
-    /// plan sample for an external session.
+    /// The per-step costs, one per plan sample (the t = 0 sample included): one number per
+    /// line (an optional header line) or one row; `-` reads standard input.
     #[arg(long, value_name = "FILE")]
     costs: PathBuf,
     /// The terminal cost r(N+1).
     #[arg(long, default_value_t = 0.0)]
     terminal: f64,
-    /// A measured signal, `NAME=file.csv` (repeatable): one row per plan sample, the
-    /// columns `status` lists; a first column headed `t` or `x` gives the stamps instead.
+    /// A measured signal, `NAME=file.csv` (repeatable; `NAME=-` reads standard input): one
+    /// row per plan sample, the columns `status` lists; a first column headed `t` or `x`
+    /// gives the stamps instead.
     #[arg(long = "signal", value_name = "NAME=FILE")]
     signals: Vec<String>,
 }
@@ -299,8 +301,22 @@ fn ask(registry: &Registry, a: &AskArgs) -> Result<(), String> {
     report(&String::from_utf8_lossy(&out))
 }
 
-/// The numbers of a CSV file ([`parse_numbers_csv`]).
+/// The numbers of a CSV file ([`parse_numbers_csv`]); `-` reads standard input.
 fn read_numbers(path: &Path) -> Result<NumberTable, String> {
+    if path == Path::new("-") {
+        let mut text = String::new();
+        std::io::Read::read_to_string(
+            &mut std::io::Read::take(std::io::stdin(), MAX_FILE_BYTES + 1),
+            &mut text,
+        )
+        .map_err(|e| format!("stdin: cannot read: {e}"))?;
+        if text.len() as u64 > MAX_FILE_BYTES {
+            return Err(format!(
+                "stdin: more than the {MAX_FILE_BYTES} bytes an input may have (limits::MAX_FILE_BYTES)"
+            ));
+        }
+        return parse_numbers_csv(&text, "stdin").map_err(|e| e.to_string());
+    }
     let text = read_text(path)?;
     parse_numbers_csv(&text, &path.display().to_string()).map_err(|e| e.to_string())
 }
@@ -311,6 +327,19 @@ fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
             "--terminal must be finite, got {}",
             Num(a.terminal)
         ));
+    }
+    let from_stdin = std::iter::once(a.costs.as_path())
+        .chain(
+            a.signals
+                .iter()
+                .filter_map(|g| g.split_once('=').map(|(_, f)| Path::new(f))),
+        )
+        .filter(|p| *p == Path::new("-"))
+        .count();
+    if from_stdin > 1 {
+        return Err(
+            "only one of --costs and the --signal files can be `-` (standard input)".into(),
+        );
     }
     let rows = read_numbers(&a.costs)?.rows;
     let costs: Vec<f64> = if rows.len() == 1 {
@@ -324,11 +353,8 @@ fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
         ));
     };
     let mut s = open(registry, &a.dir)?;
-    let plan = s
-        .pending()
-        .map_err(|e| e.to_string())?
-        .filter(|p| p.id.index == a.id)
-        .map(|p| p.plan);
+    // Already told, abandoned, unknown or not the pending one: say so before reading more.
+    let plan = s.pending_for(a.id).map_err(|e| e.to_string())?.plan;
     let mut outcome = Outcome::new(costs, a.terminal);
     for given in &a.signals {
         let Some((name, file)) = given.split_once('=') else {
@@ -343,9 +369,6 @@ fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
         let (stamps, values): (Vec<f64>, Vec<Vec<f64>>) = if stamped {
             rows.iter().map(|r| (r[0], r[1..].to_vec())).unzip()
         } else {
-            let plan = plan.as_ref().ok_or_else(|| {
-                format!("proposal {} is not the pending one; signals need stamps (a first column t or x)", a.id)
-            })?;
             if rows.len() != plan.len() {
                 return Err(format!(
                     "{file}: {} rows for a plan of {} samples (give one per sample, or stamps in a first column t or x)",
@@ -379,6 +402,21 @@ fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
     report(&format!("{reply}\n"))
 }
 
+/// A cost as `status` prints every one: seven significant digits, plain from 1e-3 to 1e7,
+/// in exponent form beyond.
+fn significant(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || !a.is_finite() {
+        return format!("{v}");
+    }
+    if (1e-3..1e7).contains(&a) {
+        let decimals = (6 - a.log10().floor() as i32).max(0) as usize;
+        format!("{v:.decimals$}")
+    } else {
+        format!("{v:.6e}")
+    }
+}
+
 fn status(registry: &Registry, a: &StatusArgs) -> Result<(), String> {
     if a.format != "json" && a.format != "text" {
         return Err(format!("--format must be text or json, got `{}`", a.format));
@@ -389,7 +427,7 @@ fn status(registry: &Registry, a: &StatusArgs) -> Result<(), String> {
         let text = serde_json::to_string(&st).map_err(|e| e.to_string())?;
         return report(&format!("{text}\n"));
     }
-    let opt = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{}", Num(v)));
+    let opt = |v: Option<f64>| v.map_or("-".to_owned(), significant);
     report(&format!(
         "{} ({}): {} trials told, iteration {}, best cost {}, policy cost {}, switch {}, pending {}, abandoned {}\n",
         st.task,
