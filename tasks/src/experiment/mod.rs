@@ -1,12 +1,15 @@
 //! One path for every experiment: what a task supplies, Algorithm 1's assembly, the Monte
 //! Carlo runner and its results record, observers, figures as data, and the registry.
 //!
-//! A task is data, not a copy of the runner. It implements [`Experiment`]: its policy and
-//! θ₁, its simulated [`Task`], the directed explorer it uses (trajectory ILC, eq. 15, or
-//! speed-profile ILC, eqs. 16–18) built from a learner's gains, its learner presets with
-//! their provenance, an optional reference optimum, the names of its cost parts and a small
-//! [`Scene`] for its figures. [`TaskDef`] adds its serde configuration, and one line in
-//! [`Registry::builtin`] makes it reachable as `direx run|eval|optimum <task>`.
+//! A task is data, not a copy of the runner, and one type. It implements [`Experiment`]:
+//! its [`Setup`] (policy, θ₁ and simulated [`Task`]), the directed explorer it uses
+//! (trajectory ILC, eq. 15, or speed-profile ILC, eqs. 16–18) built from a learner's
+//! gains, its learner presets with their provenance and the names of its cost parts; by
+//! default also a title, a reference optimum, a small [`Scene`] for its figures and the
+//! signals its outcomes carry. [`TaskDef`] adds its name and serde configuration, and one
+//! line in [`Registry::builtin`] makes it reachable as `direx run|eval|optimum|sweep <task>`
+//! and in robot sessions. An [`Instance`] is a task built from one configuration, its setup
+//! built once: what every function below takes.
 //!
 //! Everything else is written once, here: [`assemble`] builds every learner
 //! (Algorithm 1 is `Scheduled(directed, Gaussian)` with PI², [`LearnerKind::IlcPi2`]),
