@@ -502,15 +502,7 @@ impl Session {
         let (tx, _) = begin!(self, read)?;
         still_pending(&tx, id)?;
         drop(tx);
-        self.learner
-            .pending()
-            .into_iter()
-            .find(|p| p.id.index == id)
-            .cloned()
-            .ok_or_else(|| SessionError::NotPending {
-                id,
-                pending: self.learner.pending().first().map(|p| p.id.index),
-            })
+        pending_proposal(&self.learner, id)
     }
 
     /// The pending proposal, or a new one: one transaction.
@@ -558,16 +550,7 @@ impl Session {
         let needs = self.signals().to_vec();
         let (tx, revision) = begin!(self)?;
         still_pending(&tx, id)?;
-        let proposal = self
-            .learner
-            .pending()
-            .into_iter()
-            .find(|p| p.id.index == id)
-            .cloned()
-            .ok_or_else(|| SessionError::NotPending {
-                id,
-                pending: self.learner.pending().first().map(|p| p.id.index),
-            })?;
+        let proposal = pending_proposal(&self.learner, id)?;
         let outcome = prepare(self.experiment.on_robot(), &needs, &proposal, outcome)?;
         let base = self.learner.theta().clone();
         let told = self.learner.tell(proposal.id, outcome.clone())?;
@@ -759,6 +742,19 @@ fn prepare(
         )));
     }
     Ok(outcome)
+}
+
+/// The learner's pending proposal `id`, or `NotPending` naming the one that is pending.
+fn pending_proposal(learner: &Learner, id: u64) -> Result<Proposal> {
+    let pending = learner.pending();
+    pending
+        .iter()
+        .find(|p| p.id.index == id)
+        .map(|p| (*p).clone())
+        .ok_or_else(|| SessionError::NotPending {
+            id,
+            pending: pending.first().map(|p| p.id.index),
+        })
 }
 
 /// That proposal `id` exists and is neither told nor abandoned.

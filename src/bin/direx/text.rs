@@ -27,7 +27,7 @@ fn font() -> FontRef<'static> {
 
 /// The advance width of `text` at `size`, in pixels, as [`Glyphs`] draws it.
 pub fn width(text: &str, size: f32) -> f32 {
-    rasterise(&font(), size, text).1
+    advance(&font(), size, text)
 }
 
 impl<DB> Glyphs<DB> {
@@ -40,12 +40,15 @@ impl<DB> Glyphs<DB> {
     }
 }
 
-/// One glyph's coverage pixels relative to the text's origin (top left of its line box),
-/// and the line's advance width.
-fn rasterise(font: &FontRef<'static>, size: f32, text: &str) -> (Vec<(i32, i32, f32)>, f32) {
+/// Lays `text` out at `size`: calls `place` with each glyph and its pen position (advance
+/// and kerning as the font defines them), and returns the line's advance width.
+fn layout(
+    font: &FontRef<'static>,
+    size: f32,
+    text: &str,
+    mut place: impl FnMut(ab_glyph::GlyphId, f32),
+) -> f32 {
     let scaled = font.as_scaled(size);
-    let ascent = scaled.ascent();
-    let mut pixels = Vec::new();
     let mut pen = 0f32;
     let mut prev = None;
     for c in text.chars() {
@@ -54,6 +57,24 @@ fn rasterise(font: &FontRef<'static>, size: f32, text: &str) -> (Vec<(i32, i32, 
             pen += scaled.kern(p, id);
         }
         prev = Some(id);
+        place(id, pen);
+        pen += scaled.h_advance(id);
+    }
+    pen
+}
+
+/// The advance width of `text` at `size` in `font`, without drawing it.
+fn advance(font: &FontRef<'static>, size: f32, text: &str) -> f32 {
+    layout(font, size, text, |_, _| {})
+}
+
+/// Every glyph's coverage pixels relative to the text's origin (top left of its line box),
+/// and the line's advance width.
+fn rasterise(font: &FontRef<'static>, size: f32, text: &str) -> (Vec<(i32, i32, f32)>, f32) {
+    let scaled = font.as_scaled(size);
+    let ascent = scaled.ascent();
+    let mut pixels = Vec::new();
+    let width = layout(font, size, text, |id, pen| {
         let glyph = id.with_scale_and_position(size, ab_glyph::point(pen, ascent));
         if let Some(outline) = scaled.outline_glyph(glyph) {
             let bounds = outline.px_bounds();
@@ -65,9 +86,8 @@ fn rasterise(font: &FontRef<'static>, size: f32, text: &str) -> (Vec<(i32, i32, 
                 ));
             });
         }
-        pen += scaled.h_advance(id);
-    }
-    (pixels, pen)
+    });
+    (pixels, width)
 }
 
 impl<DB: DrawingBackend> DrawingBackend for Glyphs<DB> {
@@ -183,7 +203,7 @@ impl<DB: DrawingBackend> DrawingBackend for Glyphs<DB> {
         style: &S,
     ) -> Result<(u32, u32), DrawingErrorKind<Self::ErrorType>> {
         let size = style.size() as f32;
-        let (_, width) = rasterise(&self.font, size, text);
+        let width = advance(&self.font, size, text);
         let height = self.font.as_scaled(size).height();
         Ok((width.ceil() as u32, height.ceil() as u32))
     }
