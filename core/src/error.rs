@@ -121,6 +121,16 @@ pub enum Error {
     /// `step` or `evaluate` needs a simulated task and the learner has none.
     #[error("no simulated task: build the learner with `.task(..)` or use ask/tell")]
     NoTask,
+    /// A name (of a rule, a mode) that is not one of the known ones.
+    #[error("unknown {what} `{name}`; known: {known}")]
+    Unknown {
+        /// What was being named.
+        what: &'static str,
+        /// The name given.
+        name: String,
+        /// The known names.
+        known: &'static str,
+    },
     /// A snapshot does not fit the learner it is restored into.
     #[error("snapshot does not fit this learner: {0}")]
     Snapshot(String),

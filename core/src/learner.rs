@@ -14,6 +14,60 @@ use std::sync::Arc;
 /// Default N_b, the number of best trials an update draws on.
 pub const DEFAULT_N_BEST: usize = 10;
 
+/// θ_{i+1} while fewer than N_b trials exist: Algorithm 1's `if i < N_b` branch.
+///
+/// It matters when the random phase starts before N_b trials exist (ILC switched early):
+/// the Gaussian explorer samples around θ_i, and with [`BeforeNBest::Theta1`] that is θ₁
+/// again, so the first random trials cost what θ₁ cost however far the directed trials
+/// had got. [`BeforeNBest::BestTrial`] samples around the best trial instead. In a
+/// simulated run it also sets the policy the learning curve evaluates during those first
+/// trials.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BeforeNBest {
+    /// Once a directed trial has been recorded, θ_{i+1} = θ of the trial with the lowest
+    /// total cost C so far (the earliest among equals); before that θ₁. The default. A
+    /// learner that only explores at random therefore keeps Algorithm 1's θ₁ for its first
+    /// N_b trials, an unbiased sample around the initial policy for its first update.
+    #[default]
+    BestTrial,
+    /// The paper's Algorithm 1 literally: θ_{i+1} = θ₁.
+    Theta1,
+}
+
+impl BeforeNBest {
+    /// The name on the command line and in stored settings: `best` or `theta1`.
+    pub fn name(self) -> &'static str {
+        match self {
+            BeforeNBest::BestTrial => "best",
+            BeforeNBest::Theta1 => "theta1",
+        }
+    }
+}
+
+impl std::fmt::Display for BeforeNBest {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for BeforeNBest {
+    type Err = Error;
+
+    /// `best` or `theta1`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "best" => Ok(BeforeNBest::BestTrial),
+            "theta1" => Ok(BeforeNBest::Theta1),
+            _ => Err(Error::Unknown {
+                what: "before-N_b rule",
+                name: s.to_owned(),
+                known: "best, theta1",
+            }),
+        }
+    }
+}
+
 /// One trial to execute: what [`Learner::ask`] hands out.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Proposal {
@@ -110,8 +164,9 @@ pub struct Snapshot {
 /// Per iteration i the learner asks its [`Explorer`] for `batch` proposals around θ_i (the
 /// updater's batch, or one while the explorer directs, [`Explorer::directs`]), waits
 /// until each has been told its [`Outcome`], records the trials in the [`History`], and then
-/// sets θ_{i+1}: while fewer than N_b trials exist θ_{i+1} = θ₁ (Algorithm 1's
-/// `if i < N_b`), afterwards θ_{i+1} comes from the [`Updater`].
+/// sets θ_{i+1}: while fewer than N_b trials exist θ_{i+1} is the best trial's θ or θ₁
+/// ([`BeforeNBest`]; Algorithm 1's `if i < N_b`), afterwards θ_{i+1} comes from the
+/// [`Updater`].
 ///
 /// Drive it trial by trial with [`ask`](Self::ask) / [`tell`](Self::tell) (a real robot), or
 /// with [`step`](Self::step) when it was built with a simulated [`Task`]. Both give identical
@@ -124,6 +179,7 @@ pub struct Learner {
     seed: u64,
     series: u64,
     n_best: usize,
+    before_n_best: BeforeNBest,
     batch: usize,
     theta_1: Params,
     theta: Params,
@@ -317,10 +373,24 @@ impl Learner {
         }
     }
 
-    /// θ_{i+1}: θ₁ while fewer than N_b trials exist, else the updater's result.
+    /// θ_{i+1}: while fewer than N_b trials exist the best trial's θ or θ₁
+    /// ([`BeforeNBest`]), else the updater's result.
     fn next_theta(&mut self) -> Result<Params> {
         if self.history.len() < self.n_best {
-            return Ok(self.theta_1.clone());
+            let best = match self.before_n_best {
+                BeforeNBest::Theta1 => None,
+                BeforeNBest::BestTrial
+                    if self
+                        .history
+                        .trials()
+                        .iter()
+                        .any(|t| t.exploration == Exploration::Directed) =>
+                {
+                    self.history.best(1).first().map(|t| t.theta.clone())
+                }
+                BeforeNBest::BestTrial => None,
+            };
+            return Ok(best.unwrap_or_else(|| self.theta_1.clone()));
         }
         let ctx = UpdateContext {
             theta: &self.theta,
@@ -459,6 +529,11 @@ impl Learner {
         self.n_best
     }
 
+    /// What θ_{i+1} is while fewer than N_b trials exist.
+    pub fn before_n_best(&self) -> BeforeNBest {
+        self.before_n_best
+    }
+
     /// Trials in the current iteration: the updater's batch, or 1 while the explorer
     /// directs ([`Explorer::directs`]).
     pub fn batch(&self) -> usize {
@@ -502,6 +577,7 @@ impl Learner {
             seed: self.seed,
             series: self.series,
             n_best: self.n_best,
+            before_n_best: self.before_n_best,
             snapshot: Some(snapshot),
         }
         .build()
@@ -560,6 +636,7 @@ pub struct LearnerBuilder {
     seed: u64,
     series: u64,
     n_best: usize,
+    before_n_best: BeforeNBest,
     snapshot: Option<Snapshot>,
 }
 
@@ -574,6 +651,7 @@ impl Default for LearnerBuilder {
             seed: 0,
             series: 0,
             n_best: DEFAULT_N_BEST,
+            before_n_best: BeforeNBest::default(),
             snapshot: None,
         }
     }
@@ -655,10 +733,19 @@ impl LearnerBuilder {
         self
     }
 
-    /// N_b: how many best trials an update uses, and how many trials keep θ₁.
+    /// N_b: how many best trials an update uses, and how many trials pass before the
+    /// updater takes over ([`before_n_best`](Self::before_n_best)).
     #[must_use]
     pub fn n_best(mut self, n_best: usize) -> Self {
         self.n_best = n_best;
+        self
+    }
+
+    /// What θ_{i+1} is while fewer than N_b trials exist (default
+    /// [`BeforeNBest::BestTrial`]).
+    #[must_use]
+    pub fn before_n_best(mut self, rule: BeforeNBest) -> Self {
+        self.before_n_best = rule;
         self
     }
 
@@ -708,6 +795,7 @@ impl LearnerBuilder {
                 seed: snap.seed,
                 series: snap.series,
                 n_best: check_n_best(snap.n_best)?,
+                before_n_best: self.before_n_best,
                 batch,
                 theta_1: snap.theta_1,
                 theta: snap.theta,
@@ -733,6 +821,7 @@ impl LearnerBuilder {
             seed: self.seed,
             series: self.series,
             n_best,
+            before_n_best: self.before_n_best,
             batch,
             theta: theta_1.clone(),
             theta_1,

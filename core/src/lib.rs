@@ -32,7 +32,8 @@ pub mod validate;
 pub use error::{Component, Error};
 pub use history::History;
 pub use learner::{
-    DEFAULT_N_BEST, Learner, LearnerBuilder, PendingSlot, Proposal, Snapshot, Stepped, Told,
+    BeforeNBest, DEFAULT_N_BEST, Learner, LearnerBuilder, PendingSlot, Proposal, Snapshot, Stepped,
+    Told,
 };
 pub use montecarlo::{
     MonteCarlo, Observer, SeriesResult, TrialEvent, mean_std, monte_carlo, run_jobs, run_series,

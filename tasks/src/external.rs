@@ -301,4 +301,11 @@ impl Experiment for External {
     fn on_robot(&self) -> bool {
         true
     }
+
+    /// θ₁'s plan when learning the shape: the path the DMP was fitted to follow, which
+    /// `ilc.error` measures the robot against. Speed learning measures a task deviation
+    /// instead and has none.
+    fn reference(&self) -> Option<Plan> {
+        self.shape.as_ref()?.plan(&self.theta_1).ok()
+    }
 }

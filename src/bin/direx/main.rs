@@ -143,6 +143,10 @@ struct OverrideArgs {
     /// Override the ILC learning gain η (eq. 15 or 17).
     #[arg(long)]
     eta: Option<f64>,
+    /// θ_{i+1} while fewer than N_b trials exist: `best` (the best trial so far, the
+    /// default) or `theta1` (the paper's Algorithm 1).
+    #[arg(long, value_name = "best|theta1")]
+    before_n_best: Option<direx_core::BeforeNBest>,
 }
 
 impl OverrideArgs {
@@ -154,6 +158,7 @@ impl OverrideArgs {
             eta: self.eta,
             decay: self.decay,
             lambda: self.lambda,
+            before_n_best: self.before_n_best,
         }
     }
 }

@@ -1,8 +1,8 @@
 //! The learners a run can assemble, their settings, and Algorithm 1's assembly.
 
 use super::{ExperimentError, Instance, Result};
-use direx_core::{Explorer, IlcModel, Learner};
-use direx_explorers::{GaussianConfig, Ilc, IlcConfig, Scheduled, SwitchRule};
+use direx_core::{BeforeNBest, Explorer, IlcModel, Learner};
+use direx_explorers::{GaussianConfig, Ilc, IlcConfig, Scheduled};
 use direx_updaters::{
     CmaEs, CmaEsConfig, CovarianceUpdate, Pi2BatchConfig, Pi2Config, PiBbConfig, PowerConfig,
     PowerForm, Returns, RwrConfig, Temperature,
@@ -122,11 +122,22 @@ pub struct LearnerSettings {
     /// learners read it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lambda: Option<usize>,
+    /// θ_{i+1} while fewer than N_b trials exist: the best trial's θ (the default) or the
+    /// paper's θ₁. Settings stored without it (robot sessions created before it existed)
+    /// read as θ₁, the rule they were created with.
+    #[serde(default = "paper_before_n_best")]
+    pub before_n_best: BeforeNBest,
+}
+
+/// What settings stored without a `before_n_best` key were created with.
+fn paper_before_n_best() -> BeforeNBest {
+    BeforeNBest::Theta1
 }
 
 impl Default for LearnerSettings {
-    /// N_b = 10, σ = 20, no decay, h = 10 and the paper's via-point gains κ = 1, η = 0.4:
-    /// the untuned starting point every task's presets depart from.
+    /// N_b = 10, σ = 20, no decay, h = 10, the paper's via-point gains κ = 1, η = 0.4, and
+    /// θ_{i+1} = the best trial while fewer than N_b exist: the untuned starting point
+    /// every task's presets depart from.
     fn default() -> Self {
         Self {
             n_best: 10,
@@ -136,6 +147,7 @@ impl Default for LearnerSettings {
             kappa: 1.0,
             eta: 0.4,
             lambda: None,
+            before_n_best: BeforeNBest::default(),
         }
     }
 }
@@ -155,6 +167,9 @@ pub struct Overrides {
     pub decay: Option<f64>,
     /// CMA-ES's λ.
     pub lambda: Option<usize>,
+    /// θ_{i+1} while fewer than N_b trials exist.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub before_n_best: Option<BeforeNBest>,
 }
 
 impl LearnerSettings {
@@ -168,6 +183,7 @@ impl LearnerSettings {
             eta: overrides.eta.unwrap_or(self.eta),
             decay: overrides.decay.unwrap_or(self.decay),
             lambda: overrides.lambda.or(self.lambda),
+            before_n_best: overrides.before_n_best.unwrap_or(self.before_n_best),
             ..self
         }
     }
@@ -185,8 +201,9 @@ pub fn trajectory_ilc(
 
 /// Builds learner `kind` with `settings` on `experiment` for series `series` of a run with
 /// master seed `seed`. This is the one place where Algorithm 1 is assembled:
-/// [`LearnerKind::IlcPi2`] is `Scheduled(directed, Gaussian)` with the paper's switch
-/// rule (the first directed trial that does not lower the best cost) and PI², the
+/// [`LearnerKind::IlcPi2`] is `Scheduled(directed, Gaussian)` with the task's switch rule
+/// ([`Experiment::switch_rule`](super::Experiment::switch_rule); the paper's, the first
+/// directed trial that does not lower the best cost, unless the task says otherwise) and PI², the
 /// directed explorer being the task's own ([`Experiment::directed`](super::Experiment::directed));
 /// [`LearnerKind::IlcCmaEs`] is the same schedule with CMA-ES.
 pub fn assemble(
@@ -207,7 +224,8 @@ pub fn assemble(
         .theta_1(shared.theta_1.clone())
         .seed(seed)
         .series(series)
-        .n_best(settings.n_best);
+        .n_best(settings.n_best)
+        .before_n_best(settings.before_n_best);
     let pi2 = || {
         Pi2Config {
             temperature: Temperature::Spread(settings.h),
@@ -225,7 +243,7 @@ pub fn assemble(
         Ok(Scheduled::boxed(
             directed,
             Box::new(gaussian),
-            SwitchRule::FirstNonDecrease,
+            experiment.switch_rule(),
         )?)
     };
     let learner = match kind {

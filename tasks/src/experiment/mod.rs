@@ -119,6 +119,20 @@ pub trait Experiment: Send + Sync + 'static {
         false
     }
 
+    /// The path the signed error of a robot trial is measured against, when the task's
+    /// directed explorer tracks one (an external session learning the shape: θ₁'s plan);
+    /// `None` (the default) when the error is the task's own (e.g. a via point).
+    fn reference(&self) -> Option<direx_core::Plan> {
+        None
+    }
+
+    /// What the switch from directed to random exploration waits for (Algorithm 1's rule,
+    /// [`SwitchRule::FirstNonDecrease`](direx_explorers::SwitchRule::FirstNonDecrease), by
+    /// default).
+    fn switch_rule(&self) -> direx_explorers::SwitchRule {
+        direx_explorers::SwitchRule::FirstNonDecrease
+    }
+
     /// Scores one non-array `eval` input line (e.g. raw command samples), when the task
     /// accepts such input; `None` (the default) accepts θ arrays only.
     fn evaluate_input(&self, _input: &serde_json::Value) -> Option<Result<direx_core::Outcome>> {
