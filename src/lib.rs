@@ -3,6 +3,7 @@
 
 pub mod io;
 pub mod session;
+pub mod standin;
 
 pub use direx_core as core;
 pub use direx_explorers as explorers;

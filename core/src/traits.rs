@@ -96,6 +96,14 @@ pub trait IlcModel: Send + Sync {
     fn required_shift(&self) -> Option<usize> {
         None
     }
+
+    /// The path r the error is measured against (e = r − y, y the measured output), when
+    /// the error is a tracking error of the signal u itself, as on a robot following its
+    /// plan; `None` (the default) otherwise. With it the trajectory ILC can estimate the
+    /// plant's delay from how y followed u (an automatic lead).
+    fn reference(&self) -> Option<Signal> {
+        None
+    }
 }
 
 fn named_signal(trial: &Trial, name: &'static str) -> Result<Signal> {

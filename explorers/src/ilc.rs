@@ -32,16 +32,30 @@ pub struct IlcConfig {
     pub shift: usize,
     /// What to do past the end of the signal.
     pub end: EndRule,
+    /// `Some(max)`: estimate the shift from the trials so far instead, as the plant's delay
+    /// in samples (0 ..= max) between u and the measured output y = r − e, which needs the
+    /// model's reference ([`IlcModel::reference`]); `shift` stands until a trial with the
+    /// error signal exists. See [`estimate_lead`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub auto_lead: Option<usize>,
+    /// `Some(f_c)`: a zero-phase low-pass Q-filter of cutoff f_c (Hz) on the correction
+    /// η e(k + shift): a first-order filter run forwards, then backwards, over the sample
+    /// times. The correction's content above f_c, where a lagging plant's phase makes the
+    /// update grow instead of shrink, is left out. `None`: no filter.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q_cutoff: Option<f64>,
 }
 
 impl IlcConfig {
-    /// κ, η with shift 1 and [`EndRule::Zero`].
+    /// κ, η with shift 1, [`EndRule::Zero`], no automatic lead and no Q-filter.
     pub fn new(kappa: f64, eta: f64) -> Self {
         Self {
             kappa,
             eta,
             shift: 1,
             end: EndRule::Zero,
+            auto_lead: None,
+            q_cutoff: None,
         }
     }
 
@@ -55,7 +69,11 @@ impl IlcConfig {
 impl Check for IlcConfig {
     type Error = ExplorerError;
     fn validate(&self) -> Result<()> {
-        check_gains(self.kappa, self.eta)
+        check_gains(self.kappa, self.eta)?;
+        if let Some(f) = self.q_cutoff {
+            positive("q_cutoff", f)?;
+        }
+        Ok(())
     }
 }
 
@@ -94,18 +112,47 @@ impl Ilc {
     pub fn new(config: Valid<IlcConfig>, model: Arc<dyn IlcModel>) -> Result<Self> {
         let config = config.into_inner();
         if let Some(required) = model.required_shift()
-            && required != config.shift
+            && (required != config.shift || config.auto_lead.is_some())
         {
             return Err(ExplorerError::ShiftMismatch {
                 required,
                 configured: config.shift,
             });
         }
+        if config.auto_lead.is_some() && model.reference().is_none() {
+            return Err(ExplorerError::SignalMismatch(
+                "an automatic lead needs the path the error is measured against, and this task's ILC model has none".into(),
+            ));
+        }
         Ok(Self { config, model })
     }
 
-    /// The corrected signal u(·, j+1) for trial j (eq. 15).
+    /// The prediction shift for the next proposal: the configured one, or with an automatic
+    /// lead the delay [`estimate_lead`] finds over the trials of `history` that carry the
+    /// error signal (the configured shift while none does).
+    pub fn lead(&self, history: &direx_core::History) -> direx_core::Result<usize> {
+        let (Some(max), Some(reference)) = (self.config.auto_lead, self.model.reference()) else {
+            return Ok(self.config.shift);
+        };
+        let mut pairs = Vec::new();
+        for trial in history.trials() {
+            match (self.model.control(trial), self.model.error(trial)) {
+                (Ok(u), Ok(e)) => pairs.push((u, e)),
+                (_, Err(direx_core::Error::MissingSignal { .. })) => {}
+                (Err(err), _) | (_, Err(err)) => return Err(err),
+            }
+        }
+        Ok(estimate_lead(&reference, &pairs, max).unwrap_or(self.config.shift))
+    }
+
+    /// The corrected signal u(·, j+1) for trial j (eq. 15), with the configured shift.
     pub fn corrected(&self, last: &Trial) -> direx_core::Result<Signal> {
+        self.corrected_with(last, self.config.shift)
+    }
+
+    /// The corrected signal u(·, j+1) for trial j (eq. 15) with prediction shift `shift`,
+    /// the correction low-passed by the Q-filter when one is configured.
+    pub fn corrected_with(&self, last: &Trial, shift: usize) -> direx_core::Result<Signal> {
         let e = self.model.error(last)?;
         let u = self.model.control(last)?;
         if e.len() != u.len() || e.dim() != u.dim() {
@@ -119,21 +166,87 @@ impl Ilc {
             .into());
         }
         let IlcConfig {
-            kappa,
-            eta,
-            shift,
-            end,
+            kappa, eta, end, ..
         } = self.config;
         let n = u.len();
-        let values = DMatrix::from_fn(n, u.dim(), |k, c| {
+        let mut correction = DMatrix::from_fn(n, u.dim(), |k, c| {
             let predicted = match (k + shift < n, end) {
                 (true, _) => e.values[(k + shift, c)],
                 (false, EndRule::Hold) => e.values[(n - 1, c)],
                 (false, EndRule::Zero) => 0.0,
             };
-            kappa * (u.values[(k, c)] + eta * predicted)
+            eta * predicted
         });
+        if let Some(cutoff) = self.config.q_cutoff {
+            zero_phase_low_pass(&u.stamps, &mut correction, cutoff);
+        }
+        let values = (&u.values + correction) * kappa;
         Ok(Signal::new(u.stamps.clone(), values))
+    }
+}
+
+/// The plant's delay in samples, 0 ..= `max`, from trials given as (u, e) with e = r − y:
+/// the shift d that maximises Σ_trials Σ_columns Σ_k Δy(k + d) Δu(k), the cross-correlation
+/// of the sample-to-sample changes of the measured output y and of the command u. The
+/// changes leave out constant offsets (a sagging joint), and for a smooth command the
+/// correlation peaks at the plant's delay (its time constant for a first-order lag).
+/// `None` when no trial fits `reference`'s shape or u never changes.
+pub fn estimate_lead(reference: &Signal, trials: &[(Signal, Signal)], max: usize) -> Option<usize> {
+    let n = reference.len();
+    let dim = reference.dim();
+    let max = max.min(n.saturating_sub(2));
+    let mut score = vec![0.0; max + 1];
+    let mut any = false;
+    for (u, e) in trials {
+        if u.len() != n || e.len() != n || u.dim() != dim || e.dim() != dim {
+            continue;
+        }
+        for c in 0..dim {
+            let y = |k: usize| reference.values[(k, c)] - e.values[(k, c)];
+            let du: Vec<f64> = (1..n)
+                .map(|k| u.values[(k, c)] - u.values[(k - 1, c)])
+                .collect();
+            let dy: Vec<f64> = (1..n).map(|k| y(k) - y(k - 1)).collect();
+            if du.iter().any(|v| *v != 0.0) {
+                any = true;
+            }
+            for (d, s) in score.iter_mut().enumerate() {
+                *s += (0..du.len() - d).map(|k| dy[k + d] * du[k]).sum::<f64>();
+            }
+        }
+    }
+    if !any {
+        return None;
+    }
+    let (best, value) =
+        score.iter().enumerate().fold(
+            (0, f64::NEG_INFINITY),
+            |acc, (d, &s)| if s > acc.1 { (d, s) } else { acc },
+        );
+    (value.is_finite() && value > 0.0).then_some(best)
+}
+
+/// Filters each column of `values` (samples at `stamps`) with the first-order low-pass of
+/// cutoff `cutoff` Hz, forwards and then backwards: no phase shift, the magnitude response
+/// squared.
+fn zero_phase_low_pass(stamps: &[f64], values: &mut DMatrix<f64>, cutoff: f64) {
+    let n = values.nrows();
+    if n < 2 {
+        return;
+    }
+    let gain = |k: usize, j: usize| {
+        let dt = (stamps[k] - stamps[j]).abs();
+        1.0 - (-2.0 * std::f64::consts::PI * cutoff * dt).exp()
+    };
+    for c in 0..values.ncols() {
+        for k in 1..n {
+            let a = gain(k, k - 1);
+            values[(k, c)] = values[(k - 1, c)] + a * (values[(k, c)] - values[(k - 1, c)]);
+        }
+        for k in (0..n - 1).rev() {
+            let a = gain(k + 1, k);
+            values[(k, c)] = values[(k + 1, c)] + a * (values[(k, c)] - values[(k + 1, c)]);
+        }
     }
 }
 
@@ -143,7 +256,10 @@ impl Explorer for Ilc {
         ctx: &ExploreContext<'_>,
         _rng: &mut StreamRng,
     ) -> direx_core::Result<Explored> {
-        directed(ctx, self.model.as_ref(), |last| self.corrected(last))
+        let shift = self.lead(ctx.history)?;
+        directed(ctx, self.model.as_ref(), |last| {
+            self.corrected_with(last, shift)
+        })
     }
 
     fn directs(&self) -> bool {

@@ -16,5 +16,8 @@ pub mod scheduled;
 
 pub use error::ExplorerError;
 pub use gaussian::{Covariance, Gaussian, GaussianConfig};
-pub use ilc::{EndRule, Ilc, IlcConfig, SpeedIlc, SpeedIlcConfig, interpolate_phase, phase_shift};
+pub use ilc::{
+    EndRule, Ilc, IlcConfig, SpeedIlc, SpeedIlcConfig, estimate_lead, interpolate_phase,
+    phase_shift,
+};
 pub use scheduled::{Scheduled, SwitchRule};

@@ -538,6 +538,12 @@ impl Session {
         self.needs.get_or_init(|| self.experiment.signals())
     }
 
+    /// The path a robot trial's signed error is measured against, when the task tracks one
+    /// (an external session learning the shape: θ₁'s plan, the user's DMP as fitted).
+    pub fn reference(&self) -> Option<direx_core::Plan> {
+        self.experiment.reference()
+    }
+
     /// The task the session learns on, built once when the session was opened.
     pub fn experiment(&self) -> &Instance {
         &self.experiment

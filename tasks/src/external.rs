@@ -24,11 +24,11 @@ use crate::error::TaskError;
 use crate::experiment::{
     Experiment, LearnerKind, LearnerSettings, Setup, SignalNeed, TaskDef, trajectory_ilc,
 };
-use direx_core::validate::{Check, Valid, at_least, positive};
+use direx_core::validate::{Check, Valid, at_least, positive, require, unit_interval};
 use direx_core::{
     Explorer, IlcModel, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial,
 };
-use direx_explorers::{IlcConfig, SpeedIlc, SpeedIlcConfig};
+use direx_explorers::{EndRule, Gaussian, IlcConfig, SpeedIlc, SpeedIlcConfig, SwitchRule};
 use direx_policies::file::DmpFile;
 use direx_policies::{Dmp, DmpPolicy, Kernels, PhaseModel, Sampling, SpeedPolicy};
 use serde::{Deserialize, Serialize};
@@ -57,11 +57,133 @@ pub struct ExternalConfig {
     pub xi_d: f64,
     /// δt of eq. (18), s (speed learning).
     pub delta_t: f64,
+    /// κ in (0, 1], ILC's forgetting factor (eq. 15 or 17); `--eta`-style flags override
+    /// neither this nor `eta`.
+    pub kappa: f64,
+    /// η, ILC's learning gain (eq. 15 or 17); the `--eta` flag, when given, wins.
+    pub eta: f64,
+    /// The prediction lead of eq. (15)'s e(k + δ) (shape learning): `"auto"` (estimated
+    /// from the trials told so far, re-estimated with every trial, at most a quarter of the
+    /// plan), a number of plan samples (`3`), or seconds (`"0.04s"`). Sessions created
+    /// before the setting existed read as 1 sample, eq. (15) as printed.
+    #[serde(default = "lead_of_eq_15")]
+    pub ilc_lead: Lead,
+    /// Cutoff (Hz) of the zero-phase low-pass Q-filter on ILC's correction (shape
+    /// learning); `null` for none.
+    pub q_cutoff: Option<f64>,
+    /// When directed exploration hands over to random: `first_non_decrease` (the paper's:
+    /// the first directed trial that does not lower the best cost), `patience:K` (K such
+    /// trials in a row), or `relative:R` (a trial that lowers the best by less than the
+    /// fraction R).
+    pub switch: String,
+    /// The random phase's scale (shape learning, the PI²-family learners): σ is set at each
+    /// random proposal so that the plan moves, in root mean square, by this fraction of
+    /// the root-mean-square `ilc.error` of the best trial so far, the size of what is left
+    /// to learn; `null` keeps the fixed σ of the preset or `--sigma`. Sessions created
+    /// before the setting existed read as `null`.
+    #[serde(default)]
+    pub explore_ratio: Option<f64>,
+    /// Where the random phase samples (the PI²-family learners): `best`, around the best
+    /// trial so far, so that no random trial starts from a policy worse than the best the
+    /// robot has executed (the updater's θ_i, a blend of the N_b best trials, is not
+    /// executed and can be worse than the best of them); or `policy`, around θ_i, as
+    /// Algorithm 1 does. Sessions created before the setting existed read as `policy`.
+    #[serde(default = "around_policy")]
+    pub explore_around: String,
+}
+
+/// Where sessions created before `explore_around` existed sample: around θ_i.
+fn around_policy() -> String {
+    "policy".into()
+}
+
+/// The prediction lead of an external session's trajectory ILC.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Lead {
+    /// A fixed lead in plan samples.
+    Samples(usize),
+    /// `"auto"`, or seconds as `"0.04s"`.
+    Named(String),
+}
+
+/// The lead of eq. (15) as printed: one sample.
+fn lead_of_eq_15() -> Lead {
+    Lead::Samples(1)
+}
+
+/// A lead resolved against the plan's sample period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum ResolvedLead {
+    Auto,
+    Samples(usize),
+}
+
+/// The largest automatic lead as a fraction of the plan's samples.
+const AUTO_LEAD_FRACTION: usize = 4;
+
+impl Lead {
+    fn resolve(&self, sample_period: f64) -> Result<ResolvedLead, TaskError> {
+        let bad = || {
+            TaskError::Rule(
+                "ilc_lead must be \"auto\", a whole number of samples, or seconds such as \"0.04s\"",
+            )
+        };
+        match self {
+            Lead::Samples(k) => Ok(ResolvedLead::Samples(*k)),
+            Lead::Named(s) if s == "auto" => Ok(ResolvedLead::Auto),
+            Lead::Named(s) => {
+                let seconds: f64 = s
+                    .strip_suffix('s')
+                    .ok_or_else(bad)?
+                    .trim()
+                    .parse()
+                    .map_err(|_| bad())?;
+                if !(seconds.is_finite() && seconds >= 0.0) {
+                    return Err(bad());
+                }
+                let samples = (seconds / sample_period).round();
+                if samples > 1e6 {
+                    return Err(bad());
+                }
+                Ok(ResolvedLead::Samples(samples as usize))
+            }
+        }
+    }
+}
+
+/// An external configuration's switch rule.
+fn parse_switch(s: &str) -> Result<SwitchRule, TaskError> {
+    let bad = || {
+        TaskError::Rule(
+            "switch must be first_non_decrease, patience:K (K ≥ 1) or relative:R (0 ≤ R < 1)",
+        )
+    };
+    match s.split_once(':') {
+        None if s == "first_non_decrease" => Ok(SwitchRule::FirstNonDecrease),
+        Some(("patience", k)) => {
+            let k: usize = k.trim().parse().map_err(|_| bad())?;
+            if k == 0 {
+                return Err(bad());
+            }
+            Ok(SwitchRule::Patience(k))
+        }
+        Some(("relative", r)) => {
+            let r: f64 = r.trim().parse().map_err(|_| bad())?;
+            if !(0.0..1.0).contains(&r) {
+                return Err(bad());
+            }
+            Ok(SwitchRule::RelativeImprovement(r))
+        }
+        _ => Err(bad()),
+    }
 }
 
 impl Default for ExternalConfig {
     /// No DMP yet; Euler at 1 ms, a sample every 10 ms; the speed-ILC settings ν_max = 3,
-    /// ξ_ν = ξ_d = 1, δt = 0.05 s (the cup task's).
+    /// ξ_ν = ξ_d = 1, δt = 0.05 s (the cup task's); the paper's κ = 1, η = 0.5; an
+    /// automatic lead, no Q-filter, the paper's switch rule, and a random phase around the
+    /// best trial that moves the plan by a quarter of its error.
     fn default() -> Self {
         Self {
             dmp: None,
@@ -72,6 +194,13 @@ impl Default for ExternalConfig {
             xi_nu: 1.0,
             xi_d: 1.0,
             delta_t: 0.05,
+            kappa: 1.0,
+            eta: 0.5,
+            ilc_lead: Lead::Named("auto".into()),
+            q_cutoff: None,
+            switch: "first_non_decrease".into(),
+            explore_ratio: Some(0.25),
+            explore_around: "best".into(),
         }
     }
 }
@@ -105,6 +234,24 @@ impl Check for ExternalConfig {
         }
         positive("nu_max", self.nu_max)?;
         positive("delta_t", self.delta_t)?;
+        unit_interval("kappa", self.kappa)?;
+        require(
+            "eta",
+            "finite and non-zero",
+            self.eta,
+            self.eta.is_finite() && self.eta != 0.0,
+        )?;
+        self.ilc_lead.resolve(self.dt * self.every as f64)?;
+        if let Some(f) = self.q_cutoff {
+            positive("q_cutoff", f)?;
+        }
+        parse_switch(&self.switch)?;
+        if let Some(r) = self.explore_ratio {
+            positive("explore_ratio", r)?;
+        }
+        if !matches!(self.explore_around.as_str(), "best" | "policy") {
+            return Err(TaskError::Rule("explore_around must be best or policy"));
+        }
         Ok(())
     }
 }
@@ -113,6 +260,7 @@ impl Check for ExternalConfig {
 /// is the user's `ilc.error`, and a corrected u maps back to θ by eq. (8).
 struct ShapeModel {
     policy: Arc<DmpPolicy>,
+    reference: Signal,
 }
 
 impl IlcModel for ShapeModel {
@@ -126,6 +274,84 @@ impl IlcModel for ShapeModel {
             dt: self.policy.sampling().dt,
         };
         Ok(self.policy.dmp().refit(&u.stamps, &u.values, phase)?)
+    }
+
+    fn reference(&self) -> Option<Signal> {
+        Some(self.reference.clone())
+    }
+}
+
+/// An external session's random phase: the Gaussian's draw θ_i + ε, ε ~ N(0, σ² I),
+/// turned into c + s ε.
+///
+/// - c is the best trial's θ (`explore_around = best`), else θ_i;
+/// - s (with `explore_ratio`) makes the plan move by `ratio` × the root-mean-square
+///   `ilc.error` of the best trial that carries it, in expectation:
+///   s σ ‖J‖_F / √(samples · DOF) = ratio · rms(e), J the plan positions' Jacobian in θ
+///   (the plan is linear in the weights); else s = 1.
+///
+/// When the updater adapts Σ itself (CMA-ES) the draw is unchanged.
+struct RobotRandom {
+    inner: Gaussian,
+    sigma: f64,
+    ratio: Option<f64>,
+    around_best: bool,
+    policy: Arc<DmpPolicy>,
+    theta_1: Params,
+    plan_per_sigma: std::sync::OnceLock<direx_core::Result<f64>>,
+}
+
+impl RobotRandom {
+    /// ‖J‖_F / √(samples · DOF): the plan's root-mean-square change per unit standard
+    /// deviation of every weight, from one rollout per weight.
+    fn plan_per_sigma(&self) -> direx_core::Result<f64> {
+        let computed = self.plan_per_sigma.get_or_init(|| {
+            let base = self.policy.plan(&self.theta_1)?.position;
+            let mut sum = 0.0;
+            for i in 0..self.theta_1.len() {
+                let mut theta = self.theta_1.clone();
+                theta[i] += 1.0;
+                sum += (self.policy.plan(&theta)?.position - &base).norm_squared();
+            }
+            Ok((sum / base.len().max(1) as f64).sqrt())
+        });
+        match computed {
+            Ok(v) => Ok(*v),
+            Err(e) => Err(direx_core::Error::Snapshot(format!("plan Jacobian: {e}"))),
+        }
+    }
+}
+
+impl Explorer for RobotRandom {
+    fn propose(
+        &mut self,
+        ctx: &direx_core::ExploreContext<'_>,
+        rng: &mut StreamRng,
+    ) -> direx_core::Result<direx_core::Explored> {
+        let mut explored = self.inner.propose(ctx, rng)?;
+        if ctx.sampling_factor.is_some() {
+            return Ok(explored);
+        }
+        let mut step = &explored.theta - ctx.theta;
+        if let Some(ratio) = self.ratio {
+            let best_error = ctx.history.ranked().into_iter().find_map(|t| {
+                let e = t.signal(direx_core::signal::ILC_ERROR)?;
+                Some((e.values.norm_squared() / e.values.len().max(1) as f64).sqrt())
+            });
+            let per_sigma = self.plan_per_sigma()?;
+            if let Some(rms) = best_error
+                && per_sigma > 0.0
+                && rms.is_finite()
+            {
+                step *= ratio * rms / (self.sigma * per_sigma);
+            }
+        }
+        let centre = match ctx.history.best(1).first() {
+            Some(best) if self.around_best => &best.theta,
+            _ => ctx.theta,
+        };
+        explored.theta = centre + step;
+        Ok(explored)
     }
 }
 
@@ -226,13 +452,33 @@ impl Experiment for External {
         settings: &LearnerSettings,
     ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
         if let Some(policy) = &self.shape {
+            let reference = match policy.plan(&self.theta_1) {
+                Ok(plan) => Signal::new(plan.time, plan.position),
+                Err(e) => return Some(Err(e)),
+            };
+            let samples = reference.len();
             let model: Arc<dyn IlcModel> = Arc::new(ShapeModel {
                 policy: policy.clone(),
+                reference,
             });
-            return Some(trajectory_ilc(
-                IlcConfig::new(settings.kappa, settings.eta),
-                model,
-            ));
+            let period = self.config.dt * self.config.every as f64;
+            let lead = match self.config.ilc_lead.resolve(period) {
+                Ok(lead) => lead,
+                Err(e) => return Some(Err(e.into())),
+            };
+            let base = IlcConfig {
+                end: EndRule::Hold,
+                q_cutoff: self.config.q_cutoff,
+                ..IlcConfig::new(settings.kappa, settings.eta)
+            };
+            let config = match lead {
+                ResolvedLead::Samples(k) => IlcConfig { shift: k, ..base },
+                ResolvedLead::Auto => IlcConfig {
+                    auto_lead: Some(samples / AUTO_LEAD_FRACTION),
+                    ..base
+                },
+            };
+            return Some(trajectory_ilc(config, model));
         }
         let policy = self.speed.clone()?;
         let config = SpeedIlcConfig {
@@ -258,11 +504,13 @@ impl Experiment for External {
         vec![LearnerKind::IlcPi2]
     }
 
-    /// The untuned defaults with the paper's ILC gains κ = 1, η = 0.5 (eq. 15) and a σ on
-    /// the scale of the user's θ: 1 % of θ₁'s root mean square for the shape (the weights'
-    /// scale depends on the units and the DMP's gains), 0.05 for the speed weights v (ν
-    /// perturbed by about 5 % around 1 + vᵀΨ). CMA-ES takes ten times that as σ₀. Override
-    /// with `--sigma`.
+    /// The untuned defaults with the configuration's ILC gains (the paper's κ = 1, η = 0.5
+    /// of eq. 15 unless set), N_b = 3 (on a robot trials are few, and an update over the
+    /// three best keeps θ_i near them), and a σ on the scale of the user's θ: 1 % of θ₁'s
+    /// root mean square for the shape (the weights' scale depends on the units and the
+    /// DMP's gains; with `explore_ratio` the random phase rescales it to the error left),
+    /// 0.05 for the speed weights v (ν perturbed by about 5 % around 1 + vᵀΨ). CMA-ES takes
+    /// ten times that as σ₀. Override with `--sigma` and `--n-best`.
     fn preset(&self, kind: LearnerKind) -> LearnerSettings {
         let n = self.theta_1.len().max(1) as f64;
         let rms = (self.theta_1.norm_squared() / n).sqrt();
@@ -272,9 +520,35 @@ impl Experiment for External {
             None => 1.0,
         };
         LearnerSettings {
-            eta: 0.5,
+            n_best: 3,
+            kappa: self.config.kappa,
+            eta: self.config.eta,
             sigma: if kind.is_cma() { 10.0 * sigma } else { sigma },
             ..LearnerSettings::default()
+        }
+    }
+
+    fn switch_rule(&self) -> SwitchRule {
+        parse_switch(&self.config.switch).unwrap_or(SwitchRule::FirstNonDecrease)
+    }
+
+    /// With `explore_ratio` or `explore_around = best`, the Gaussian's draws rescaled to
+    /// the best trial's error and centred on the best trial.
+    fn random_explorer(&self, gaussian: Gaussian, settings: &LearnerSettings) -> Box<dyn Explorer> {
+        let around_best = self.config.explore_around == "best";
+        match &self.shape {
+            Some(policy) if around_best || self.config.explore_ratio.is_some() => {
+                Box::new(RobotRandom {
+                    inner: gaussian,
+                    sigma: settings.sigma,
+                    ratio: self.config.explore_ratio,
+                    around_best,
+                    policy: policy.clone(),
+                    theta_1: self.theta_1.clone(),
+                    plan_per_sigma: std::sync::OnceLock::new(),
+                })
+            }
+            _ => Box::new(gaussian),
         }
     }
 

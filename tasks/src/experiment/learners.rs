@@ -242,7 +242,7 @@ pub fn assemble(
             })??;
         Ok(Scheduled::boxed(
             directed,
-            Box::new(gaussian),
+            experiment.random_explorer(gaussian, settings),
             experiment.switch_rule(),
         )?)
     };

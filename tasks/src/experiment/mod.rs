@@ -133,6 +133,17 @@ pub trait Experiment: Send + Sync + 'static {
         direx_explorers::SwitchRule::FirstNonDecrease
     }
 
+    /// The random explorer of the directed learners' second phase, given the Gaussian the
+    /// settings describe; a task may wrap it (an external session scales it to the error
+    /// left). The Gaussian itself by default.
+    fn random_explorer(
+        &self,
+        gaussian: direx_explorers::Gaussian,
+        _settings: &LearnerSettings,
+    ) -> Box<dyn Explorer> {
+        Box::new(gaussian)
+    }
+
     /// Scores one non-array `eval` input line (e.g. raw command samples), when the task
     /// accepts such input; `None` (the default) accepts θ arrays only.
     fn evaluate_input(&self, _input: &serde_json::Value) -> Option<Result<direx_core::Outcome>> {
