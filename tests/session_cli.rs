@@ -519,3 +519,130 @@ fn a_session_killed_200_times_ends_bit_for_bit_where_an_uninterrupted_one_does()
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `describe` prints θ₁ with its length and layout and every key with a description; an
+/// external session takes its ILC settings by `--set`; `ask` hands out the reference the
+/// error is measured against; `tell --json` reads a whole outcome from standard input.
+#[test]
+fn describe_ilc_settings_the_reference_and_tell_json_through_the_cli() {
+    let described: serde_json::Value =
+        serde_json::from_str(&ok(&["describe", "viapoint"])).unwrap();
+    assert_eq!(described["theta_length"], 50);
+    assert_eq!(described["theta_1"].as_array().unwrap().len(), 50);
+    let blocks = described["theta_layout"].as_array().unwrap();
+    assert_eq!(blocks.len(), 10);
+    assert_eq!(blocks[0]["name"], "joint 1");
+    assert_eq!(blocks[0]["entries"], 5);
+    for key in described["keys"].as_array().unwrap() {
+        assert!(!key["description"].as_str().unwrap().is_empty(), "{key}");
+    }
+    fails(
+        &["describe", "viapoint", "--set", "k_uu=1"],
+        "`direx describe viapoint` says what each sets",
+    );
+
+    let dir = scratch("describe-json");
+    let demo = dir.join("demo.csv");
+    demo_csv(&demo);
+    let s = dir.join("s");
+    let s = s.to_str().unwrap();
+    let demo = demo.to_str().unwrap();
+    fails(
+        &[
+            "session",
+            "new",
+            s,
+            "--task",
+            "external",
+            "--demo",
+            demo,
+            "--set",
+            "ilc_lead=soon",
+        ],
+        "ilc_lead must be",
+    );
+    fails(
+        &[
+            "session",
+            "new",
+            s,
+            "--task",
+            "external",
+            "--demo",
+            demo,
+            "--set",
+            "switch=never",
+        ],
+        "switch must be",
+    );
+    ok(&[
+        "session",
+        "new",
+        s,
+        "--task",
+        "external",
+        "--demo",
+        demo,
+        "--set",
+        "ilc_lead=0.03s",
+        "--set",
+        "kappa=0.9",
+        "--set",
+        "switch=patience:2",
+        "--set",
+        "ilc_q_cutoff=5",
+    ]);
+    let session: serde_json::Value =
+        serde_json::from_str(&ok(&["session", "describe", s])).unwrap();
+    assert_eq!(session["settings"]["kappa"], 0.9);
+    let config: Vec<(String, serde_json::Value)> = session["task"]["keys"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|k| (k["key"].as_str().unwrap().to_owned(), k["value"].clone()))
+        .collect();
+    assert!(
+        config.contains(&("ilc_lead".into(), "0.03s".into())),
+        "{config:?}"
+    );
+    assert!(
+        config.contains(&("switch".into(), "patience:2".into())),
+        "{config:?}"
+    );
+    assert_eq!(
+        session["task"]["theta_length"], 40,
+        "2 DOF × the default 20 kernels"
+    );
+
+    let p: serde_json::Value = serde_json::from_str(&ok(&["session", "ask", s])).unwrap();
+    let n = p["plan"]["time"].as_array().unwrap().len();
+    // The first proposal is θ₁, whose plan is the reference itself.
+    assert_eq!(p["reference"]["position"], p["plan"]["position"]);
+    let rows: Vec<Vec<f64>> = (0..n).map(|_| vec![0.01, -0.02]).collect();
+    let doc = serde_json::json!({ "costs": vec![0.5; n], "signals": { "ilc.error": rows } });
+    let (code, out, err) = direx(
+        &["session", "tell", s, "--id", "0", "--json"],
+        &doc.to_string(),
+    );
+    assert_eq!(code, 0, "{err}");
+    let told: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!((told["total"].as_f64().unwrap() - 0.5 * n as f64).abs() < 1e-9);
+    // A document without the signal the directed trial needs is refused, nothing written.
+    ok(&["session", "ask", s]);
+    let bare = serde_json::json!({ "costs": vec![0.5; n] });
+    let (code, _, err) = direx(
+        &["session", "tell", s, "--id", "1", "--json"],
+        &bare.to_string(),
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("ilc.error"), "{err}");
+    let (code, _, err) = direx(
+        &["session", "tell", s, "--id", "1", "--json"],
+        "{\"cost\": []}",
+    );
+    assert_eq!(code, 2);
+    assert!(err.contains("not an outcome document"), "{err}");
+    let status: serde_json::Value =
+        serde_json::from_str(&ok(&["session", "status", s, "--format", "json"])).unwrap();
+    assert_eq!(status["trials"], 1, "{status}");
+}

@@ -30,8 +30,10 @@ pub enum BeforeNBest {
     /// learner that only explores at random therefore keeps Algorithm 1's θ₁ for its first
     /// N_b trials, an unbiased sample around the initial policy for its first update.
     #[default]
+    #[serde(rename = "best")]
     BestTrial,
     /// The paper's Algorithm 1 literally: θ_{i+1} = θ₁.
+    #[serde(rename = "theta1")]
     Theta1,
 }
 

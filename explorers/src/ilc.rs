@@ -39,8 +39,8 @@ pub struct IlcConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub auto_lead: Option<usize>,
     /// `Some(f_c)`: a zero-phase low-pass Q-filter of cutoff f_c (Hz) on the correction
-    /// η e(k + shift): a first-order filter run forwards, then backwards, over the sample
-    /// times. The correction's content above f_c, where a lagging plant's phase makes the
+    /// η e(k + shift): a first-order filter run forwards, then backwards, at the signal's
+    /// mean sample period ([`zero_phase_low_pass`]). The correction's content above f_c, where a lagging plant's phase makes the
     /// update grow instead of shrink, is left out. `None`: no filter.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub q_cutoff: Option<f64>,
@@ -177,8 +177,11 @@ impl Ilc {
             };
             eta * predicted
         });
-        if let Some(cutoff) = self.config.q_cutoff {
-            zero_phase_low_pass(&u.stamps, &mut correction, cutoff);
+        if let Some(cutoff) = self.config.q_cutoff
+            && n > 1
+        {
+            let period = (u.stamps[n - 1] - u.stamps[0]) / (n - 1) as f64;
+            zero_phase_low_pass(&mut correction, low_pass_alpha(period, cutoff));
         }
         let values = (&u.values + correction) * kappa;
         Ok(Signal::new(u.stamps.clone(), values))
@@ -226,26 +229,24 @@ pub fn estimate_lead(reference: &Signal, trials: &[(Signal, Signal)], max: usize
     (value.is_finite() && value > 0.0).then_some(best)
 }
 
-/// Filters each column of `values` (samples at `stamps`) with the first-order low-pass of
-/// cutoff `cutoff` Hz, forwards and then backwards: no phase shift, the magnitude response
-/// squared.
-fn zero_phase_low_pass(stamps: &[f64], values: &mut DMatrix<f64>, cutoff: f64) {
+/// The smoothing factor α = Δt / (RC + Δt), RC = 1 / (2π f_c), of a first-order
+/// low-pass of cutoff `cutoff` Hz sampled every `dt` s.
+pub fn low_pass_alpha(dt: f64, cutoff: f64) -> f64 {
+    let rc = 1.0 / (2.0 * std::f64::consts::PI * cutoff);
+    dt / (rc + dt)
+}
+
+/// Filters each column of `values` with the first-order low-pass
+/// y(k) = y(k−1) + α (x(k) − y(k−1)), forwards and then backwards: no phase shift, the
+/// magnitude response squared (a zero-phase Q-filter; α from [`low_pass_alpha`]).
+pub fn zero_phase_low_pass(values: &mut DMatrix<f64>, alpha: f64) {
     let n = values.nrows();
-    if n < 2 {
-        return;
-    }
-    let gain = |k: usize, j: usize| {
-        let dt = (stamps[k] - stamps[j]).abs();
-        1.0 - (-2.0 * std::f64::consts::PI * cutoff * dt).exp()
-    };
     for c in 0..values.ncols() {
         for k in 1..n {
-            let a = gain(k, k - 1);
-            values[(k, c)] = values[(k - 1, c)] + a * (values[(k, c)] - values[(k - 1, c)]);
+            values[(k, c)] = values[(k - 1, c)] + alpha * (values[(k, c)] - values[(k - 1, c)]);
         }
-        for k in (0..n - 1).rev() {
-            let a = gain(k + 1, k);
-            values[(k, c)] = values[(k + 1, c)] + a * (values[(k, c)] - values[(k + 1, c)]);
+        for k in (0..n.saturating_sub(1)).rev() {
+            values[(k, c)] = values[(k + 1, c)] + alpha * (values[(k, c)] - values[(k + 1, c)]);
         }
     }
 }
@@ -449,6 +450,40 @@ impl Explorer for SpeedIlc {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_estimated_lead_is_a_pure_delay_in_samples_whatever_the_offset() {
+        let n = 200;
+        let stamps: Vec<f64> = (0..n).map(|k| k as f64 * 0.01).collect();
+        let smooth = |k: usize| {
+            let x = k as f64 / (n - 1) as f64;
+            10.0 * x.powi(3) - 15.0 * x.powi(4) + 6.0 * x.powi(5)
+        };
+        let reference = Signal::new(stamps.clone(), DMatrix::from_fn(n, 1, |k, _| smooth(k)));
+        for delay in [0usize, 1, 4, 9] {
+            // y(k) = u(k − delay) − 0.01 (a sag); e = r − y with u = r.
+            let e = DMatrix::from_fn(n, 1, |k, _| {
+                smooth(k) - (smooth(k.saturating_sub(delay)) - 0.01)
+            });
+            let pair = (reference.clone(), Signal::new(stamps.clone(), e));
+            assert_eq!(estimate_lead(&reference, &[pair], 20), Some(delay));
+        }
+        let still = Signal::new(stamps.clone(), DMatrix::zeros(n, 1));
+        let pair = (still.clone(), still.clone());
+        assert_eq!(
+            estimate_lead(&still, &[pair], 20),
+            None,
+            "no motion, no estimate"
+        );
+    }
+
+    #[test]
+    fn the_zero_phase_low_pass_keeps_a_constant_and_damps_an_alternation() {
+        let mut m = DMatrix::from_fn(50, 2, |k, c| if c == 1 && k % 2 == 1 { -1.0 } else { 1.0 });
+        zero_phase_low_pass(&mut m, low_pass_alpha(0.01, 2.0));
+        assert!(m.column(0).iter().all(|v| (v - 1.0).abs() < 1e-12));
+        assert!(m.column(1).rows(30, 10).amax() < 0.05, "{}", m.column(1));
+    }
 
     #[test]
     fn phase_shift_is_eq_18() {

@@ -18,6 +18,6 @@ pub use error::ExplorerError;
 pub use gaussian::{Covariance, Gaussian, GaussianConfig};
 pub use ilc::{
     EndRule, Ilc, IlcConfig, SpeedIlc, SpeedIlcConfig, estimate_lead, interpolate_phase,
-    phase_shift,
+    low_pass_alpha, phase_shift, zero_phase_low_pass,
 };
 pub use scheduled::{Scheduled, SwitchRule};

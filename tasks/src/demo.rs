@@ -7,7 +7,7 @@
 //! template for plugging a task of one's own into a [`Learner`](direx_core::Learner) and
 //! into the experiment path (`direx run demo`).
 
-use crate::experiment::{Experiment, LearnerKind, LearnerSettings, Setup, TaskDef};
+use crate::experiment::{Experiment, LearnerKind, LearnerSettings, Setup, TaskDef, ThetaBlock};
 use direx_core::validate::{Check, Valid, at_least, finite, non_negative, positive};
 use direx_core::{Explorer, Outcome, Params, Plan, Result, StreamRng, Task};
 use direx_policies::{Demo, DmpPolicy, FitOptions, Sampling, fit};
@@ -95,6 +95,16 @@ impl TaskDef for DemoTask {
     const NAME: &'static str = "demo";
     const SUMMARY: &'static str =
         "2-DOF joint-space via-point DMP, the smallest learning run (no directed explorer)";
+    const KEYS: &'static [(&'static str, &'static str)] = &[
+        ("via", "the via point y_vp, one value per DOF"),
+        ("t_via", "t_vp, when the DMP should pass it, s"),
+        ("k_acc", "K_a, weight of the squared acceleration"),
+        ("k_via", "K_vp, weight of the squared via-point distance"),
+        (
+            "kernels",
+            "kernels per DOF of the fitted DMP (θ has 2 × kernels entries)",
+        ),
+    ];
     type Config = ViaPoint2;
 
     fn from_config(config: Valid<ViaPoint2>) -> Result<Self> {
@@ -138,6 +148,21 @@ impl Experiment for DemoTask {
 
     fn cost_parts(&self) -> &'static [&'static str] {
         &["via_point"]
+    }
+
+    /// DOF-major: DOF 1's kernel weights, then DOF 2's.
+    fn layout(&self) -> Vec<ThetaBlock> {
+        let k = self.theta_1.len() / 2;
+        (1..=2)
+            .map(|d| {
+                ThetaBlock::new(
+                    format!("dof {d}"),
+                    k,
+                    format!("forcing-term weights w of DOF {d}'s DMP, kernels 1–{k} (eq. 2)"),
+                    "plan units",
+                )
+            })
+            .collect()
     }
 
     fn default_run(&self) -> (usize, usize) {

@@ -22,7 +22,8 @@
 
 use crate::error::TaskError;
 use crate::experiment::{
-    Experiment, LearnerKind, LearnerSettings, Setup, SignalNeed, TaskDef, trajectory_ilc,
+    Experiment, LearnerKind, LearnerSettings, Setup, SignalNeed, TaskDef, ThetaBlock,
+    trajectory_ilc,
 };
 use direx_core::validate::{Check, Valid, at_least, positive, require, unit_interval};
 use direx_core::{
@@ -70,7 +71,7 @@ pub struct ExternalConfig {
     pub ilc_lead: Lead,
     /// Cutoff (Hz) of the zero-phase low-pass Q-filter on ILC's correction (shape
     /// learning); `null` for none.
-    pub q_cutoff: Option<f64>,
+    pub ilc_q_cutoff: Option<f64>,
     /// When directed exploration hands over to random: `first_non_decrease` (the paper's:
     /// the first directed trial that does not lower the best cost), `patience:K` (K such
     /// trials in a row), or `relative:R` (a trial that lowers the best by less than the
@@ -197,7 +198,7 @@ impl Default for ExternalConfig {
             kappa: 1.0,
             eta: 0.5,
             ilc_lead: Lead::Named("auto".into()),
-            q_cutoff: None,
+            ilc_q_cutoff: None,
             switch: "first_non_decrease".into(),
             explore_ratio: Some(0.25),
             explore_around: "best".into(),
@@ -242,8 +243,8 @@ impl Check for ExternalConfig {
             self.eta.is_finite() && self.eta != 0.0,
         )?;
         self.ilc_lead.resolve(self.dt * self.every as f64)?;
-        if let Some(f) = self.q_cutoff {
-            positive("q_cutoff", f)?;
+        if let Some(f) = self.ilc_q_cutoff {
+            positive("ilc_q_cutoff", f)?;
         }
         parse_switch(&self.switch)?;
         if let Some(r) = self.explore_ratio {
@@ -387,6 +388,50 @@ pub struct External {
 impl TaskDef for External {
     const NAME: &'static str = "external";
     const SUMMARY: &'static str = "the user's own DMP on the user's robot (robot sessions only: session new --task external --dmp FILE)";
+    const KEYS: &'static [(&'static str, &'static str)] = &[
+        (
+            "dmp",
+            "the DMP (`direx dmp fit` JSON); --dmp FILE or --demo FILE sets it",
+        ),
+        ("dt", "Euler step of the rollout, s"),
+        ("every", "record a plan sample every this many Euler steps"),
+        (
+            "speed",
+            "null: learn the shape (θ = weights); M: learn a speed profile of M kernels (θ = v)",
+        ),
+        ("nu_max", "ν_max of eq. (16) (speed learning)"),
+        ("xi_nu", "ξ_ν of eq. (16) (speed learning)"),
+        ("xi_d", "ξ_d of eq. (16) (speed learning)"),
+        ("delta_t", "δt of eq. (18), s (speed learning)"),
+        (
+            "kappa",
+            "κ in (0, 1], ILC's forgetting factor (eq. 15 or 17)",
+        ),
+        (
+            "eta",
+            "η, ILC's learning gain (eq. 15 or 17); --eta overrides it",
+        ),
+        (
+            "ilc_lead",
+            "the lead δ of e(k + δ) in eq. (15): auto (estimated from the trials), samples (3), or seconds (\"0.04s\")",
+        ),
+        (
+            "ilc_q_cutoff",
+            "cutoff of the zero-phase low-pass Q-filter on ILC's correction, Hz (null: none)",
+        ),
+        (
+            "switch",
+            "when directed exploration hands over: first_non_decrease, patience:K, or relative:R",
+        ),
+        (
+            "explore_ratio",
+            "random phase: move the plan by this fraction of the best trial's RMS error (null: the fixed σ)",
+        ),
+        (
+            "explore_around",
+            "random phase: sample around the best trial (best) or the updater's θ_i (policy)",
+        ),
+    ];
     type Config = ExternalConfig;
 
     fn from_config(config: Valid<ExternalConfig>) -> direx_core::Result<Self> {
@@ -468,7 +513,7 @@ impl Experiment for External {
             };
             let base = IlcConfig {
                 end: EndRule::Hold,
-                q_cutoff: self.config.q_cutoff,
+                q_cutoff: self.config.ilc_q_cutoff,
                 ..IlcConfig::new(settings.kappa, settings.eta)
             };
             let config = match lead {
@@ -554,6 +599,29 @@ impl Experiment for External {
 
     fn cost_parts(&self) -> &'static [&'static str] {
         &[]
+    }
+
+    /// Shape: DOF-major forcing-term weights; speed: the speed profile's weights.
+    fn layout(&self) -> Vec<ThetaBlock> {
+        let k = self.dmp.kernels().len();
+        match self.config.speed {
+            None => (1..=self.dmp.dof())
+                .map(|d| {
+                    ThetaBlock::new(
+                        format!("dof {d}"),
+                        k,
+                        format!("forcing-term weights w of DOF {d}, kernels 1–{k} (eq. 2)"),
+                        "the DMP's position units",
+                    )
+                })
+                .collect(),
+            Some(m) => vec![ThetaBlock::new(
+                "v",
+                m,
+                format!("speed-profile weights of ν(x) = 1 + vᵀΨ(x), kernels 1–{m} (eq. 9)"),
+                "",
+            )],
+        }
     }
 
     fn signals(&self) -> Vec<SignalNeed> {

@@ -39,7 +39,8 @@ enum Command {
     /// (mean ± std) and the task's figure, all in `--out`.
     Run(Box<RunArgs>),
     /// Score θ vectors (JSON arrays, one per line on stdin) on a task; one JSON line out
-    /// per θ with `total` and the task's named cost parts.
+    /// per θ with `total` and the task's named cost parts. θ's length, its layout and θ₁
+    /// (a valid first line) are what `direx describe TASK` prints.
     Eval(EvalArgs),
     /// The model-based reference optimum of a task's cost (the yardstick learners are
     /// measured against); one JSON line.
@@ -51,6 +52,10 @@ enum Command {
     /// writes: `direx merge OUT_DIR PARTS…` (each part a shard's `--out` directory or its
     /// `partial.json`).
     Merge(MergeArgs),
+    /// What a task is: θ₁ as a JSON array, what θ's entries are (blocks, meaning, units),
+    /// the cost's parts, the signals a robot tell needs, and every configuration key with
+    /// its value, default and description (`session describe DIR` for a session's).
+    Describe(DescribeArgs),
     /// Fit or roll out a dynamic movement primitive.
     #[command(subcommand)]
     Dmp(DmpCommand),
@@ -75,6 +80,13 @@ struct ConfigArgs {
     /// K_u, the weight of the parameter cost: an alias of `--set k_u=K`.
     #[arg(long, value_name = "K")]
     ku: Option<f64>,
+}
+
+#[derive(Args)]
+#[command(allow_negative_numbers = true)]
+struct DescribeArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
 }
 
 #[derive(Args)]
@@ -323,6 +335,23 @@ fn experiment(
     a: &ConfigArgs,
     aliases: &[(&str, Option<f64>)],
 ) -> Result<Instance, String> {
+    let (entry, config) = resolved(registry, a, aliases)?;
+    entry.build(config).map_err(|e| e.to_string())
+}
+
+/// The task a command names and its configuration resolved from the defaults, `--config`,
+/// the aliases and `--set`, in that order, not yet built.
+fn resolved<'r>(
+    registry: &'r Registry,
+    a: &ConfigArgs,
+    aliases: &[(&str, Option<f64>)],
+) -> Result<
+    (
+        &'r dyn direx_tasks::experiment::TaskEntry,
+        serde_json::Value,
+    ),
+    String,
+> {
     let entry = registry.get(&a.task).map_err(|e| e.to_string())?;
     let file = match &a.config {
         None => None,
@@ -344,7 +373,16 @@ fn experiment(
     }
     sets.extend(a.set.iter().cloned());
     let config = resolve_config(entry, file, &sets).map_err(|e| e.to_string())?;
-    entry.build(config).map_err(|e| e.to_string())
+    Ok((entry, config))
+}
+
+/// `direx describe TASK`: θ₁, θ's layout, the cost parts, the signals and every
+/// configuration key, as one JSON document.
+fn describe_task(registry: &Registry, a: &DescribeArgs) -> Result<(), String> {
+    let (entry, config) = resolved(registry, &a.config, &[("k_u", a.config.ku)])?;
+    let description = direx_tasks::experiment::describe(entry, config);
+    let text = serde_json::to_string_pretty(&description).map_err(|e| e.to_string())?;
+    report(&format!("{text}\n"))
 }
 
 /// A progress bar over every trial of a run, drawn only on a terminal.
@@ -867,6 +905,7 @@ fn main() -> ExitCode {
         Command::Dmp(DmpCommand::Fit(a)) => dmp_fit(a),
         Command::Dmp(DmpCommand::Rollout(a)) => dmp_rollout(a),
         Command::Tasks => list_tasks(&registry),
+        Command::Describe(a) => describe_task(&registry, a),
         Command::Run(a) => run_task(&registry, a),
         Command::Eval(a) => eval_task(&registry, a),
         Command::Optimum(a) => optimum_task(&registry, a),

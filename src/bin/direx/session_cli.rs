@@ -24,6 +24,9 @@ pub(crate) enum SessionCommand {
     Abandon(AbandonArgs),
     /// Where the session stands: trials, iteration, best cost, switch, pending id.
     Status(StatusArgs),
+    /// What the session learns: its learner and settings, and what `direx describe`
+    /// prints for its task (θ₁, θ's layout, signals, every configuration key).
+    Describe(DescribeArgs),
     /// The learning curve so far: `convergence.png` and `convergence.svg` in `--out`.
     Plot(PlotArgs),
     /// Drive the simulated task through the store for N more trials (a rehearsal of the
@@ -98,8 +101,18 @@ pub(crate) struct TellArgs {
     id: u64,
     /// The per-step costs, one per plan sample (the t = 0 sample included): one number per
     /// line (an optional header line) or one row; `-` reads standard input.
-    #[arg(long, value_name = "FILE")]
-    costs: PathBuf,
+    #[arg(
+        long,
+        value_name = "FILE",
+        required_unless_present = "json",
+        conflicts_with = "json"
+    )]
+    costs: Option<PathBuf>,
+    /// Read the whole outcome as one JSON document from standard input instead:
+    /// `{"costs": [...], "terminal": 0.0, "signals": {"ilc.error": [[e1, e2], ...]}}`, each
+    /// signal one row per plan sample (`terminal` and `signals` optional).
+    #[arg(long, conflicts_with_all = ["signals", "terminal"])]
+    json: bool,
     /// The terminal cost r(N+1).
     #[arg(long, default_value_t = 0.0)]
     terminal: f64,
@@ -120,6 +133,12 @@ pub(crate) struct AbandonArgs {
     /// Why (recorded with the session).
     #[arg(long, default_value = "abandoned")]
     reason: String,
+}
+
+#[derive(Args)]
+pub(crate) struct DescribeArgs {
+    /// The session directory.
+    dir: PathBuf,
 }
 
 #[derive(Args)]
@@ -160,6 +179,21 @@ pub(crate) fn session(registry: &Registry, command: &SessionCommand) -> Result<(
             report(&format!("abandoned {}\n", a.id))
         }
         SessionCommand::Status(a) => status(registry, a),
+        SessionCommand::Describe(a) => {
+            let s = open(registry, &a.dir)?;
+            let spec = s.spec();
+            let entry = registry.get(&spec.task).map_err(|e| e.to_string())?;
+            let description = direx_tasks::experiment::describe(entry, spec.config.clone());
+            let document = serde_json::json!({
+                "learner": spec.learner,
+                "settings": spec.settings,
+                "seed": spec.seed,
+                "series": spec.series,
+                "task": description,
+            });
+            let text = serde_json::to_string_pretty(&document).map_err(|e| e.to_string())?;
+            report(&format!("{text}\n"))
+        }
         SessionCommand::Plot(a) => plot(registry, a),
         SessionCommand::Run(a) => {
             let mut s = open(registry, &a.dir)?;
@@ -264,12 +298,14 @@ fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
     report(&text)
 }
 
-fn proposal_json(p: &Proposal) -> serde_json::Value {
-    let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
-        (0..m.nrows())
-            .map(|k| m.row(k).iter().copied().collect())
-            .collect()
-    };
+/// The rows of `m`, as JSON arrays.
+fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|k| m.row(k).iter().copied().collect())
+        .collect()
+}
+
+fn proposal_json(p: &Proposal, reference: Option<&direx_core::Plan>) -> serde_json::Value {
     serde_json::json!({
         "id": p.id.index,
         "iteration": p.iteration,
@@ -284,6 +320,10 @@ fn proposal_json(p: &Proposal) -> serde_json::Value {
             "velocity": rows(&p.plan.velocity),
             "acceleration": rows(&p.plan.acceleration),
         },
+        "reference": reference.map(|r| serde_json::json!({
+            "time": r.time,
+            "position": rows(&r.position),
+        })),
     })
 }
 
@@ -294,7 +334,8 @@ fn ask(registry: &Registry, a: &AskArgs) -> Result<(), String> {
     let mut s = open(registry, &a.dir)?;
     let p = s.ask().map_err(|e| e.to_string())?;
     if a.format == "json" {
-        return report(&format!("{}\n", proposal_json(&p)));
+        let reference = s.reference();
+        return report(&format!("{}\n", proposal_json(&p, reference.as_ref())));
     }
     let mut out = format!("# proposal {}, iteration {}\n", p.id.index, p.iteration).into_bytes();
     write_plan_csv(&p.plan, &mut out).map_err(|e| e.to_string())?;
@@ -304,31 +345,60 @@ fn ask(registry: &Registry, a: &AskArgs) -> Result<(), String> {
 /// The numbers of a CSV file ([`parse_numbers_csv`]); `-` reads standard input.
 fn read_numbers(path: &Path) -> Result<NumberTable, String> {
     if path == Path::new("-") {
-        let mut text = String::new();
-        std::io::Read::read_to_string(
-            &mut std::io::Read::take(std::io::stdin(), MAX_FILE_BYTES + 1),
-            &mut text,
-        )
-        .map_err(|e| format!("stdin: cannot read: {e}"))?;
-        if text.len() as u64 > MAX_FILE_BYTES {
-            return Err(format!(
-                "stdin: more than the {MAX_FILE_BYTES} bytes an input may have (limits::MAX_FILE_BYTES)"
-            ));
-        }
+        let text = read_stdin()?;
         return parse_numbers_csv(&text, "stdin").map_err(|e| e.to_string());
     }
     let text = read_text(path)?;
     parse_numbers_csv(&text, &path.display().to_string()).map_err(|e| e.to_string())
 }
 
-fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
+/// One signal as a tell gives it: its name, where it came from (for messages), its stamps
+/// when a first column `t` or `x` gave them, and its rows.
+type GivenSignal = (String, String, Option<Vec<f64>>, Vec<Vec<f64>>);
+
+/// What a tell gives: costs, terminal cost and signals.
+struct Given {
+    costs: Vec<f64>,
+    terminal: f64,
+    signals: Vec<GivenSignal>,
+}
+
+/// The outcome document of `tell --json`.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OutcomeDocument {
+    costs: Vec<f64>,
+    #[serde(default)]
+    terminal: f64,
+    #[serde(default)]
+    signals: std::collections::BTreeMap<String, Vec<Vec<f64>>>,
+}
+
+/// Standard input as text, at most [`MAX_FILE_BYTES`].
+fn read_stdin() -> Result<String, String> {
+    let mut text = String::new();
+    std::io::Read::read_to_string(
+        &mut std::io::Read::take(std::io::stdin(), MAX_FILE_BYTES + 1),
+        &mut text,
+    )
+    .map_err(|e| format!("stdin: cannot read: {e}"))?;
+    if text.len() as u64 > MAX_FILE_BYTES {
+        return Err(format!(
+            "stdin: more than the {MAX_FILE_BYTES} bytes an input may have (limits::MAX_FILE_BYTES)"
+        ));
+    }
+    Ok(text)
+}
+
+/// The outcome as `--costs`, `--terminal` and `--signal` give it.
+fn given_from_files(a: &TellArgs, costs: &Path) -> Result<Given, String> {
     if !a.terminal.is_finite() {
         return Err(format!(
             "--terminal must be finite, got {}",
             Num(a.terminal)
         ));
     }
-    let from_stdin = std::iter::once(a.costs.as_path())
+    let from_stdin = std::iter::once(costs)
         .chain(
             a.signals
                 .iter()
@@ -341,56 +411,104 @@ fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
             "only one of --costs and the --signal files can be `-` (standard input)".into(),
         );
     }
-    let rows = read_numbers(&a.costs)?.rows;
-    let costs: Vec<f64> = if rows.len() == 1 {
+    let rows = read_numbers(costs)?.rows;
+    let costs_read: Vec<f64> = if rows.len() == 1 {
         rows[0].clone()
     } else if rows.iter().all(|r| r.len() == 1) {
         rows.iter().map(|r| r[0]).collect()
     } else {
         return Err(format!(
             "{}: costs must be one column (one per line) or one row",
-            a.costs.display()
+            costs.display()
         ));
     };
-    let mut s = open(registry, &a.dir)?;
-    // Already told, abandoned, unknown or not the pending one: say so before reading more.
-    let plan = s.pending_for(a.id).map_err(|e| e.to_string())?.plan;
-    let mut outcome = Outcome::new(costs, a.terminal);
+    let mut signals = Vec::new();
     for given in &a.signals {
         let Some((name, file)) = given.split_once('=') else {
             return Err(format!("--signal expects NAME=FILE, got `{given}`"));
         };
-        let path = Path::new(file);
-        let NumberTable { header, rows } = read_numbers(path)?;
+        let NumberTable { header, rows } = read_numbers(Path::new(file))?;
         let stamped = header
             .as_ref()
             .and_then(|h| h.first())
             .is_some_and(|h| h == "t" || h == "x");
-        let (stamps, values): (Vec<f64>, Vec<Vec<f64>>) = if stamped {
-            rows.iter().map(|r| (r[0], r[1..].to_vec())).unzip()
+        if stamped {
+            let (stamps, values): (Vec<f64>, Vec<Vec<f64>>) =
+                rows.iter().map(|r| (r[0], r[1..].to_vec())).unzip();
+            signals.push((name.to_owned(), file.to_owned(), Some(stamps), values));
         } else {
-            if rows.len() != plan.len() {
-                return Err(format!(
-                    "{file}: {} rows for a plan of {} samples (give one per sample, or stamps in a first column t or x)",
-                    rows.len(),
-                    plan.len()
-                ));
+            signals.push((name.to_owned(), file.to_owned(), None, rows));
+        }
+    }
+    Ok(Given {
+        costs: costs_read,
+        terminal: a.terminal,
+        signals,
+    })
+}
+
+/// The outcome as `tell --json` reads it from standard input.
+fn given_from_json() -> Result<Given, String> {
+    let text = read_stdin()?;
+    let doc: OutcomeDocument =
+        serde_json::from_str(&text).map_err(|e| format!("stdin: not an outcome document: {e}"))?;
+    if !doc.terminal.is_finite() {
+        return Err(format!(
+            "stdin: terminal must be finite, got {}",
+            Num(doc.terminal)
+        ));
+    }
+    Ok(Given {
+        costs: doc.costs,
+        terminal: doc.terminal,
+        signals: doc
+            .signals
+            .into_iter()
+            .map(|(name, rows)| (name.clone(), format!("stdin: signal `{name}`"), None, rows))
+            .collect(),
+    })
+}
+
+fn tell(registry: &Registry, a: &TellArgs) -> Result<(), String> {
+    let given = match &a.costs {
+        Some(costs) => given_from_files(a, costs)?,
+        None => given_from_json()?,
+    };
+    let mut s = open(registry, &a.dir)?;
+    // Already told, abandoned, unknown or not the pending one: say so before reading more.
+    let plan = s.pending_for(a.id).map_err(|e| e.to_string())?.plan;
+    let mut outcome = Outcome::new(given.costs, given.terminal);
+    for (name, file, stamps, values) in given.signals {
+        let stamps = match stamps {
+            Some(stamps) => stamps,
+            None => {
+                if values.len() != plan.len() {
+                    return Err(format!(
+                        "{file}: {} rows for a plan of {} samples (give one per sample, or stamps in a first column t or x)",
+                        values.len(),
+                        plan.len()
+                    ));
+                }
+                if name == signal::ILC_DEVIATION {
+                    plan.phase.clone()
+                } else {
+                    plan.time.clone()
+                }
             }
-            let stamps = if name == signal::ILC_DEVIATION {
-                plan.phase.clone()
-            } else {
-                plan.time.clone()
-            };
-            (stamps, rows)
         };
         let cols = values.first().map_or(0, Vec::len);
         if cols == 0 {
             return Err(format!("{file}: no value columns"));
         }
+        if let Some(k) = values.iter().position(|r| r.len() != cols) {
+            return Err(format!(
+                "{file}: row {} has {} values, the first has {cols}",
+                k + 1,
+                values[k].len()
+            ));
+        }
         let m = DMatrix::from_fn(values.len(), cols, |i, j| values[i][j]);
-        outcome
-            .signals
-            .insert(name.to_owned(), Signal::new(stamps, m));
+        outcome.signals.insert(name, Signal::new(stamps, m));
     }
     let told = s.tell(a.id, outcome).map_err(|e| e.to_string())?;
     let reply = serde_json::json!({

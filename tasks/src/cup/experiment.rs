@@ -4,7 +4,7 @@
 use super::{Cup, CupConfig, CupIlc, LevelIlc, ModelIlc};
 use crate::experiment::{
     Color, Experiment, Learned, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
-    Scene, Setup, SignalNeed, TaskDef,
+    Scene, Setup, SignalNeed, TaskDef, ThetaBlock,
 };
 use direx_core::validate::Valid;
 use direx_core::{Explorer, IlcModel, Params};
@@ -14,6 +14,63 @@ use std::sync::Arc;
 impl TaskDef for Cup {
     const NAME: &'static str = "cup";
     const SUMMARY: &'static str = "carry a glass of water along an S-bend as fast as possible without spilling (paper §4.3, Figs. 7-8); speed-profile ILC";
+    const KEYS: &'static [(&'static str, &'static str)] = &[
+        (
+            "demo_duration",
+            "T₀, the demonstration's duration and the DMP's τ, s",
+        ),
+        ("dt", "the Euler step and the sensor's reading interval, s"),
+        ("kernels", "kernels per DOF of the shape DMP"),
+        (
+            "speed_kernels",
+            "M, kernels of the speed profile (θ has M entries)",
+        ),
+        ("nu_min", "ν_min, the floor of the speed profile"),
+        ("end_phase", "the phase at which the motion ends"),
+        (
+            "settle",
+            "how long the simulation and the sensor go on after the end, s",
+        ),
+        (
+            "plant",
+            "the simulated glass and liquid: fill (m), radius (m), zeta",
+        ),
+        (
+            "model",
+            "the nominal glass and liquid the model-based ILC uses",
+        ),
+        ("gravity", "g, m/s²"),
+        ("ring", "the ring's height above the resting level, m"),
+        (
+            "sensor_high",
+            "the sensor's reading while the liquid touches the ring, V",
+        ),
+        ("u0", "U₀ of eqs. (22)–(23), V"),
+        ("gamma", "γ of eq. (22)"),
+        ("window", "readings per cost window"),
+        (
+            "duration_weight",
+            "the terminal cost per second of duration",
+        ),
+        (
+            "ilc",
+            "which speed ILC directs the first phase: model, level, or paper",
+        ),
+        (
+            "ilc_margin",
+            "model and level ILC: the target peak elevation as a fraction of the ring height",
+        ),
+        (
+            "ilc_step_limit",
+            "level ILC: the largest factor by which one step changes ν",
+        ),
+        ("ilc_nu_cap", "level ILC: the highest ν a step may set"),
+        ("ilc_trust", "model ILC: the longest step in v"),
+        ("nu_max", "ν_max of eq. (16) (paper ILC)"),
+        ("xi_nu", "ξ_ν of eq. (16) (paper ILC)"),
+        ("xi_d", "ξ_d of eq. (16) (paper ILC)"),
+        ("delta_t", "δt of eq. (18), s (paper ILC)"),
+    ];
     type Config = CupConfig;
 
     fn from_config(config: Valid<CupConfig>) -> direx_core::Result<Self> {
@@ -137,6 +194,17 @@ impl Experiment for Cup {
 
     fn cost_parts(&self) -> &'static [&'static str] {
         &["duration", "spill_windows", "peak_level"]
+    }
+
+    /// The speed profile's weights.
+    fn layout(&self) -> Vec<ThetaBlock> {
+        let m = self.config().speed_kernels;
+        vec![ThetaBlock::new(
+            "v",
+            m,
+            format!("speed-profile weights of ν(x) = 1 + vᵀΨ(x), kernels 1–{m} (eq. 9)"),
+            "",
+        )]
     }
 
     /// The cup's speed against the normalised arc length s for θ₁ (the demonstration's

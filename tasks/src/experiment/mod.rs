@@ -27,7 +27,9 @@ mod sweep;
 
 pub use learners::{LearnerKind, LearnerSettings, Overrides, assemble, trajectory_ilc};
 pub use log::TrialLog;
-pub use registry::{Entry, Registry, TaskDef, TaskEntry, resolve_config};
+pub use registry::{
+    Description, Entry, KeyDescription, Registry, TaskDef, TaskEntry, describe, resolve_config,
+};
 pub use run::{
     MAX_ITERATIONS, MAX_JOBS, MAX_TRIALS, RESULTS_SCHEMA, Results, RunDescription, RunRecord,
     RunSpec, Variant, evaluate, run, run_description, score_line,
@@ -76,6 +78,12 @@ pub trait Experiment: Send + Sync + 'static {
 
     /// The names of the cost parts the task reports, in the order `eval` prints them.
     fn cost_parts(&self) -> &'static [&'static str];
+
+    /// What θ's entries are, block by block in order ([`ThetaBlock`]); `direx describe`
+    /// prints it. Empty (the default) describes θ as one block of unnamed parameters.
+    fn layout(&self) -> Vec<ThetaBlock> {
+        Vec::new()
+    }
 
     /// A human title for reports and figures when the settings distinguish runs (the
     /// registry name when `None`, the default).
@@ -148,6 +156,36 @@ pub trait Experiment: Send + Sync + 'static {
     /// accepts such input; `None` (the default) accepts θ arrays only.
     fn evaluate_input(&self, _input: &serde_json::Value) -> Option<Result<direx_core::Outcome>> {
         None
+    }
+}
+
+/// One block of θ's entries, as [`Experiment::layout`] lists them.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ThetaBlock {
+    /// A short name, e.g. `joint 3` or `x`.
+    pub name: String,
+    /// How many consecutive entries of θ it holds.
+    pub entries: usize,
+    /// What they are, e.g. `DMP forcing-term weights of kernels 1–5`.
+    pub meaning: String,
+    /// Their unit, e.g. `rad/s²` (empty when dimensionless).
+    pub unit: String,
+}
+
+impl ThetaBlock {
+    /// A block of `entries` entries.
+    pub fn new(
+        name: impl Into<String>,
+        entries: usize,
+        meaning: impl Into<String>,
+        unit: impl Into<String>,
+    ) -> Self {
+        Self {
+            name: name.into(),
+            entries,
+            meaning: meaning.into(),
+            unit: unit.into(),
+        }
     }
 }
 
@@ -353,7 +391,9 @@ pub enum ExperimentError {
         known: String,
     },
     /// A configuration key the task does not have.
-    #[error("{task}: unknown setting `{key}` (valid keys: {valid})")]
+    #[error(
+        "{task}: unknown setting `{key}` (valid keys: {valid}; `direx describe {task}` says what each sets)"
+    )]
     UnknownKey {
         /// The task.
         task: &'static str,

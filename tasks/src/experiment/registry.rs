@@ -19,6 +19,12 @@ pub trait TaskEntry: Send + Sync {
     /// The default configuration, a JSON object whose keys are the valid settings.
     fn default_config(&self) -> serde_json::Value;
 
+    /// One line per configuration key, `(key, description)`; `direx describe` prints them
+    /// beside the defaults. Empty by default.
+    fn keys(&self) -> &'static [(&'static str, &'static str)] {
+        &[]
+    }
+
     /// `config` read as the task's configuration and written back (defaults filled in),
     /// or what is wrong with it.
     fn normalise(
@@ -37,6 +43,8 @@ pub trait TaskDef: Experiment + Sized + 'static {
     const NAME: &'static str;
     /// One line for `direx tasks`.
     const SUMMARY: &'static str;
+    /// One line per configuration key, `(key, description)`, for `direx describe`.
+    const KEYS: &'static [(&'static str, &'static str)] = &[];
     /// The configuration: serde with defaults for absent keys and unknown keys rejected
     /// (`#[serde(default, deny_unknown_fields)]`), validated by [`Check`].
     type Config: Serialize + DeserializeOwned + Default + Check;
@@ -68,6 +76,9 @@ where
 
     fn default_config(&self) -> serde_json::Value {
         serde_json::to_value(T::Config::default()).unwrap_or(serde_json::Value::Null)
+    }
+    fn keys(&self) -> &'static [(&'static str, &'static str)] {
+        T::KEYS
     }
 
     fn normalise(
@@ -205,4 +216,113 @@ pub fn resolve_config(
             task,
             source: Box::new(e),
         })
+}
+
+/// One configuration key as [`describe`] lists it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct KeyDescription {
+    /// The key, as `--set key=value` takes it.
+    pub key: String,
+    /// Its value in the configuration described.
+    pub value: serde_json::Value,
+    /// Its default.
+    pub default: serde_json::Value,
+    /// One line on what it sets (empty when the task gives none).
+    pub description: String,
+}
+
+/// What `direx describe` prints about a task: θ₁, what θ's entries are, the cost parts,
+/// the signals a robot tell needs, and every configuration key with its value, default
+/// and description.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Description {
+    /// The registry name.
+    pub task: &'static str,
+    /// The one-line summary.
+    pub summary: &'static str,
+    /// θ's length (`null` when the configuration does not build, e.g. `external` without
+    /// a DMP).
+    pub theta_length: Option<usize>,
+    /// θ₁, the initial policy.
+    pub theta_1: Option<Vec<f64>>,
+    /// θ's entries, block by block in order.
+    pub theta_layout: Vec<super::ThetaBlock>,
+    /// The named parts of the cost, in the order `eval` prints them.
+    pub cost_parts: Vec<&'static str>,
+    /// The signals a told outcome carries (a robot session's `tell --signal`).
+    pub signals: Vec<super::SignalNeed>,
+    /// Whether the user's robot executes the trials (one cost per plan sample then).
+    pub on_robot: Option<bool>,
+    /// The learners `direx run` runs by default.
+    pub default_learners: Vec<String>,
+    /// Why the configuration does not build, when it does not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub not_built: Option<String>,
+    /// Every configuration key.
+    pub keys: Vec<KeyDescription>,
+}
+
+/// Describes task `entry` in configuration `config` (resolved, e.g. by
+/// [`resolve_config`]); a configuration that does not build still lists its keys.
+pub fn describe(entry: &dyn TaskEntry, config: serde_json::Value) -> Description {
+    let defaults = entry.default_config();
+    let docs = entry.keys();
+    let keys = match (&config, &defaults) {
+        (serde_json::Value::Object(values), serde_json::Value::Object(defaults)) => values
+            .iter()
+            .map(|(key, value)| KeyDescription {
+                key: key.clone(),
+                value: value.clone(),
+                default: defaults
+                    .get(key)
+                    .cloned()
+                    .unwrap_or(serde_json::Value::Null),
+                description: docs
+                    .iter()
+                    .find(|(k, _)| k == key)
+                    .map_or(String::new(), |(_, d)| (*d).to_owned()),
+            })
+            .collect(),
+        _ => Vec::new(),
+    };
+    let mut description = Description {
+        task: entry.name(),
+        summary: entry.summary(),
+        theta_length: None,
+        theta_1: None,
+        theta_layout: Vec::new(),
+        cost_parts: Vec::new(),
+        signals: Vec::new(),
+        on_robot: None,
+        default_learners: Vec::new(),
+        not_built: None,
+        keys,
+    };
+    match entry.build(config) {
+        Ok(instance) => {
+            let theta_1 = instance.setup().theta_1.clone();
+            let mut layout = instance.layout();
+            if layout.is_empty() {
+                layout.push(super::ThetaBlock::new(
+                    "theta",
+                    theta_1.len(),
+                    "the task's parameters",
+                    "",
+                ));
+            }
+            description.theta_length = Some(theta_1.len());
+            description.theta_1 = Some(theta_1.iter().copied().collect());
+            description.theta_layout = layout;
+            description.cost_parts = instance.cost_parts().to_vec();
+            description.signals = instance.signals();
+            description.on_robot = Some(instance.on_robot());
+            description.default_learners = instance
+                .default_learners()
+                .iter()
+                .map(|k| k.name().to_owned())
+                .collect();
+        }
+        Err(e) => description.not_built = Some(e.to_string()),
+    }
+    description
 }

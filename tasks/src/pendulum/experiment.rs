@@ -4,7 +4,7 @@
 use super::{Pendulum, PendulumConfig, PendulumIlcMap};
 use crate::experiment::{
     Color, Experiment, ExperimentError, Learned, LearnerKind, LearnerSettings, Panel, Polyline,
-    Result, Scene, Setup, SignalNeed, TaskDef, trajectory_ilc,
+    Result, Scene, Setup, SignalNeed, TaskDef, ThetaBlock, trajectory_ilc,
 };
 use direx_core::validate::Valid;
 use direx_core::{Explorer, Outcome, Params};
@@ -14,6 +14,54 @@ use std::sync::Arc;
 impl TaskDef for Pendulum {
     const NAME: &'static str = "pendulum";
     const SUMMARY: &'static str = "pendulum on a compliant wrist traces a square (paper §4.2, Figs. 3-4); ILC: norm-optimal on a nominal model or the paper's";
+    const KEYS: &'static [(&'static str, &'static str)] = &[
+        (
+            "plant",
+            "the simulated plant: g (m/s²), k (N/m), l (m), m (kg), m_r (kg), zeta",
+        ),
+        (
+            "model",
+            "the nominal model the model-based ILC uses, same fields as plant",
+        ),
+        ("side", "the square's side, m"),
+        ("speed", "the speed along the square, m/s"),
+        (
+            "hold",
+            "how long the pendulum must stay still at the end, s",
+        ),
+        ("samples", "command samples"),
+        ("sample_dt", "time between command samples, s"),
+        ("steps_per_sample", "RK4 steps per command sample"),
+        ("kernels", "kernels per axis (θ has 2 × kernels entries)"),
+        (
+            "kernel_width",
+            "kernel standard deviation in units of the centre spacing",
+        ),
+        (
+            "ilc_map",
+            "how ILC's correction becomes θ: norm-optimal-tv, norm-optimal, or paper",
+        ),
+        (
+            "ilc_lead",
+            "the paper's map: the lead in samples of e(k + lead)",
+        ),
+        (
+            "ilc_q_cutoff",
+            "the paper's map: cutoff of the zero-phase low-pass on the correction, Hz (null: none)",
+        ),
+        (
+            "ilc_regularisation",
+            "the norm-optimal maps: λ relative to the normal matrix's mean diagonal (null: the map's default)",
+        ),
+        (
+            "ilc_tv_states",
+            "the time-varying map: linearise along the model's states (model) or the measured ones",
+        ),
+        (
+            "ilc_l1_epsilon",
+            "the norm-optimal maps: weigh each sample by 1/(‖e‖ + ε), ε in m (null: all alike)",
+        ),
+    ];
     type Config = PendulumConfig;
 
     fn from_config(config: Valid<PendulumConfig>) -> direx_core::Result<Self> {
@@ -104,6 +152,22 @@ impl Experiment for Pendulum {
 
     fn cost_parts(&self) -> &'static [&'static str] {
         &["square", "hold", "max_error"]
+    }
+
+    /// The x weights, then the y weights, of the robot's Cartesian command.
+    fn layout(&self) -> Vec<ThetaBlock> {
+        let k = self.config().kernels;
+        ["x", "y"]
+            .iter()
+            .map(|axis| {
+                ThetaBlock::new(
+                    *axis,
+                    k,
+                    format!("kernel weights of the robot's {axis} command, offsets from the start, kernels 1–{k}"),
+                    "m",
+                )
+            })
+            .collect()
     }
 
     fn signals(&self) -> Vec<SignalNeed> {

@@ -542,18 +542,8 @@ impl Pendulum {
 
     /// Zero-phase first-order low-pass (forward, then backward) of each column.
     fn zero_phase(&self, signal: &mut DMatrix<f64>, cutoff: f64) {
-        let dt = self.config.sample_dt;
-        let rc = 1.0 / (2.0 * std::f64::consts::PI * cutoff);
-        let alpha = dt / (rc + dt);
-        let n = signal.nrows();
-        for c in 0..signal.ncols() {
-            for k in 1..n {
-                signal[(k, c)] = signal[(k - 1, c)] + alpha * (signal[(k, c)] - signal[(k - 1, c)]);
-            }
-            for k in (0..n - 1).rev() {
-                signal[(k, c)] = signal[(k + 1, c)] + alpha * (signal[(k, c)] - signal[(k + 1, c)]);
-            }
-        }
+        let alpha = direx_explorers::low_pass_alpha(self.config.sample_dt, cutoff);
+        direx_explorers::zero_phase_low_pass(signal, alpha);
     }
 }
 

@@ -4,7 +4,7 @@
 use super::{Finish, IlcMap, OptimumOptions, ViaPoint, ViaPointConfig};
 use crate::experiment::{
     Color, Experiment, Learned, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
-    Reference, Scene, Setup, SignalNeed, TaskDef, trajectory_ilc,
+    Reference, Scene, Setup, SignalNeed, TaskDef, ThetaBlock, trajectory_ilc,
 };
 use direx_core::validate::Valid;
 use direx_core::{CostPart, Explorer, Params, Policy};
@@ -14,6 +14,45 @@ use std::sync::Arc;
 impl TaskDef for ViaPoint {
     const NAME: &'static str = "viapoint";
     const SUMMARY: &'static str = "10-DOF planar arm through a via-point (paper §4.1, Fig. 1); ILC: norm-optimal or the paper's refit";
+    const KEYS: &'static [(&'static str, &'static str)] = &[
+        ("dof", "d, the number of joints of the planar arm"),
+        ("link", "length of every link, m"),
+        ("tau", "τ, the DMP's duration, s"),
+        ("kernels", "kernels per joint (θ has dof × kernels entries)"),
+        ("dt", "Euler step of the DMP rollout, s"),
+        ("every", "record a plan sample every this many Euler steps"),
+        (
+            "k_a",
+            "K_a, weight of the squared joint accelerations (eq. 19)",
+        ),
+        (
+            "k_u",
+            "K_u, weight of the squared weights, the parameter cost (eq. 19)",
+        ),
+        (
+            "k_vp",
+            "K_vp, weight of the squared via-point distance (eq. 19)",
+        ),
+        ("via", "the via point x_vp the tip must pass, [x, y] in m"),
+        ("t_via", "t_vp, when the tip should pass the via point, s"),
+        (
+            "ilc_sigma",
+            "σ of the ILC error weighting exp(−(t − t_vp)²/σ) of eq. (21), s²",
+        ),
+        (
+            "ik_damping",
+            "damping λ of the pseudo-inverse inverse kinematics",
+        ),
+        ("ik_iterations", "damped pseudo-inverse steps per sample"),
+        (
+            "ilc_map",
+            "how ILC's corrected tip path becomes θ: norm-optimal, or refit (the paper's)",
+        ),
+        (
+            "optimum_finish",
+            "`direx optimum` only: weight of ending at rest at the goal (null: the paper's cost)",
+        ),
+    ];
     type Config = ViaPointConfig;
 
     fn from_config(config: Valid<ViaPointConfig>) -> direx_core::Result<Self> {
@@ -114,6 +153,24 @@ impl Experiment for ViaPoint {
 
     fn cost_parts(&self) -> &'static [&'static str] {
         &["acceleration", "parameter", "via_point"]
+    }
+
+    /// Joint-major: joint 1's kernel weights, then joint 2's, …
+    fn layout(&self) -> Vec<ThetaBlock> {
+        let c = self.config();
+        (1..=c.dof)
+            .map(|j| {
+                ThetaBlock::new(
+                    format!("joint {j}"),
+                    c.kernels,
+                    format!(
+                        "forcing-term weights w of joint {j}'s DMP, kernels 1–{} (eq. 2)",
+                        c.kernels
+                    ),
+                    "rad",
+                )
+            })
+            .collect()
     }
 
     fn signals(&self) -> Vec<SignalNeed> {
