@@ -87,17 +87,6 @@ fn run() -> Result<(), String> {
         let switch = session.learner().history().switch_iteration();
         drop(session);
         let _ = std::fs::remove_dir_all(&dir);
-        if std::env::var_os("ROBOT_LOOP_TRIALS").is_some() {
-            for r in &reports {
-                eprintln!(
-                    "{name}: {} {:?} rms {:.3} mm cost {:.4e}",
-                    r.trial,
-                    r.exploration,
-                    1e3 * r.rms,
-                    r.cost
-                );
-            }
-        }
         println!("{}", row(name, &reports, switch));
     }
     Ok(())
