@@ -172,12 +172,16 @@ def run(
     iterations: Optional[int] = None,
     seed: int = 1,
     threads: Optional[int] = None,
+    callback: Optional[Callable[[Dict[str, Any]], Any]] = None,
     **overrides: Any,
 ) -> Dict[str, Any]:
     """A Monte Carlo run as ``direx run`` does it: the same dict as its results.json, with
     ``costs``/``policy_costs`` (series, trials), ``mean``/``std`` (trials,) as arrays and
     ``switch_iteration`` per series. ``overrides`` are the learner flags (sigma, h, n_best,
-    eta, decay, lambda, before_n_best). A ``PythonTask`` runs on one thread."""
+    eta, decay, lambda, before_n_best). ``callback``, when given, is called with a dict
+    per trial (job, series, trial, iteration, exploration, total, policy_cost), from the
+    worker threads one at a time; an exception it raises stops the run. A ``PythonTask``
+    runs on one thread."""
     options = json.dumps(
         {
             "learners": list(learners or []),
@@ -189,8 +193,8 @@ def run(
         }
     )
     if isinstance(task, PythonTask):
-        return _results(_direx.run_python_json(task._handle, options))
-    return _results(_direx.run_json(task._handle, options))
+        return _results(_direx.run_python_json(task._handle, options, callback))
+    return _results(_direx.run_json(task._handle, options, callback))
 
 
 class Dmp:

@@ -1,7 +1,7 @@
 """Type stubs of direx (the direx-rl distribution)."""
 
 import os
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -44,6 +44,7 @@ def run(
     iterations: Optional[int] = ...,
     seed: int = ...,
     threads: Optional[int] = ...,
+    callback: Optional[Callable[[Dict[str, Any]], Any]] = ...,
     **overrides: Any,
 ) -> Dict[str, Any]: ...
 

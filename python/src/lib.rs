@@ -231,16 +231,53 @@ struct RunOptions {
 /// A Monte Carlo run as `direx run` does it, options as JSON ([`RunOptions`]); returns
 /// results.json's text.
 #[pyfunction]
-fn run_json(py: Python<'_>, task: &TaskHandle, options: &str) -> PyResult<String> {
-    run_instance(py, &task.instance, options, None)
+#[pyo3(signature = (task, options, callback=None))]
+fn run_json(
+    py: Python<'_>,
+    task: &TaskHandle,
+    options: &str,
+    callback: Option<Py<PyAny>>,
+) -> PyResult<String> {
+    run_instance(py, &task.instance, options, None, callback)
 }
 
-/// [`run_json`] on `instance`, on `force_threads` threads when given.
+/// Calls a Python function with a dict per trial (job, series, trial, iteration,
+/// exploration, total, policy_cost); an exception it raises stops the run.
+struct PyObserver {
+    callback: Py<PyAny>,
+}
+
+impl direx_core::Observer for PyObserver {
+    fn trial(&self, event: &direx_core::TrialEvent<'_>) -> direx_core::Result<()> {
+        Python::attach(|py| -> PyResult<()> {
+            let d = PyDict::new(py);
+            d.set_item("job", event.job)?;
+            d.set_item("series", event.series)?;
+            d.set_item("trial", event.trial)?;
+            d.set_item("iteration", event.iteration)?;
+            d.set_item("exploration", exploration(event.exploration))?;
+            d.set_item("total", event.total)?;
+            d.set_item("policy_cost", event.policy.total())?;
+            self.callback.bind(py).call1((d,))?;
+            Ok(())
+        })
+        .map_err(|e| {
+            direx_core::Error::component(
+                direx_core::Component::Observer,
+                std::io::Error::other(format!("the callback raised {e}")),
+            )
+        })
+    }
+}
+
+/// [`run_json`] on `instance`, on `force_threads` threads when given, reporting every trial
+/// to `callback` when given.
 fn run_instance(
     py: Python<'_>,
     instance: &Instance,
     options: &str,
     force_threads: Option<usize>,
+    callback: Option<Py<PyAny>>,
 ) -> PyResult<String> {
     let options: RunOptions = serde_json::from_str(options).map_err(err)?;
     let mut spec = RunSpec::defaults_for(instance);
@@ -259,7 +296,11 @@ fn run_instance(
     let threads = force_threads.or(options.threads).unwrap_or(cores);
     spec.threads = threads.clamp(1, jobs.max(1));
     spec.overrides = options.overrides;
-    let results = py.detach(|| run(instance, &spec, &()));
+    let observer = callback.map(|callback| PyObserver { callback });
+    let results = py.detach(|| match &observer {
+        Some(o) => run(instance, &spec, o),
+        None => run(instance, &spec, &()),
+    });
     let results = results.map_err(err)?;
     serde_json::to_string(&results).map_err(err)
 }
@@ -487,8 +528,14 @@ impl PythonTask {
 /// A Monte Carlo run on a Python task, options as for [`run_json`]: serial, whatever
 /// `threads` says (the task holds the GIL while it runs).
 #[pyfunction]
-fn run_python_json(py: Python<'_>, task: &PythonTask, options: &str) -> PyResult<String> {
-    run_instance(py, &task.instance, options, Some(1))
+#[pyo3(signature = (task, options, callback=None))]
+fn run_python_json(
+    py: Python<'_>,
+    task: &PythonTask,
+    options: &str,
+    callback: Option<Py<PyAny>>,
+) -> PyResult<String> {
+    run_instance(py, &task.instance, options, Some(1), callback)
 }
 
 /// A learner (Algorithm 1's bookkeeping) on a task, driven by ask/tell or step.

@@ -239,3 +239,41 @@ def test_the_readme_python_quickstart_runs_as_written():
     section = text.split("## Quickstart: Python", 1)[1]
     code = section.split("```python\n", 1)[1].split("```", 1)[0]
     exec(compile(code, "README.md", "exec"), {})
+
+
+def test_a_run_reports_every_trial_to_its_callback_and_stops_when_it_raises():
+    seen = []
+    r = direx.run(direx.task("demo"), series=2, iterations=5, threads=2, callback=seen.append)
+    assert len(seen) == 10
+    by_series = {}
+    for e in seen:
+        by_series.setdefault(e["series"], []).append(e)
+    for series, events in by_series.items():
+        assert [e["trial"] for e in events] == [1, 2, 3, 4, 5]
+        assert [e["total"] for e in events] == list(r["runs"][0]["costs"][series])
+
+    def stop(event):
+        if event["trial"] == 3:
+            raise KeyboardInterrupt("enough")
+
+    with pytest.raises(direx.DirexError, match="enough"):
+        direx.run(direx.task("demo"), series=1, iterations=5, callback=stop)
+
+
+def test_run_releases_the_gil():
+    t = direx.task("viapoint")
+    state = {"inside": False, "done": False}
+
+    def work():
+        state["inside"] = True
+        direx.run(t, ["pi2"], series=2, iterations=40, threads=1)
+        state["done"] = True
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    count = 0
+    while not state["done"]:
+        if state["inside"]:
+            count += 1
+    worker.join()
+    assert count > 10000, count
