@@ -70,6 +70,15 @@ def _signals(signals: Optional[Mapping[str, Any]]) -> List[tuple]:
     return out
 
 
+def _tell(handle: Any, id: int, costs: Any, terminal: float, signals: Optional[Mapping[str, Any]]) -> Dict[str, Any]:
+    """A checked tell of a learner's or a session's handle."""
+    c = _array(costs, "costs", 1)
+    if not np.isfinite(terminal):
+        raise ValueError(f"terminal is not finite ({terminal})")
+    total, done = handle.tell(int(id), c.tolist(), float(terminal), _signals(signals))
+    return {"id": int(id), "total": total, "iteration_done": done}
+
+
 def _overrides(overrides: Mapping[str, Any]) -> str:
     known = {"sigma", "h", "n_best", "eta", "decay", "lambda", "before_n_best"}
     unknown = sorted(set(overrides) - known)
@@ -312,11 +321,7 @@ class Learner:
     ) -> Dict[str, Any]:
         """Records proposal ``id``'s outcome: per-step costs, terminal cost, and signals
         (e.g. ``{"ilc.error": (samples, DOF) array}``)."""
-        c = _array(costs, "costs", 1)
-        if not np.isfinite(terminal):
-            raise ValueError(f"terminal is not finite ({terminal})")
-        total, done = self._handle.tell(int(id), c.tolist(), float(terminal), _signals(signals))
-        return {"id": int(id), "total": total, "iteration_done": done}
+        return _tell(self._handle, id, costs, terminal, signals)
 
     def step(self) -> Dict[str, Any]:
         """One simulated trial (ask, run the task, tell): total and exploration."""
@@ -384,11 +389,7 @@ class Session:
     ) -> Dict[str, Any]:
         """Records proposal ``id``'s outcome in one transaction; refused whole if it does
         not fit (one cost and one signal row per plan sample on a robot)."""
-        c = _array(costs, "costs", 1)
-        if not np.isfinite(terminal):
-            raise ValueError(f"terminal is not finite ({terminal})")
-        total, done = self._handle.tell(int(id), c.tolist(), float(terminal), _signals(signals))
-        return {"id": int(id), "total": total, "iteration_done": done}
+        return _tell(self._handle, id, costs, terminal, signals)
 
     def abandon(self, id: int, reason: str = "") -> None:
         """Gives up pending proposal ``id`` for good (the trial failed or was unsafe)."""
