@@ -81,6 +81,20 @@ def test_bad_input_is_a_clear_exception():
     learner = direx.Learner(t, "pi2")
     with pytest.raises(direx.DirexError, match="not issued"):
         learner.tell(7, np.zeros(3))
+    p = learner.ask()
+    n = len(p["plan"]["t"])
+    with pytest.raises(ValueError, match=r"costs\[2\] is not finite"):
+        learner.tell(p["id"], [0.0, 0.0, np.inf] + [0.0] * (n - 3))
+    with pytest.raises(ValueError, match="terminal is not finite"):
+        learner.tell(p["id"], np.zeros(n), terminal=np.nan)
+    with pytest.raises(ValueError, match="signal 'x'"):
+        learner.tell(p["id"], np.zeros(n), signals={"x": np.zeros((2, 2, 2))})
+    with pytest.raises(ValueError, match="1-D"):
+        learner.tell(p["id"], np.zeros((n, 2)))
+    with pytest.raises(ValueError, match="1-D"):
+        t.plan(np.zeros((2, 50)))
+    # Nothing above was recorded: the proposal is still pending and takes a good outcome.
+    assert learner.tell(p["id"], np.zeros(n))["id"] == p["id"]
 
 
 def test_run_is_bit_identical_to_direx_run(tmp_path):
