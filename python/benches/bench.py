@@ -1,7 +1,7 @@
 """The Python package's benchmark: each figure against the same work through the Rust API
 or the CLI, measured in one run (ratios, not absolute times, are what carry over).
 
-    python python/bench.py           # after `pip install ./python` (a release build)
+    python python/benches/bench.py   # after `pip install ./python` (a release build)
 
 1. `Task.eval` of 1,000 via-point θ (one thread) against `evaluate` over the same θ in Rust
    (`cargo run --release --example bench_reference`).
@@ -22,7 +22,7 @@ import numpy as np
 
 import direx
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 N_THETA, TRIALS, STEPS = 1000, 2000, 30
 
 
