@@ -318,7 +318,12 @@ impl RobotRandom {
         });
         match computed {
             Ok(v) => Ok(*v),
-            Err(e) => Err(direx_core::Error::Snapshot(format!("plan Jacobian: {e}"))),
+            Err(e) => Err(direx_core::Error::component(
+                direx_core::Component::Explorer,
+                std::io::Error::other(format!(
+                    "the plan's Jacobian for the random phase's scale: {e}"
+                )),
+            )),
         }
     }
 }
