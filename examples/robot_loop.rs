@@ -70,13 +70,9 @@ fn run() -> Result<(), String> {
         "| robot | RMS 1 / 5 / 10 / 30, mm | peak 1 / 5 / 10 / 30, mm | directed peak / trial 1 | switch | after switch > 1.5× best |"
     );
     println!("|---|---|---|---|---|---|");
-    for (name, robot) in StandIn::benchmark() {
+    for (k, (name, robot)) in StandIn::benchmark().into_iter().enumerate() {
         let instance: Instance = entry.build(resolved.clone()).map_err(|e| e.to_string())?;
-        let dir = std::env::temp_dir().join(format!(
-            "direx-robot-loop-{}-{}",
-            std::process::id(),
-            name.len()
-        ));
+        let dir = std::env::temp_dir().join(format!("direx-robot-loop-{}-{k}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let spec = SessionSpec::new(&instance, LearnerKind::IlcPi2);
         let mut session = Session::create_from(&dir, spec, instance).map_err(|e| e.to_string())?;

@@ -7,7 +7,7 @@
 //! does not touch Python objects (eval, runs, simulated steps) runs with the GIL released.
 
 use direx::session::{Session, SessionSpec};
-use direx_core::{Exploration, Learner, Outcome, Params, Plan, Signal, StreamRng, Task};
+use direx_core::{Learner, Outcome, Params, Plan, Signal, StreamRng, Task};
 use direx_policies::file::DmpFile;
 use direx_policies::{Demo, Dmp, DmpPolicy, FitOptions, Sampling, fit};
 use direx_tasks::experiment::{
@@ -56,10 +56,6 @@ fn plan_dict<'py>(py: Python<'py>, plan: &Plan) -> PyResult<Bound<'py, PyDict>> 
     Ok(d)
 }
 
-fn exploration(e: Exploration) -> &'static str {
-    e.name()
-}
-
 /// A proposal as a dict: id, iteration, slot, attempt, exploration, theta, plan.
 fn proposal_dict<'py>(py: Python<'py>, p: &direx_core::Proposal) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
@@ -67,7 +63,7 @@ fn proposal_dict<'py>(py: Python<'py>, p: &direx_core::Proposal) -> PyResult<Bou
     d.set_item("iteration", p.iteration)?;
     d.set_item("slot", p.slot)?;
     d.set_item("attempt", p.attempt)?;
-    d.set_item("exploration", exploration(p.exploration))?;
+    d.set_item("exploration", p.exploration.name())?;
     d.set_item("theta", PyArray1::from_slice(py, p.theta.as_slice()))?;
     d.set_item("plan", plan_dict(py, &p.plan)?)?;
     Ok(d)
@@ -255,7 +251,7 @@ impl direx_core::Observer for PyObserver {
             d.set_item("series", event.series)?;
             d.set_item("trial", event.trial)?;
             d.set_item("iteration", event.iteration)?;
-            d.set_item("exploration", exploration(event.exploration))?;
+            d.set_item("exploration", event.exploration.name())?;
             d.set_item("total", event.total)?;
             d.set_item("policy_cost", event.policy.total())?;
             self.callback.bind(py).call1((d,))?;
@@ -619,7 +615,7 @@ impl LearnerHandle {
     /// One simulated trial (ask, run the task, tell); returns (total, exploration).
     fn step(&self, py: Python<'_>) -> PyResult<(f64, &'static str)> {
         let stepped = py.detach(|| lock(&self.learner).run_trial()).map_err(err)?;
-        Ok((stepped.told.total, exploration(stepped.exploration)))
+        Ok((stepped.told.total, stepped.exploration.name()))
     }
 
     /// The noiseless cost of the current policy θ_i (simulated tasks).
@@ -649,7 +645,7 @@ impl LearnerHandle {
         let n = learner.policy().n_params();
         let totals: Vec<f64> = trials.iter().map(|t| t.total).collect();
         let thetas = Array2::from_shape_fn((trials.len(), n), |(i, j)| trials[i].theta[j]);
-        let kinds = trials.iter().map(|t| exploration(t.exploration)).collect();
+        let kinds = trials.iter().map(|t| t.exploration.name()).collect();
         (
             PyArray1::from_vec(py, totals),
             thetas.into_pyarray(py),

@@ -180,26 +180,32 @@ def test_a_session_continues_across_python_and_the_cli(tmp_path):
     assert again.describe()["task"]["theta_length"] == 20
 
 
-def test_eval_and_run_release_the_gil():
-    t = direx.task("viapoint")
-    batch = np.tile(t.theta_1, (3000, 1))
+def runs_without_the_gil(work):
+    """How often a Python loop ran while `work` was inside direx: holding the GIL, direx
+    would let it run only in the microseconds before the call; released, all through it."""
     state = {"inside": False, "done": False}
 
-    def work():
+    def worker():
         state["inside"] = True
-        t.eval(batch, threads=1)
+        work()
         state["done"] = True
 
-    worker = threading.Thread(target=work)
-    worker.start()
+    thread = threading.Thread(target=worker)
+    thread.start()
     count = 0
     while not state["done"]:
         if state["inside"]:
             count += 1
-    worker.join()
-    # Holding the GIL, eval would let this loop run only in the microseconds before it
-    # starts; released, the loop runs all through the batch.
-    assert count > 10000, count
+    thread.join()
+    return count
+
+
+def test_eval_and_run_release_the_gil():
+    t = direx.task("viapoint")
+    batch = np.tile(t.theta_1, (3000, 1))
+    assert runs_without_the_gil(lambda: t.eval(batch, threads=1)) > 10000
+    run = lambda: direx.run(t, ["pi2"], series=2, iterations=40, threads=1)  # noqa: E731
+    assert runs_without_the_gil(run) > 10000
 
 
 class Reach:
@@ -272,22 +278,3 @@ def test_a_run_reports_every_trial_to_its_callback_and_stops_when_it_raises():
 
     with pytest.raises(direx.DirexError, match="enough"):
         direx.run(direx.task("demo"), series=1, iterations=5, callback=stop)
-
-
-def test_run_releases_the_gil():
-    t = direx.task("viapoint")
-    state = {"inside": False, "done": False}
-
-    def work():
-        state["inside"] = True
-        direx.run(t, ["pi2"], series=2, iterations=40, threads=1)
-        state["done"] = True
-
-    worker = threading.Thread(target=work)
-    worker.start()
-    count = 0
-    while not state["done"]:
-        if state["inside"]:
-            count += 1
-    worker.join()
-    assert count > 10000, count
