@@ -11,7 +11,7 @@ use direx_policies::limits::{MAX_FILE_BYTES, echo};
 use direx_policies::{Demo, PolicyError};
 use nalgebra::DMatrix;
 use std::fmt;
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::Path;
 
 /// A malformed input file: which file, and where in it when that is known.
@@ -58,25 +58,100 @@ impl InputError {
     }
 }
 
-/// Reads a demonstration CSV file (see the module docs).
+/// Reads a demonstration CSV file (see the module docs) through [`read_input`].
 pub fn read_demo_csv(path: &Path) -> Result<Demo, InputError> {
-    let name = path.display().to_string();
-    let size = std::fs::metadata(path)
-        .map_err(|e| InputError::new(&name, None, None, format!("cannot read: {e}")))?
-        .len();
-    if size > MAX_FILE_BYTES {
-        return Err(InputError::new(
-            &name,
-            None,
-            None,
-            format!(
-                "{size} bytes, more than the {MAX_FILE_BYTES} a demonstration may have (limits::MAX_FILE_BYTES)"
-            ),
-        ));
+    let text = read_input(path, MAX_FILE_BYTES)?;
+    parse_demo_csv(&text, &path.display().to_string())
+}
+
+/// Reads the UTF-8 text input `path` (`-` is standard input) of at most `cap` bytes,
+/// without a byte order mark: what every file direx reads goes through.
+///
+/// The cap is enforced while reading, not from the file's reported size, so `/dev/zero`
+/// or an endless pipe on standard input ends with an error naming the cap. A path must
+/// name a regular file (a symbolic link to one is fine): a FIFO, a device or a directory
+/// is refused before anything is read, and a FIFO is opened without blocking on a writer.
+pub fn read_input(path: &Path, cap: u64) -> Result<String, InputError> {
+    let stdin = path == Path::new("-");
+    let name = if stdin {
+        "stdin".to_owned()
+    } else {
+        path.display().to_string()
+    };
+    let fail = |message: String| InputError::new(&name, None, None, message);
+    let mut bytes = Vec::new();
+    let read = |reader: &mut dyn std::io::Read, bytes: &mut Vec<u8>| {
+        reader
+            .take(cap.saturating_add(1))
+            .read_to_end(bytes)
+            .map_err(|e| fail(format!("cannot read: {e}")))
+    };
+    let too_big = || fail(format!("more than the {cap} bytes this input may have"));
+    if stdin {
+        read(&mut std::io::stdin().lock(), &mut bytes)?;
+    } else {
+        let (mut file, len) = open_regular(path).map_err(&fail)?;
+        if len > cap {
+            return Err(too_big());
+        }
+        read(&mut file, &mut bytes)?;
     }
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| InputError::new(&name, None, None, format!("cannot read: {e}")))?;
-    parse_demo_csv(&text, &name)
+    if bytes.len() as u64 > cap {
+        return Err(too_big());
+    }
+    let body = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(&bytes);
+    match std::str::from_utf8(body) {
+        Ok(text) => Ok(text.to_owned()),
+        Err(e) => Err(fail(format!(
+            "not UTF-8 text (invalid byte at offset {})",
+            e.valid_up_to() + (body.len() < bytes.len()) as usize * 3
+        ))),
+    }
+}
+
+/// `path` opened for reading, and its size, if it is a regular file; otherwise why not.
+fn open_regular(path: &Path) -> Result<(std::fs::File, u64), String> {
+    let kind = |meta: &std::fs::Metadata| {
+        let t = meta.file_type();
+        if t.is_dir() {
+            "a directory"
+        } else if is_fifo(&t) {
+            "a FIFO"
+        } else {
+            "not a regular file (a device or socket)"
+        }
+    };
+    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read: {e}"))?;
+    if !meta.is_file() {
+        return Err(format!("cannot read: {}", kind(&meta)));
+    }
+    let mut options = std::fs::OpenOptions::new();
+    options.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        // Should the path become a FIFO after the check, opening it does not wait for a
+        // writer; the second check below then refuses it.
+        options.custom_flags(libc::O_NONBLOCK);
+    }
+    let file = options
+        .open(path)
+        .map_err(|e| format!("cannot read: {e}"))?;
+    let meta = file.metadata().map_err(|e| format!("cannot read: {e}"))?;
+    if !meta.is_file() {
+        return Err(format!("cannot read: {}", kind(&meta)));
+    }
+    Ok((file, meta.len()))
+}
+
+#[cfg(unix)]
+fn is_fifo(t: &std::fs::FileType) -> bool {
+    std::os::unix::fs::FileTypeExt::is_fifo(t)
+}
+
+#[cfg(not(unix))]
+fn is_fifo(_: &std::fs::FileType) -> bool {
+    false
 }
 
 /// Which derivative columns a header declares.

@@ -103,6 +103,16 @@ pub enum Error {
         /// What is wrong.
         problem: OutcomeProblem,
     },
+    /// A rollout without exploration (a learning curve's evaluation of θ_i, or `eval`'s
+    /// score of a given θ) gave a malformed outcome: the task's settings or θ make the
+    /// simulation fail.
+    #[error("the rollout of {what}: {problem}")]
+    InvalidEvaluation {
+        /// Which rollout, e.g. "series 3's current policy".
+        what: String,
+        /// What is wrong.
+        problem: OutcomeProblem,
+    },
     /// A trial lacks a signal that a part needs (e.g. the ILC error).
     #[error("trial {id} has no signal `{name}`")]
     MissingSignal {

@@ -496,13 +496,12 @@ impl Learner {
         let plan = self.policy.plan(&self.theta)?;
         let mut rng = self.stream(u64::MAX).rng(Purpose::Task);
         let outcome = task.run(&plan, &self.theta, &mut rng)?;
-        outcome.check().map_err(|problem| Error::InvalidOutcome {
-            id: ProposalId {
-                series: self.series,
-                index: u64::MAX,
-            },
-            problem,
-        })?;
+        outcome
+            .check()
+            .map_err(|problem| Error::InvalidEvaluation {
+                what: format!("series {}'s current policy (no exploration)", self.series),
+                problem,
+            })?;
         Ok(outcome)
     }
 

@@ -37,3 +37,38 @@ pub fn echo(text: &str) -> String {
 pub(crate) fn table_fits(a: usize, b: usize) -> bool {
     a.checked_mul(b).is_some_and(|n| n <= MAX_TABLE_VALUES)
 }
+
+/// `Ok(n)` for an amount of work that settings derive, `count` (e.g. τ/dt Euler steps, or
+/// samples × RK4 steps per sample), when it is finite and within 1..=`max`; otherwise the
+/// error names `name`, the derived size written in the settings' names (`tau / dt`), with
+/// `requirement` stating the limit. Every task checks its derived sizes through this before
+/// it allocates or integrates anything, so a huge or tiny time step gets an error naming
+/// the settings instead of an allocation failure or an endless loop.
+pub fn count(
+    name: &'static str,
+    requirement: &'static str,
+    count: f64,
+    max: usize,
+) -> Result<usize, direx_core::Invalid> {
+    if count.is_finite() && (1.0..=max as f64).contains(&count) {
+        Ok(count as usize)
+    } else {
+        Err(direx_core::Invalid::Setting {
+            name,
+            requirement,
+            value: count,
+        })
+    }
+}
+
+/// `Ok(a × b)` when a table of `a` rows and `b` columns fits [`MAX_TABLE_VALUES`];
+/// otherwise the error of [`count`] for the derived size `name`.
+pub fn table(
+    name: &'static str,
+    requirement: &'static str,
+    a: usize,
+    b: usize,
+) -> Result<usize, direx_core::Invalid> {
+    let n = a as f64 * b as f64;
+    count(name, requirement, n.max(1.0), MAX_TABLE_VALUES).map(|_| a * b)
+}

@@ -2,7 +2,7 @@
 //! `eval`, `optimum`), and fitting and rolling out DMPs.
 
 use clap::{Args, Parser, Subcommand};
-use direx::io::{InputError, Staged, read_demo_csv, write_atomic, write_plan_csv};
+use direx::io::{InputError, Staged, read_demo_csv, read_input, write_atomic, write_plan_csv};
 use direx_core::validate::Num;
 use direx_core::{Observer, TrialEvent};
 use direx_policies::limits::MAX_FILE_BYTES;
@@ -699,14 +699,7 @@ fn read_part(path: &Path) -> Result<Partial, String> {
         path.to_path_buf()
     };
     let name = file.display();
-    let meta = std::fs::metadata(&file).map_err(|e| format!("{name}: cannot read: {e}"))?;
-    if meta.len() > MAX_PART_BYTES {
-        return Err(format!(
-            "{name}: {} bytes, more than the {MAX_PART_BYTES} a part may have",
-            meta.len()
-        ));
-    }
-    let text = std::fs::read_to_string(&file).map_err(|e| format!("{name}: cannot read: {e}"))?;
+    let text = read_input(&file, MAX_PART_BYTES).map_err(|e| e.to_string())?;
     serde_json::from_str(&text).map_err(|e| format!("{name}: not a partial result: {e}"))
 }
 
@@ -828,17 +821,10 @@ fn read_line_capped(
     Ok(Some(false))
 }
 
-/// Reads a text file of at most [`MAX_FILE_BYTES`] bytes, naming it in errors.
+/// Reads a text input of at most [`MAX_FILE_BYTES`] bytes ([`read_input`]: `-` is
+/// standard input), naming it in errors.
 fn read_text(path: &Path) -> Result<String, String> {
-    let name = path.display();
-    let meta = std::fs::metadata(path).map_err(|e| format!("{name}: cannot read: {e}"))?;
-    if meta.len() > MAX_FILE_BYTES {
-        return Err(format!(
-            "{name}: {} bytes, more than the {MAX_FILE_BYTES} an input file may have (limits::MAX_FILE_BYTES)",
-            meta.len()
-        ));
-    }
-    std::fs::read_to_string(path).map_err(|e| format!("{name}: cannot read: {e}"))
+    read_input(path, MAX_FILE_BYTES).map_err(|e| e.to_string())
 }
 
 /// Writes one JSON line; `Ok(true)` when stdout was closed (the caller stops quietly).

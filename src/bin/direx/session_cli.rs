@@ -6,7 +6,6 @@ use direx::io::{NumberTable, Staged, parse_numbers_csv, read_demo_csv, write_pla
 use direx::session::{Session, SessionSpec};
 use direx_core::validate::Num;
 use direx_core::{Outcome, Proposal, Signal, signal};
-use direx_policies::limits::MAX_FILE_BYTES;
 use direx_policies::{DmpFile, FitOptions, fit};
 use direx_tasks::experiment::{ExperimentError, LearnerKind, Registry, Results, RunRecord};
 use nalgebra::DMatrix;
@@ -344,12 +343,13 @@ fn ask(registry: &Registry, a: &AskArgs) -> Result<(), String> {
 
 /// The numbers of a CSV file ([`parse_numbers_csv`]); `-` reads standard input.
 fn read_numbers(path: &Path) -> Result<NumberTable, String> {
-    if path == Path::new("-") {
-        let text = read_stdin()?;
-        return parse_numbers_csv(&text, "stdin").map_err(|e| e.to_string());
-    }
     let text = read_text(path)?;
-    parse_numbers_csv(&text, &path.display().to_string()).map_err(|e| e.to_string())
+    let name = if path == Path::new("-") {
+        "stdin".to_owned()
+    } else {
+        path.display().to_string()
+    };
+    parse_numbers_csv(&text, &name).map_err(|e| e.to_string())
 }
 
 /// One signal as a tell gives it: its name, where it came from (for messages), its stamps
@@ -372,22 +372,6 @@ struct OutcomeDocument {
     terminal: f64,
     #[serde(default)]
     signals: std::collections::BTreeMap<String, Vec<Vec<f64>>>,
-}
-
-/// Standard input as text, at most [`MAX_FILE_BYTES`].
-fn read_stdin() -> Result<String, String> {
-    let mut text = String::new();
-    std::io::Read::read_to_string(
-        &mut std::io::Read::take(std::io::stdin(), MAX_FILE_BYTES + 1),
-        &mut text,
-    )
-    .map_err(|e| format!("stdin: cannot read: {e}"))?;
-    if text.len() as u64 > MAX_FILE_BYTES {
-        return Err(format!(
-            "stdin: more than the {MAX_FILE_BYTES} bytes an input may have (limits::MAX_FILE_BYTES)"
-        ));
-    }
-    Ok(text)
 }
 
 /// The outcome as `--costs`, `--terminal` and `--signal` give it.
@@ -449,7 +433,7 @@ fn given_from_files(a: &TellArgs, costs: &Path) -> Result<Given, String> {
 
 /// The outcome as `tell --json` reads it from standard input.
 fn given_from_json() -> Result<Given, String> {
-    let text = read_stdin()?;
+    let text = read_text(Path::new("-"))?;
     let doc: OutcomeDocument =
         serde_json::from_str(&text).map_err(|e| format!("stdin: not an outcome document: {e}"))?;
     if !doc.terminal.is_finite() {

@@ -302,6 +302,12 @@ impl Check for CupConfig {
         positive("ilc_nu_cap", self.ilc_nu_cap)?;
         positive("ilc_trust", self.ilc_trust)?;
         positive("nu_max", self.nu_max)?;
+        require(
+            "nu_max",
+            ">= nu_min (the speed profile's bounds)",
+            self.nu_max,
+            self.nu_max >= self.nu_min,
+        )?;
         direx_core::validate::non_negative("xi_nu", self.xi_nu)?;
         direx_core::validate::non_negative("xi_d", self.xi_d)?;
         direx_core::validate::non_negative("delta_t", self.delta_t)?;

@@ -382,11 +382,8 @@ pub fn evaluate(experiment: &Instance, theta: &Params) -> Result<Outcome> {
 fn checked(outcome: Outcome) -> Result<Outcome> {
     outcome
         .check()
-        .map_err(|problem| direx_core::Error::InvalidOutcome {
-            id: direx_core::ProposalId {
-                series: 0,
-                index: 0,
-            },
+        .map_err(|problem| direx_core::Error::InvalidEvaluation {
+            what: "the given policy".to_owned(),
             problem,
         })?;
     Ok(outcome)

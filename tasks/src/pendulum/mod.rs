@@ -52,6 +52,7 @@ use direx_core::validate::{Check, Valid, at_least, non_negative, positive, requi
 use direx_core::{
     IlcModel, LinearBasis, Outcome, Params, Plan, Policy, Signal, StreamRng, Task, Trial, signal,
 };
+use direx_policies::limits;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use sim::Dynamics;
@@ -208,8 +209,22 @@ impl Check for PendulumConfig {
             self.samples as f64,
             self.samples <= 100_000,
         )?;
+        // The ILC's lifted model G is samples × samples.
+        limits::table(
+            "samples × samples",
+            "at most 5e7 values of the ILC's lifted model (limits::MAX_TABLE_VALUES)",
+            self.samples,
+            self.samples,
+        )?;
         positive("sample_dt", self.sample_dt)?;
         at_least("steps_per_sample", self.steps_per_sample, 1)?;
+        // One rollout integrates samples × steps_per_sample RK4 steps.
+        limits::count(
+            "samples × steps_per_sample",
+            "at most 1e7 RK4 steps per rollout (limits::MAX_STEPS)",
+            self.samples as f64 * self.steps_per_sample as f64,
+            limits::MAX_STEPS,
+        )?;
         at_least("kernels", self.kernels, 2)?;
         require(
             "kernels",
@@ -218,6 +233,16 @@ impl Check for PendulumConfig {
             self.kernels <= self.samples,
         )?;
         positive("kernel_width", self.kernel_width)?;
+        // The kernels' 1/(2σ²), σ = kernel_width × the centres' spacing, must be finite: a
+        // tiny width or sample_dt would make every activation 0/0.
+        let spacing = (self.samples - 1) as f64 * self.sample_dt / (self.kernels - 1) as f64;
+        let sigma = self.kernel_width * spacing;
+        require(
+            "kernel_width × sample_dt",
+            "large enough that the kernels' 1/(2 sigma^2) is finite, sigma = kernel_width × the centres' spacing",
+            sigma,
+            (0.5 / (sigma * sigma)).is_finite(),
+        )?;
         if let Some(f) = self.ilc_q_cutoff {
             positive("ilc_q_cutoff", f)?;
         }
@@ -425,6 +450,14 @@ impl Pendulum {
             .collect();
         let policy = PendulumPolicy::new(times, config.kernels, config.kernel_width, desired[0]);
         let phi = policy.basis_matrix().clone();
+        // An SVD of a matrix with NaN never converges.
+        if let Some(v) = phi.iter().find(|v| !v.is_finite()) {
+            return Err(TaskError::NotFinite {
+                what: "the kernel basis (kernel_width, sample_dt)",
+                value: *v,
+            }
+            .into());
+        }
         let svd = phi.clone().svd(true, true);
         let tolerance = 1e-10 * svd.singular_values.max();
         let fit = svd
@@ -491,6 +524,13 @@ impl Pendulum {
         let flat: Vec<f64> = command.iter().flatten().copied().collect();
         direx_core::validate::finite("p_r", &flat)?;
         let r = self.simulate(command);
+        if let Some(v) = r.bob.iter().flatten().find(|v| !v.is_finite()) {
+            return Err(TaskError::NotFinite {
+                what: "the simulated bob path (the command is too fast for the plant at this sample_dt and steps_per_sample)",
+                value: *v,
+            }
+            .into());
+        }
         let n = command.len();
         let mut error = DMatrix::zeros(n, 2);
         let mut costs = Vec::with_capacity(n);

@@ -2,6 +2,7 @@
 
 use crate::error::TaskError;
 use direx_core::validate::{Check, Valid, at_least, finite, non_negative, positive, require};
+use direx_policies::limits;
 use serde::{Deserialize, Serialize};
 
 /// The via-point task's settings: every number that defines the benchmark. Read from
@@ -132,6 +133,31 @@ impl Check for ViaPointConfig {
         non_negative("k_vp", self.k_vp)?;
         non_negative("ik_damping", self.ik_damping)?;
         finite("via", &self.via)?;
+        require(
+            "dof",
+            "at most 1000 (limits::MAX_DOF)",
+            self.dof as f64,
+            self.dof <= limits::MAX_DOF,
+        )?;
+        require(
+            "kernels",
+            "at most 10000 (limits::MAX_KERNELS)",
+            self.kernels as f64,
+            self.kernels <= limits::MAX_KERNELS,
+        )?;
+        // The demonstration is tabulated every dt over τ before the DMP's own checks run.
+        let steps = limits::count(
+            "tau / dt",
+            "1 to 1e7 Euler steps (limits::MAX_STEPS)",
+            (self.tau / self.dt).round(),
+            limits::MAX_STEPS,
+        )?;
+        limits::table(
+            "(tau / dt + 1) × dof",
+            "at most 5e7 values (limits::MAX_TABLE_VALUES)",
+            steps + 1,
+            self.dof,
+        )?;
         require(
             "t_via",
             "within (0, tau]",
