@@ -478,10 +478,54 @@ impl From<OutputError> for String {
 /// Output files written next to their final place and moved there only once every one of
 /// them was written, so a failure leaves the previous outputs as they were (a rename within
 /// one directory replaces a file atomically).
+///
+/// Each staging file is created exclusively (`O_CREAT | O_EXCL`) under an unpredictable
+/// name `.direx-<random>-<name>`, so a planted file or symbolic link is never written
+/// through. Dropping an uncommitted `Staged` removes its files; the command line also
+/// removes them on SIGINT, SIGTERM and SIGHUP through [`remove_staging_files`].
 #[derive(Debug)]
 pub struct Staged {
     dir: std::path::PathBuf,
-    staged: Vec<(std::path::PathBuf, std::path::PathBuf)>,
+    staged: Vec<(tempfile::TempPath, std::path::PathBuf)>,
+}
+
+/// The staging files of every live [`Staged`] of this process.
+static LIVE: std::sync::Mutex<Vec<std::path::PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+fn live() -> std::sync::MutexGuard<'static, Vec<std::path::PathBuf>> {
+    LIVE.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Removes every staging file this process has not committed yet: what a signal handler
+/// calls before the process exits, so an interrupted run leaves no temporary files.
+pub fn remove_staging_files() {
+    for path in live().drain(..) {
+        let _ = std::fs::remove_file(path);
+    }
+}
+
+/// Creates an empty staging file for `name` in `dir`, exclusively and under an
+/// unpredictable name, and registers it for [`remove_staging_files`].
+pub fn staging_file(dir: &Path, name: &str) -> std::io::Result<tempfile::TempPath> {
+    let suffix = format!("-{name}");
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".direx-").suffix(&suffix).rand_bytes(12);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        // Outputs get the permissions of any new file (0666 less the umask), not 0600.
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    let temp = builder.tempfile_in(dir)?.into_temp_path();
+    live().push(temp.to_path_buf());
+    Ok(temp)
+}
+
+/// Takes `path` off the files [`remove_staging_files`] removes (it was moved into place or
+/// is about to be removed by its owner).
+pub fn forget_staging_file(path: &Path) {
+    live().retain(|p| p != path);
 }
 
 impl Staged {
@@ -512,16 +556,21 @@ impl Staged {
             .map(|n| n.to_string_lossy().into_owned())
             .ok_or_else(|| OutputError::NotAFileName(path.to_owned()))?;
         let mut staged = Self::new(dir)?;
-        let temp = staged.path(&name);
+        let temp = staged.path(&name)?;
         Ok((staged, temp))
     }
 
-    /// The temporary path for the output `name`; write it there, then [`commit`](Self::commit).
-    pub fn path(&mut self, name: &str) -> std::path::PathBuf {
+    /// The temporary path for the output `name`, created empty; write it there, then
+    /// [`commit`](Self::commit).
+    pub fn path(&mut self, name: &str) -> Result<std::path::PathBuf, OutputError> {
         let final_path = self.dir.join(name);
-        let temp = self.dir.join(format!(".tmp-{}-{name}", std::process::id()));
-        self.staged.push((temp.clone(), final_path));
-        temp
+        let temp = staging_file(&self.dir, name).map_err(|source| OutputError::Write {
+            path: final_path.clone(),
+            source,
+        })?;
+        let path = temp.to_path_buf();
+        self.staged.push((temp, final_path));
+        Ok(path)
     }
 
     /// Writes `name` through `write` into its temporary file.
@@ -530,22 +579,39 @@ impl Staged {
         name: &str,
         write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
     ) -> Result<(), OutputError> {
-        let path = self.path(name);
+        let path = self.path(name)?;
         write_file(&path, write).map_err(|source| OutputError::Write {
             path: self.dir.join(name),
             source,
         })
     }
 
-    /// Moves every staged file into place.
+    /// Moves every staged file into place, after checking that each can be: an output
+    /// that is a directory fails before any file was moved.
     pub fn commit(mut self) -> Result<Vec<std::path::PathBuf>, OutputError> {
+        for (_, final_path) in &self.staged {
+            if let Ok(meta) = std::fs::symlink_metadata(final_path)
+                && meta.is_dir()
+            {
+                return Err(OutputError::Replace {
+                    path: final_path.clone(),
+                    source: std::io::Error::new(
+                        std::io::ErrorKind::IsADirectory,
+                        "a directory is in the way",
+                    ),
+                });
+            }
+        }
         let staged = std::mem::take(&mut self.staged);
         let mut done = Vec::with_capacity(staged.len());
         for (temp, final_path) in staged {
-            std::fs::rename(&temp, &final_path).map_err(|source| OutputError::Replace {
-                path: final_path.clone(),
-                source,
-            })?;
+            let path = temp.to_path_buf();
+            temp.persist(&final_path)
+                .map_err(|e| OutputError::Replace {
+                    path: final_path.clone(),
+                    source: e.error,
+                })?;
+            forget_staging_file(&path);
             done.push(final_path);
         }
         Ok(done)
@@ -553,20 +619,26 @@ impl Staged {
 }
 
 impl Drop for Staged {
-    /// Removes temporary files that were never committed.
+    /// Removes temporary files that were never committed (the `TempPath`s delete their
+    /// files as they drop).
     fn drop(&mut self) {
         for (temp, _) in &self.staged {
-            let _ = std::fs::remove_file(temp);
+            forget_staging_file(temp);
         }
     }
 }
 
-/// Writes a file through a buffer and flushes it, reporting any write error.
+/// Writes a file through a buffer and flushes it, reporting any write error. The file is
+/// a staging file [`staging_file`] created; it is truncated, not created anew.
 fn write_file(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .truncate(true)
+        .open(path)?;
+    let mut f = std::io::BufWriter::new(file);
     write(&mut f)?;
     f.flush()?;
     f.into_inner().map_err(|e| e.into_error())?.sync_all()

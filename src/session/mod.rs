@@ -45,6 +45,10 @@ pub enum SessionError {
     /// The directory holds no session.
     #[error("{0}: not a direx session (no {DATABASE}; create one with `direx session new`)")]
     NotASession(PathBuf),
+    /// The directory's session.db is an SQLite file without direx's schema (or an empty
+    /// file); it was left unchanged.
+    #[error("{}: not a direx session store (an SQLite file without direx's tables, or empty); left unchanged", .0.display())]
+    ForeignStore(PathBuf),
     /// The directory already holds a session.
     #[error("{0}: a session already exists there")]
     Exists(PathBuf),
@@ -358,8 +362,12 @@ impl Session {
         // Built under a temporary name and linked into place complete, so a crash during
         // creation leaves no half-made session, and of two processes creating the same
         // session one gets `Exists` (a hard link, unlike a rename, never replaces a file).
-        let temp = dir.join(format!(".tmp-{}-{DATABASE}", std::process::id()));
-        let _ = std::fs::remove_file(&temp);
+        // An empty file created exclusively under an unpredictable name (SQLite builds the
+        // database in it); removed below, or by the command line's signal handler.
+        let temp = crate::io::staging_file(dir, DATABASE).map_err(|source| StoreError::Io {
+            path: path.clone(),
+            source,
+        })?;
         let result = (|| -> Result<()> {
             let mut conn = store::connect(&temp, true).map_err(store_err)?;
             store::migrate(&mut conn, SCHEMA_VERSION).map_err(store_err)?;
@@ -394,7 +402,8 @@ impl Session {
             }
             Ok(())
         })();
-        let _ = std::fs::remove_file(&temp);
+        crate::io::forget_staging_file(&temp);
+        drop(temp);
         result?;
         let conn = store::connect(&path, false).map_err(store_err)?;
         // The learner just written is the stored one: no reload.
@@ -412,17 +421,18 @@ impl Session {
         if !path.is_file() {
             return Err(SessionError::NotASession(dir.to_owned()));
         }
-        let mut conn = store::connect(&path, false).map_err(store_err)?;
-        let found = store::version(&conn).map_err(store_err)?;
+        let raw = store::open_raw(&path, false).map_err(store_err)?;
+        let found = store::version(&raw).map_err(store_err)?;
         if found > SCHEMA_VERSION {
             return Err(SessionError::NewerSchema {
                 found,
                 supported: SCHEMA_VERSION,
             });
         }
-        if found < 1 {
-            return Err(SessionError::NotASession(dir.to_owned()));
+        if !store::is_direx(&raw).map_err(store_err)? {
+            return Err(SessionError::ForeignStore(path));
         }
+        let mut conn = store::configure(raw).map_err(store_err)?;
         store::migrate(&mut conn, SCHEMA_VERSION).map_err(store_err)?;
         let text: String = conn
             .query_row("SELECT spec FROM session WHERE id = 1", [], |r| r.get(0))

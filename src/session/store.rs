@@ -152,6 +152,11 @@ pub(crate) fn sql_message(e: &rusqlite::Error) -> String {
 
 /// Opens the connection with the session's pragmas: WAL, full sync, a busy timeout.
 pub(crate) fn connect(path: &std::path::Path, create: bool) -> rusqlite::Result<Connection> {
+    configure(open_raw(path, create)?)
+}
+
+/// A connection to the database at `path` (created if `create`) with nothing changed in it.
+pub(crate) fn open_raw(path: &std::path::Path, create: bool) -> rusqlite::Result<Connection> {
     use rusqlite::OpenFlags;
     let mut flags = OpenFlags::SQLITE_OPEN_READ_WRITE | OpenFlags::SQLITE_OPEN_NO_MUTEX;
     if create {
@@ -159,6 +164,22 @@ pub(crate) fn connect(path: &std::path::Path, create: bool) -> rusqlite::Result<
     }
     let conn = Connection::open_with_flags(path, flags)?;
     conn.busy_timeout(std::time::Duration::from_secs(5))?;
+    Ok(conn)
+}
+
+/// Whether the database is a direx store (a schema version and the `session` table),
+/// read without writing anything: a foreign or empty file is refused as it is.
+pub(crate) fn is_direx(conn: &Connection) -> rusqlite::Result<bool> {
+    let tables: i64 = conn.query_row(
+        "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = 'session'",
+        [],
+        |r| r.get(0),
+    )?;
+    Ok(tables == 1 && version(conn)? >= 1)
+}
+
+/// Sets the store's modes (WAL, full sync, foreign keys) on a connection to a direx store.
+pub(crate) fn configure(conn: Connection) -> rusqlite::Result<Connection> {
     conn.pragma_update(None, "journal_mode", "WAL")?;
     conn.pragma_update(None, "synchronous", "FULL")?;
     conn.pragma_update(None, "foreign_keys", "ON")?;

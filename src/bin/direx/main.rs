@@ -511,7 +511,9 @@ fn execute(
         None => None,
         Some(path) => {
             let (staged_log, temp) = Staged::beside(path)?;
-            let file = std::fs::File::create(&temp)
+            let file = std::fs::OpenOptions::new()
+                .write(true)
+                .open(&temp)
                 .map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
             let names = description
                 .variants
@@ -876,6 +878,23 @@ fn usage_line(text: &str) -> String {
     line
 }
 
+/// On SIGINT, SIGTERM or SIGHUP: remove the staging files of outputs not yet committed,
+/// then exit 130 (the old outputs stay as they were; a session store rolls back its open
+/// transaction). SIGXFSZ is ignored, so a write beyond `ulimit -f` is an error message, not
+/// a silent death.
+fn install_signal_handlers() {
+    let _ = ctrlc::set_handler(|| {
+        direx::io::remove_staging_files();
+        eprintln!("direx: interrupted; outputs left as they were");
+        std::process::exit(130);
+    });
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to SIG_IGN before any other thread runs.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
@@ -886,6 +905,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    install_signal_handlers();
     let registry = Registry::builtin();
     let result = match &cli.command {
         Command::Dmp(DmpCommand::Fit(a)) => dmp_fit(a),

@@ -481,14 +481,14 @@ pub fn write_figures(
     register_font();
     let mut names = vec![];
     {
-        let png = out.path("convergence.png");
+        let png = out.path("convergence.png")?;
         let root = Glyphs::new(BitMapBackend::new(&png, (900, 640))).into_drawing_area();
         convergence(&root, &results.runs, title, y_desc)
             .map_err(|e| format!("convergence.png: {e}"))?;
         names.push("convergence.png".to_owned());
     }
     {
-        let svg = out.path("convergence.svg");
+        let svg = out.path("convergence.svg")?;
         let root = SVGBackend::new(&svg, (900, 640)).into_drawing_area();
         convergence(&root, &results.runs, title, y_desc)
             .map_err(|e| format!("convergence.svg: {e}"))?;
@@ -504,7 +504,7 @@ pub fn write_figures(
 pub fn write_scene(out: &mut Staged, s: &Scene) -> DrawResult<String> {
     register_font();
     let name = format!("{}.png", s.file);
-    let png = out.path(&name);
+    let png = out.path(&name)?;
     let width = 550 * s.panels.len().max(1) as u32;
     let root = Glyphs::new(BitMapBackend::new(&png, (width, 520))).into_drawing_area();
     scene(&root, s).map_err(|e| format!("{name}: {e}"))?;
