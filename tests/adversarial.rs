@@ -294,3 +294,128 @@ fn a_foreign_or_empty_store_is_refused_and_left_unchanged() {
     assert_eq!(names(&s), ["session.db"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Runs the two shards of a small demo run into `dir/p0` and `dir/p1`.
+fn two_parts(dir: &std::path::Path) -> [std::path::PathBuf; 2] {
+    let parts = [dir.join("p0"), dir.join("p1")];
+    for (i, p) in parts.iter().enumerate() {
+        let shard = format!("{i}/2");
+        let (code, _, err) = direx_within(
+            &[
+                "run",
+                "demo",
+                "--series",
+                "3",
+                "--iterations",
+                "5",
+                "--shard",
+                &shard,
+                "--out",
+                p.to_str().unwrap(),
+            ],
+            "",
+            LIMIT,
+        );
+        assert_eq!(code, 0, "{err}");
+    }
+    parts
+}
+
+#[test]
+fn merge_checks_every_field_of_every_part_before_writing() {
+    let dir = scratch("merge");
+    let parts = two_parts(&dir);
+    let out = dir.join("out");
+    let o = out.to_str().unwrap();
+    let (p0, p1) = (parts[0].to_str().unwrap(), parts[1].to_str().unwrap());
+    let (code, _, err) = direx_within(&["merge", o, p0, p1], "", LIMIT);
+    assert_eq!(code, 0, "{err}");
+    let good = std::fs::read(out.join("results.json")).unwrap();
+    let file = parts[0].join("partial.json");
+    let original: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    type Edit = fn(&mut serde_json::Value);
+    let edits: &[(Edit, &str)] = &[
+        (|v| v["series"][0]["costs"][2] = 1.0.into(), "digest"),
+        (|v| v["wall_s"] = 1e308.into(), "digest"),
+        (|v| v["shard"]["index"] = 7.into(), "digest"),
+        (|v| v["shard"]["count"] = 0.into(), "digest"),
+        (|v| v["shard"]["count"] = u64::MAX.into(), "digest"),
+        (
+            |v| {
+                v["series"][0]["policy_costs"]
+                    .as_array_mut()
+                    .unwrap()
+                    .truncate(2)
+            },
+            "digest",
+        ),
+        (|v| v["digest"] = "x".repeat(100_000).into(), "digest"),
+    ];
+    for (edit, expected) in edits {
+        let mut v = original.clone();
+        edit(&mut v);
+        std::fs::write(&file, v.to_string()).unwrap();
+        fails_with(&["merge", o, p0, p1], expected);
+        assert_eq!(std::fs::read(out.join("results.json")).unwrap(), good);
+        assert_eq!(
+            names(&out),
+            ["convergence.png", "convergence.svg", "results.json"]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn merge_range_checks_parts_whose_digest_was_recomputed() {
+    use direx_tasks::experiment::{Partial, merge};
+    let dir = scratch("forged");
+    let parts = two_parts(&dir);
+    let read = |p: &std::path::Path| -> Partial {
+        serde_json::from_str(&std::fs::read_to_string(p.join("partial.json")).unwrap()).unwrap()
+    };
+    let (a, b) = (read(&parts[0]), read(&parts[1]));
+    let names = ["a".to_owned(), "b".to_owned()];
+    assert!(merge(&[a.clone(), b.clone()], &names).is_ok());
+    type Edit = fn(&mut Partial);
+    let edits: &[(Edit, &str)] = &[
+        (|p| p.shard.index = 7, "need 0 <= index < count"),
+        (|p| p.shard.count = 0, "need 0 <= index < count"),
+        (|p| p.shard.count = usize::MAX, "need 0 <= index < count"),
+        (
+            |p| p.series[0].policy_costs.truncate(2),
+            "2 values of `policy_costs`, expected 5",
+        ),
+        (|p| p.series[1].costs.push(1.0), "6 values of `costs`"),
+        (
+            |p| p.series.pop().map(|_| ()).unwrap(),
+            "1 series for 2 jobs",
+        ),
+        (|p| p.series[0].series = 2, "holds series 2, expected 0"),
+        (
+            |p| p.series[0].switch_iteration = Some(99),
+            "switch at trial 99",
+        ),
+        (|p| p.wall_s = 1e308, "wall_s 1e308"),
+        (|p| p.threads = 0, "threads 0"),
+        (
+            |p| p.jobs = vec![0, 1],
+            "its jobs are not those of shard 0/2",
+        ),
+        (
+            |p| {
+                p.series[1].policy_parts.clear();
+            },
+            "has the cost parts []",
+        ),
+    ];
+    for (edit, expected) in edits {
+        let mut forged = a.clone();
+        edit(&mut forged);
+        forged.digest = forged.content_digest();
+        let e = merge(&[forged, b.clone()], &names).unwrap_err().to_string();
+        assert!(e.starts_with("a: "), "{e}");
+        assert!(e.contains(expected), "{expected}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -723,9 +723,10 @@ fn merge_task(registry: &Registry, m: &MergeArgs) -> Result<(), String> {
     let experiment = entry.build(config).map_err(|e| e.to_string())?;
     let mut staged = Staged::new(&m.out)?;
     let written = write_outputs(&experiment, description, &results, &mut staged)?;
-    staged.commit()?;
+    // Everything that can fail runs before the outputs are moved into place.
     let mut out = String::new();
     summary(&mut out, &experiment, description, &results)?;
+    staged.commit()?;
     outln!(
         out,
         "merged {} parts of run {}; wrote {} in {}",

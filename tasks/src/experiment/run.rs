@@ -204,13 +204,7 @@ impl RunDescription {
     /// A fingerprint of the description: FNV-1a (64 bit) of its JSON, in hex. Two parts
     /// belong to the same run exactly when their descriptions, and so their hashes, agree.
     pub fn hash(&self) -> String {
-        let text = serde_json::to_string(self).unwrap_or_default();
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in text.bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-        format!("{h:016x}")
+        super::shard::fnv1a(&serde_json::to_string(self).unwrap_or_default())
     }
 }
 

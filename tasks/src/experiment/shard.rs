@@ -6,8 +6,8 @@ use super::{ExperimentError, Instance, Result, Results};
 use direx_core::{Observer, SeriesResult};
 use serde::{Deserialize, Serialize};
 
-/// The version of the [`Partial`] record.
-pub const PARTIAL_SCHEMA: u32 = 1;
+/// The version of the [`Partial`] record (2: the content digest).
+pub const PARTIAL_SCHEMA: u32 = 2;
 
 /// The most shards a run may be split into.
 pub const MAX_SHARDS: usize = 100_000;
@@ -118,18 +118,24 @@ pub enum ShardError {
         /// The second.
         second: String,
     },
-    /// A part whose jobs are not its shard's.
-    #[error("{part}: its jobs are not those of shard {shard} of {total} jobs")]
-    Jobs {
+    /// A part whose results were changed after it was written.
+    #[error("{part}: its results do not match its digest {digest} (edited or corrupted)")]
+    Edited {
         /// The part.
         part: String,
-        /// Its shard.
-        shard: Shard,
-        /// The run's jobs.
-        total: usize,
+        /// The digest it carries.
+        digest: String,
+    },
+    /// A field of a part outside what its run allows.
+    #[error("{part}: {problem}")]
+    Field {
+        /// The part.
+        part: String,
+        /// Which field, and what it should be.
+        problem: String,
     },
     /// Shards no part holds.
-    #[error("shards missing: {} (of {count})", missing.join(", "))]
+    #[error("shards missing: {}{} (of {count})", missing.iter().take(10).cloned().collect::<Vec<_>>().join(", "), if missing.len() > 10 { format!(" and {} more", missing.len() - 10) } else { String::new() })]
     Missing {
         /// The missing shards, `i/n`.
         missing: Vec<String>,
@@ -164,7 +170,8 @@ impl Shard {
     /// The shard a cluster scheduler assigned, from its environment (`var` reads a
     /// variable): a Slurm job array's `SLURM_ARRAY_TASK_ID` with `SLURM_ARRAY_TASK_COUNT`
     /// (or with `SLURM_ARRAY_TASK_MIN` and `SLURM_ARRAY_TASK_MAX`, for arrays that do not
-    /// start at 0), or a Kubernetes Indexed Job's `JOB_COMPLETION_INDEX` with the count
+    /// start at 0; `SLURM_ARRAY_TASK_STEP` for arrays with a step, whose k-th task is shard
+    /// k), or a Kubernetes Indexed Job's `JOB_COMPLETION_INDEX` with the count
     /// given as `shards` (`--shards N`; it overrides Slurm's count too).
     pub fn from_env(var: &dyn Fn(&str) -> Option<String>, shards: Option<usize>) -> Result<Self> {
         let number = |name: &'static str| -> Result<Option<usize>> {
@@ -184,12 +191,25 @@ impl Shard {
                 number("SLURM_ARRAY_TASK_MAX")?,
             );
             let first = min.unwrap_or(0);
-            let index = id
+            // An array with a step (`--array=0-8:4`) numbers its tasks first, first + step, …
+            let step = number("SLURM_ARRAY_TASK_STEP")?.unwrap_or(1);
+            if step == 0 {
+                return Err(shard_error(ShardError::Environment(
+                    "SLURM_ARRAY_TASK_STEP=0: an array step is at least 1",
+                )));
+            }
+            let offset = id
                 .checked_sub(first)
                 .ok_or_else(|| shard_error(ShardError::BelowMin { id, min: first }))?;
+            if offset % step != 0 {
+                return Err(shard_error(ShardError::Environment(
+                    "SLURM_ARRAY_TASK_ID is not SLURM_ARRAY_TASK_MIN plus a multiple of SLURM_ARRAY_TASK_STEP",
+                )));
+            }
+            let index = offset / step;
             let count = match (shards, number("SLURM_ARRAY_TASK_COUNT")?, max) {
                 (Some(n), _, _) | (None, Some(n), _) => n,
-                (None, None, Some(max)) => max + 1 - first.min(max + 1),
+                (None, None, Some(max)) => (max.saturating_sub(first)) / step + 1,
                 (None, None, None) => {
                     return Err(shard_error(ShardError::Environment(
                         "SLURM_ARRAY_TASK_ID is set but neither SLURM_ARRAY_TASK_COUNT nor \
@@ -240,6 +260,106 @@ pub struct Partial {
     pub threads: usize,
     /// Wall-clock seconds of the part's Monte Carlo work.
     pub wall_s: f64,
+    /// [`Partial::content_digest`] as the part was written: `merge` refuses a part whose
+    /// shard, jobs, series, threads or time were edited since. It detects edits and
+    /// corruption, not forgery (anyone can recompute it).
+    pub digest: String,
+}
+
+impl Partial {
+    /// The digest of everything `merge` takes from this part (its run's hash, shard, jobs,
+    /// series, threads and wall time): FNV-1a over their JSON, as the run's hash is.
+    pub fn content_digest(&self) -> String {
+        let content = (
+            &self.hash,
+            self.shard,
+            &self.jobs,
+            &self.series,
+            self.threads,
+            self.wall_s,
+        );
+        fnv1a(&serde_json::to_string(&content).unwrap_or_default())
+    }
+
+    /// Every field of this part within what its run allows, or the problem: the shard's
+    /// range, one series per job with the run's series index, `iterations` costs and
+    /// policy costs per series and per named part, a switch within the run, a finite wall
+    /// time and at least one thread.
+    fn check_fields(&self, total: usize) -> std::result::Result<(), String> {
+        if Shard::new(self.shard.index, self.shard.count).is_err() {
+            return Err(format!(
+                "shard {}: need 0 <= index < count <= {MAX_SHARDS}",
+                self.shard
+            ));
+        }
+        if self.jobs != self.shard.jobs(total) {
+            return Err(format!(
+                "its jobs are not those of shard {} of {total} jobs",
+                self.shard
+            ));
+        }
+        if self.series.len() != self.jobs.len() {
+            return Err(format!(
+                "{} series for {} jobs",
+                self.series.len(),
+                self.jobs.len()
+            ));
+        }
+        let n = self.description.iterations;
+        let per = self.description.series;
+        for (&job, s) in self.jobs.iter().zip(&self.series) {
+            let expected = (job % per) as u64;
+            if s.series != expected {
+                return Err(format!(
+                    "job {job} holds series {}, expected {expected}",
+                    s.series
+                ));
+            }
+            let lengths = [
+                ("costs", s.costs.len()),
+                ("policy_costs", s.policy_costs.len()),
+            ]
+            .into_iter()
+            .chain(s.policy_parts.iter().map(|(k, v)| (k.as_str(), v.len())));
+            for (what, len) in lengths {
+                if len != n {
+                    return Err(format!(
+                        "series {} of job {job}: {len} values of `{}`, expected {n} (one per trial)",
+                        s.series,
+                        direx_policies::limits::echo(what)
+                    ));
+                }
+            }
+            if let Some(i) = s.switch_iteration
+                && (i == 0 || i > n)
+            {
+                return Err(format!(
+                    "series {} of job {job}: switch at trial {i}, outside 1..={n}",
+                    s.series
+                ));
+            }
+        }
+        if !(self.wall_s.is_finite() && self.wall_s >= 0.0 && self.wall_s < 1e12) {
+            return Err(format!(
+                "wall_s {} is not a time in seconds (finite, >= 0, < 1e12)",
+                direx_core::validate::Num(self.wall_s)
+            ));
+        }
+        if self.threads == 0 || self.threads > 1 << 20 {
+            return Err(format!("threads {} is not 1 to 2^20", self.threads));
+        }
+        Ok(())
+    }
+}
+
+/// FNV-1a, 64 bits, of `text`, as 16 hex digits.
+pub(crate) fn fnv1a(text: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
 }
 
 /// Runs only shard `shard` of the run `description` on `experiment` (see [`Shard`]), on
@@ -255,7 +375,7 @@ pub fn run_shard(
     let threads = threads.min(jobs.len()).max(1);
     let started = std::time::Instant::now();
     let series = execute(experiment, description, &jobs, threads, observer)?;
-    Ok(Partial {
+    let mut part = Partial {
         schema: PARTIAL_SCHEMA,
         hash: description.hash(),
         description: description.clone(),
@@ -264,16 +384,20 @@ pub fn run_shard(
         series,
         threads,
         wall_s: started.elapsed().as_secs_f64(),
-    })
+        digest: String::new(),
+    };
+    part.digest = part.content_digest();
+    Ok(part)
 }
 
 /// The results record of the run the `parts` belong to, equal to the unsharded run's in
 /// every cost, bit for bit; `threads` is the most any part used and `wall_s` the parts'
 /// sum. `names` label the parts in errors (e.g. their files).
 ///
-/// Errors, each naming what is wrong: no parts; a part of another schema, or whose
-/// description does not match its hash; parts of different runs (by hash) or split
-/// differently; a shard given twice; shards missing; a part whose jobs are not its slice.
+/// Errors, each naming what is wrong, all found before anything is built: no parts; a part
+/// of another schema, whose description does not match its hash or whose content does not
+/// match its digest; a field out of range (see `check_fields`); parts of different runs (by
+/// hash) or split differently; a shard given twice; shards missing.
 pub fn merge(parts: &[Partial], names: &[String]) -> Result<Results> {
     let name = |k: usize| names.get(k).cloned().unwrap_or_else(|| format!("part {k}"));
     let first = parts.first().ok_or(shard_error(ShardError::NoParts))?;
@@ -287,15 +411,27 @@ pub fn merge(parts: &[Partial], names: &[String]) -> Result<Results> {
         if p.description.hash() != p.hash {
             return Err(shard_error(ShardError::Tampered {
                 part: name(k),
-                hash: p.hash.clone(),
+                hash: direx_policies::limits::echo(&p.hash),
             }));
         }
+        if p.content_digest() != p.digest {
+            return Err(shard_error(ShardError::Edited {
+                part: name(k),
+                digest: direx_policies::limits::echo(&p.digest),
+            }));
+        }
+        p.check_fields(p.description.jobs()?).map_err(|problem| {
+            shard_error(ShardError::Field {
+                part: name(k),
+                problem,
+            })
+        })?;
         if p.hash != first.hash {
             return Err(shard_error(ShardError::OtherRun {
                 part: name(k),
                 first: name(0),
-                hash: p.hash.clone(),
-                first_hash: first.hash.clone(),
+                hash: direx_policies::limits::echo(&p.hash),
+                first_hash: direx_policies::limits::echo(&first.hash),
             }));
         }
         if p.shard.count != first.shard.count {
@@ -307,9 +443,26 @@ pub fn merge(parts: &[Partial], names: &[String]) -> Result<Results> {
             }));
         }
     }
-    let count = first.shard.count;
+    // Every series names the same cost parts (the learning curves' parts line up).
+    let part_names = |s: &SeriesResult| s.policy_parts.keys().cloned().collect::<Vec<_>>();
+    if let Some(reference) = first.series.first().map(part_names) {
+        for (k, p) in parts.iter().enumerate() {
+            if let Some(s) = p.series.iter().find(|s| part_names(s) != reference) {
+                return Err(shard_error(ShardError::Field {
+                    part: name(k),
+                    problem: format!(
+                        "series {} has the cost parts [{}], the others [{}]",
+                        s.series,
+                        direx_policies::limits::echo(&part_names(s).join(", ")),
+                        direx_policies::limits::echo(&reference.join(", "))
+                    ),
+                }));
+            }
+        }
+    }
     let description = &first.description;
     let total = description.jobs()?;
+    let count = first.shard.count;
     let mut owner: Vec<Option<usize>> = vec![None; count];
     for (k, p) in parts.iter().enumerate() {
         if let Some(other) = owner[p.shard.index] {
@@ -320,13 +473,6 @@ pub fn merge(parts: &[Partial], names: &[String]) -> Result<Results> {
             }));
         }
         owner[p.shard.index] = Some(k);
-        if p.jobs != p.shard.jobs(total) || p.series.len() != p.jobs.len() {
-            return Err(shard_error(ShardError::Jobs {
-                part: name(k),
-                shard: p.shard,
-                total,
-            }));
-        }
     }
     let missing: Vec<String> = owner
         .iter()
@@ -397,6 +543,32 @@ mod tests {
             None,
         );
         assert_eq!(s.unwrap(), Shard { index: 2, count: 4 });
+        // `--array=0-8:4`: tasks 0, 4 and 8 are shards 0, 1 and 2 of 3.
+        let stepped = |id: &'static str| {
+            Shard::from_env(
+                &env(&[
+                    ("SLURM_ARRAY_TASK_ID", id),
+                    ("SLURM_ARRAY_TASK_MIN", "0"),
+                    ("SLURM_ARRAY_TASK_MAX", "8"),
+                    ("SLURM_ARRAY_TASK_STEP", "4"),
+                    ("SLURM_ARRAY_TASK_COUNT", "3"),
+                ]),
+                None,
+            )
+        };
+        assert_eq!(stepped("4").unwrap(), Shard { index: 1, count: 3 });
+        assert_eq!(stepped("8").unwrap(), Shard { index: 2, count: 3 });
+        assert!(stepped("5").unwrap_err().to_string().contains("STEP"));
+        let no_count = Shard::from_env(
+            &env(&[
+                ("SLURM_ARRAY_TASK_ID", "8"),
+                ("SLURM_ARRAY_TASK_MIN", "0"),
+                ("SLURM_ARRAY_TASK_MAX", "8"),
+                ("SLURM_ARRAY_TASK_STEP", "4"),
+            ]),
+            None,
+        );
+        assert_eq!(no_count.unwrap(), Shard { index: 2, count: 3 });
         let s = Shard::from_env(&env(&[("JOB_COMPLETION_INDEX", "0")]), Some(3));
         assert_eq!(s.unwrap(), Shard { index: 0, count: 3 });
         let none = Shard::from_env(&env(&[]), Some(3)).unwrap_err().to_string();
