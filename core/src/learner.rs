@@ -314,6 +314,14 @@ impl Learner {
         outcome
             .check()
             .map_err(|problem| Error::InvalidOutcome { id, problem })?;
+        if self.updater.needs_phase() && outcome.phase.len() != outcome.costs.len() {
+            return Err(Error::InvalidOutcome {
+                id,
+                problem: crate::trial::OutcomeProblem::NeedsPhase {
+                    steps: outcome.costs.len(),
+                },
+            });
+        }
         let total = outcome.total();
         self.slots[k].outcome = Some(outcome);
         let complete =

@@ -197,6 +197,15 @@ pub trait Updater: Send {
     /// θ_{i+1}.
     fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<Params>;
 
+    /// Whether the update reads every trial's cost per step at its phase stamp (PI²'s
+    /// cost-to-go, eq. (5); per-step PoWER). Then [`Learner::tell`](crate::Learner::tell)
+    /// refuses an outcome without a stamp per cost step, which would otherwise fail every
+    /// later update that ranks the trial. The default, `false`, suits updaters that use
+    /// only the total cost.
+    fn needs_phase(&self) -> bool {
+        false
+    }
+
     /// The exploration covariance Σ this updater adapts (e.g. PI-BB's covariance
     /// adaptation, CMA-ES's σ²C); `None` (the default) leaves the explorer's own Σ in force.
     fn covariance(&self) -> Option<DMatrix<f64>> {

@@ -123,6 +123,12 @@ pub enum OutcomeProblem {
         /// Number of phase stamps given.
         phase: usize,
     },
+    /// Per-step costs without a phase stamp each, told to a learner whose update reads
+    /// the cost of every step at its phase (PI², per-step PoWER).
+    NeedsPhase {
+        /// Number of per-step costs N.
+        steps: usize,
+    },
     /// A signal's stamps and value rows disagree, or it is empty.
     SignalShape {
         /// The signal's name.
@@ -150,6 +156,10 @@ impl fmt::Display for OutcomeProblem {
             OutcomeProblem::PhaseLength { steps, phase } => write!(
                 f,
                 "{phase} phase stamps for {steps} cost steps (give none or one per step)"
+            ),
+            OutcomeProblem::NeedsPhase { steps } => write!(
+                f,
+                "{steps} cost(s) without a phase stamp each: this learner's update (PI², per-step PoWER) reads every step's cost at its phase; give one cost per plan sample, or phase stamps"
             ),
             OutcomeProblem::SignalShape { name, stamps, rows } => write!(
                 f,

@@ -259,6 +259,9 @@ fn state_json(learner: &Learner) -> String {
 /// The learner as the store holds it, and the revision it reflects.
 fn load(conn: &Connection, experiment: &Instance, spec: &SessionSpec) -> Result<(Learner, i64)> {
     let (revision, json) = store::state(conn)?.ok_or(StoreError::NoState)?;
+    if let Some(problem) = store::contradiction(conn).map_err(store_err)? {
+        return Err(StoreError::Inconsistent(problem).into());
+    }
     let mut snap: Snapshot = serde_json::from_str(&json).map_err(|source| StoreError::Json {
         what: "learner state",
         source,
@@ -569,7 +572,23 @@ impl Session {
         let proposal = pending_proposal(&self.learner, id)?;
         let outcome = prepare(self.experiment.on_robot(), &needs, &proposal, outcome)?;
         let base = self.learner.theta().clone();
-        let told = self.learner.tell(proposal.id, outcome.clone())?;
+        let told = match self.learner.tell(proposal.id, outcome.clone()) {
+            Ok(told) => told,
+            Err(e) => {
+                self.revision = -1;
+                return Err(e.into());
+            }
+        };
+        // The learner's next step must be able to use what was told (the ILC error a
+        // directed explorer needs, a phase stamp per cost step for PI²): try it on a copy
+        // before anything is written, so a tell that would wedge the session is refused.
+        if let Err(e) = next_step_works(&self.experiment, &self.spec, &self.learner) {
+            self.revision = -1;
+            return Err(SessionError::BadOutcome {
+                id,
+                problem: format!("the learner could not use it: {e}"),
+            });
+        }
         let policy_cost = if self.experiment.on_robot() {
             None
         } else {
@@ -698,6 +717,23 @@ impl Session {
     }
 }
 
+/// Whether `learner`'s next `ask` succeeds on a copy of it (nothing is written; a full
+/// batch awaiting outcomes counts as success).
+fn next_step_works(experiment: &Instance, spec: &SessionSpec, learner: &Learner) -> Result<()> {
+    let fresh = assemble(
+        experiment,
+        spec.learner,
+        &spec.settings,
+        spec.seed,
+        spec.series,
+    )?;
+    let mut copy = fresh.restored(learner.snapshot())?;
+    match copy.ask() {
+        Ok(_) | Err(direx_core::Error::BatchFull { .. }) => Ok(()),
+        Err(e) => Err(e.into()),
+    }
+}
+
 /// Checks an outcome told for `proposal` against the session, filling the phase
 /// stamps from the plan when there is one cost per plan sample and none were given.
 fn prepare(
@@ -780,7 +816,9 @@ fn still_pending(conn: &Connection, id: u64) -> Result<()> {
         Some((status, _)) if status == "told" => Err(SessionError::AlreadyTold(id)),
         Some((status, reason)) if status == "abandoned" => Err(SessionError::Abandoned {
             id,
-            reason: reason.unwrap_or_default(),
+            reason: direx_policies::limits::echo(&reason.unwrap_or_default())
+                .escape_debug()
+                .to_string(),
         }),
         Some(_) => Ok(()),
     }

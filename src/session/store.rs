@@ -122,6 +122,10 @@ pub enum StoreError {
     /// The database holds no learner state.
     #[error("the session database has no learner state")]
     NoState,
+    /// Rows that contradict each other (written by hand or by a foreign tool): the
+    /// session is refused rather than driven in circles.
+    #[error("the session database is inconsistent: {0}")]
+    Inconsistent(String),
     /// A file of the session directory could not be created or linked.
     #[error("{path}: {source}")]
     Io {
@@ -184,6 +188,33 @@ pub(crate) fn configure(conn: Connection) -> rusqlite::Result<Connection> {
     conn.pragma_update(None, "synchronous", "FULL")?;
     conn.pragma_update(None, "foreign_keys", "ON")?;
     Ok(conn)
+}
+
+/// The first contradiction between the proposals and the trials, if any: a proposal
+/// marked told without its trial row, or a trial of a proposal not marked told.
+pub(crate) fn contradiction(conn: &Connection) -> rusqlite::Result<Option<String>> {
+    let told_without_trial: Option<i64> = conn
+        .query_row(
+            "SELECT p.id FROM proposals p LEFT JOIN trials t ON t.id = p.id
+             WHERE p.status = 'told' AND t.id IS NULL ORDER BY p.id LIMIT 1",
+            [],
+            |r| r.get(0),
+        )
+        .optional()?;
+    if let Some(id) = told_without_trial {
+        return Ok(Some(format!(
+            "proposal {id} is marked told but has no trial row"
+        )));
+    }
+    let trial_not_told: Option<i64> = conn
+        .query_row(
+            "SELECT t.id FROM trials t JOIN proposals p ON p.id = t.id
+             WHERE p.status != 'told' ORDER BY t.id LIMIT 1",
+            [],
+            |r| r.get(0),
+        )
+        .optional()?;
+    Ok(trial_not_told.map(|id| format!("trial {id} belongs to a proposal not marked told")))
 }
 
 /// The database's schema version.

@@ -104,6 +104,10 @@ pub struct Pi2 {
 }
 
 impl Updater for Pi2 {
+    fn needs_phase(&self) -> bool {
+        true
+    }
+
     fn update(&mut self, ctx: &UpdateContext<'_>) -> direx_core::Result<Params> {
         let elite = ctx.history.best(ctx.n_best);
         Ok(pi2_update(ctx, &elite, self.config.temperature)?)
@@ -152,6 +156,10 @@ pub struct Pi2Batch {
 }
 
 impl Updater for Pi2Batch {
+    fn needs_phase(&self) -> bool {
+        true
+    }
+
     fn batch(&self) -> usize {
         self.config.rollouts
     }

@@ -93,6 +93,10 @@ pub struct Power {
 }
 
 impl Updater for Power {
+    fn needs_phase(&self) -> bool {
+        self.config.form == PowerForm::PerStep
+    }
+
     fn update(&mut self, ctx: &UpdateContext<'_>) -> direx_core::Result<Params> {
         let elite = ctx.history.best(ctx.n_best);
         if elite.is_empty() {

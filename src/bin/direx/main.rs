@@ -861,6 +861,36 @@ fn optimum_task(registry: &Registry, a: &OptimumArgs) -> Result<(), String> {
 
 /// A clap usage error as one line: its first line, with the indented names that follow it
 /// (e.g. the missing required arguments) joined on.
+/// An error message as the one line the command line prints: control characters escaped
+/// (a newline in an echoed reason cannot cut the line), and every run of more than
+/// [`MAX_ECHO_CHARS`](direx_policies::limits::MAX_ECHO_CHARS) characters without a space
+/// (an echoed value, token or file name) cut with "…".
+fn one_line(message: &str) -> String {
+    let cap = direx_policies::limits::MAX_ECHO_CHARS;
+    let mut out = String::with_capacity(message.len().min(1024));
+    let mut run = 0;
+    for c in message.chars() {
+        if c == ' ' {
+            run = 0;
+            out.push(c);
+            continue;
+        }
+        run += 1;
+        if run == cap + 1 {
+            out.push('…');
+        }
+        if run > cap {
+            continue;
+        }
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 fn usage_line(text: &str) -> String {
     let mut lines = text.lines();
     let mut line = lines
@@ -902,7 +932,7 @@ fn main() -> ExitCode {
         // Help and version go to stdout with exit 0; usage errors get the one-line form.
         Err(e) if !e.use_stderr() => e.exit(),
         Err(e) => {
-            eprintln!("direx: {}", usage_line(&e.to_string()));
+            eprintln!("direx: {}", one_line(&usage_line(&e.to_string())));
             return ExitCode::from(2);
         }
     };
@@ -923,8 +953,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
-            let line = message.lines().next().unwrap_or("error").to_owned();
-            eprintln!("direx: {line}");
+            eprintln!("direx: {}", one_line(&message));
             ExitCode::from(2)
         }
     }

@@ -454,6 +454,14 @@ pub enum ExperimentError {
     /// An `eval` input object without the key the task reads.
     #[error("expected a θ array or an object with key `{0}`")]
     EvalKey(&'static str),
+    /// An `eval` input object with a key the task does not read.
+    #[error("unknown key `{key}` (the object takes only `{expected}`)")]
+    EvalUnknownKey {
+        /// The key given (cut to 80 characters).
+        key: String,
+        /// The key the task reads.
+        expected: &'static str,
+    },
     /// A learner that needs a directed explorer, on a task that has none.
     #[error("task `{task}` has no directed explorer, so learner `{learner}` cannot run on it")]
     NoDirected {

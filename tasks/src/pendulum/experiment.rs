@@ -187,6 +187,13 @@ impl Experiment for Pendulum {
     fn evaluate_input(&self, input: &serde_json::Value) -> Option<Result<Outcome>> {
         let object = input.as_object()?;
         Some((|| {
+            if let Some(key) = object.keys().find(|k| *k != "p_r") {
+                return Err(ExperimentError::EvalUnknownKey {
+                    key: direx_policies::limits::echo(key),
+                    expected: "p_r",
+                }
+                .into());
+            }
             let rows = object.get("p_r").ok_or(ExperimentError::EvalKey("p_r"))?;
             let command: Vec<[f64; 2]> =
                 serde_json::from_value(rows.clone()).map_err(|source| {
