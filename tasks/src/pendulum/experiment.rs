@@ -191,8 +191,7 @@ impl Experiment for Pendulum {
                 return Err(ExperimentError::EvalUnknownKey {
                     key: direx_policies::limits::echo(key),
                     expected: "p_r",
-                }
-                .into());
+                });
             }
             let rows = object.get("p_r").ok_or(ExperimentError::EvalKey("p_r"))?;
             let command: Vec<[f64; 2]> =
