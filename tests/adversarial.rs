@@ -419,3 +419,237 @@ fn merge_range_checks_parts_whose_digest_was_recomputed() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `direx args` with no input that must succeed; returns its stdout.
+fn ok(args: &[&str]) -> String {
+    let (code, out, err) = direx_within(args, "", LIMIT);
+    assert_eq!(code, 0, "direx {args:?}: {err}");
+    out
+}
+
+/// The number of samples of the pending proposal's plan (`ask --format csv` rows).
+fn plan_samples(session: &str) -> usize {
+    ok(&["session", "ask", session, "--format", "csv"])
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with('t'))
+        .count()
+}
+
+#[test]
+fn a_tell_the_learner_could_not_use_is_refused_and_the_session_goes_on() {
+    let dir = scratch("wedge");
+    let s = dir.join("s");
+    let sd = s.to_str().unwrap();
+    ok(&[
+        "session",
+        "new",
+        sd,
+        "--task",
+        "viapoint",
+        "--learner",
+        "pi2",
+    ]);
+    let n = plan_samples(sd);
+    let costs = |count: usize| {
+        let path = dir.join(format!("c{count}.csv"));
+        std::fs::write(&path, "1\n".repeat(count)).unwrap();
+        path
+    };
+    // PI² reads the cost of every plan step at its phase: one cost, or 5000 for a plan of
+    // n samples, would fail every later update.
+    for count in [1, 5000] {
+        let c = costs(count);
+        fails_with(
+            &[
+                "session",
+                "tell",
+                sd,
+                "--id",
+                "0",
+                "--costs",
+                c.to_str().unwrap(),
+            ],
+            "without a phase stamp",
+        );
+    }
+    let c = costs(n);
+    ok(&[
+        "session",
+        "tell",
+        sd,
+        "--id",
+        "0",
+        "--costs",
+        c.to_str().unwrap(),
+    ]);
+    // Enough trials for a full PI² update over N_b of them: the session never wedges.
+    ok(&["session", "run", sd, "--trials", "12"]);
+    assert_eq!(plan_samples(sd), n);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_store_whose_rows_contradict_each_other_is_refused_not_spun_on() {
+    let dir = scratch("inconsistent");
+    let s = dir.join("s");
+    let sd = s.to_str().unwrap();
+    ok(&["session", "new", sd, "--task", "demo"]);
+    ok(&["session", "ask", sd]);
+    let conn = rusqlite::Connection::open(s.join("session.db")).unwrap();
+    conn.execute("UPDATE proposals SET status = 'told' WHERE id = 0", [])
+        .unwrap();
+    drop(conn);
+    fails_with(
+        &["session", "run", sd, "--trials", "3"],
+        "inconsistent: proposal 0 is marked told but has no trial row",
+    );
+    fails_with(&["session", "ask", sd], "inconsistent");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn echoed_input_is_cut_and_escaped_in_the_one_error_line() {
+    let dir = scratch("echo");
+    let s = dir.join("s");
+    let sd = s.to_str().unwrap();
+    ok(&["session", "new", sd, "--task", "demo"]);
+    ok(&["session", "ask", sd]);
+    let reason = "line one\nline two ".repeat(2000);
+    ok(&["session", "abandon", sd, "--id", "0", "--reason", &reason]);
+    let (code, _, err) = direx_within(&["session", "ask", sd], "", LIMIT);
+    assert_eq!(code, 0, "{err}");
+    let c = dir.join("c.csv");
+    std::fs::write(&c, "1\n").unwrap();
+    let (code, _, err) = direx_within(
+        &[
+            "session",
+            "tell",
+            sd,
+            "--id",
+            "0",
+            "--costs",
+            c.to_str().unwrap(),
+        ],
+        "",
+        LIMIT,
+    );
+    assert_eq!(code, 2);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("line one\\nline two"), "{err}");
+    assert!(err.len() < 300, "{} bytes: {err}", err.len());
+    let huge = "9".repeat(100_000);
+    let string = format!("via=[\"{}\", 1]", "x".repeat(20_000));
+    let kernels = format!("kernels={huge}");
+    let grid = format!("sigma={huge}x");
+    let cases: [&[&str]; 3] = [
+        &["run", "viapoint", "--set", &kernels, "--print-config"],
+        &["run", "viapoint", "--set", &string, "--print-config"],
+        &["sweep", "viapoint", "--grid", &grid],
+    ];
+    for args in cases {
+        let (code, _, err) = direx_within(args, "", LIMIT);
+        assert_eq!(code, 2, "{err}");
+        assert_eq!(err.lines().count(), 1);
+        assert!(err.len() < 600, "{} bytes: {}", err.len(), &err[..200]);
+        assert!(err.contains('…'), "{err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_eval_object_with_an_unknown_key_is_refused() {
+    // eval answers every line, a bad one with its own error line.
+    let (_, out, _) = direx_within(
+        &["eval", "pendulum"],
+        "{\"p_r\": [[0, 0]], \"x\": 1}\n",
+        LIMIT,
+    );
+    assert!(out.contains("unknown key `x`"), "{out}");
+}
+
+#[cfg(unix)]
+#[test]
+fn a_file_size_limit_is_an_error_message_and_the_store_stays_consistent() {
+    let dir = scratch("ulimit");
+    let s = dir.join("s");
+    let sd = s.to_str().unwrap();
+    ok(&["session", "new", sd, "--task", "demo"]);
+    let out = dir.join("out");
+    for command in [
+        format!(
+            "{} run demo --series 2 --iterations 3 --out {}",
+            env!("CARGO_BIN_EXE_direx"),
+            out.display()
+        ),
+        format!(
+            "{} session run {sd} --trials 100",
+            env!("CARGO_BIN_EXE_direx")
+        ),
+    ] {
+        let o = std::process::Command::new("sh")
+            .arg("-c")
+            .arg(format!("ulimit -f 8; exec {command}"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{command}: {err}");
+        assert!(err.starts_with("direx: "), "{err}");
+    }
+    assert!(names(&out).is_empty(), "{:?}", names(&out));
+    let status = ok(&["session", "status", sd]);
+    assert!(status.contains("demo (pi2)"), "{status}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[cfg(unix)]
+#[test]
+fn an_interrupted_run_leaves_the_old_outputs_and_no_staging_files() {
+    let dir = scratch("sigint");
+    let out = dir.join("out");
+    let o = out.to_str().unwrap();
+    ok(&[
+        "run",
+        "demo",
+        "--series",
+        "2",
+        "--iterations",
+        "3",
+        "--out",
+        o,
+    ]);
+    let before = std::fs::read(out.join("results.json")).unwrap();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_direx"))
+        .args([
+            "run",
+            "viapoint",
+            "--series",
+            "200",
+            "--iterations",
+            "400",
+            "--out",
+            o,
+        ])
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let pid = child.id().to_string();
+    assert!(
+        std::process::Command::new("kill")
+            .args(["-INT", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted"), "{err}");
+    assert_eq!(std::fs::read(out.join("results.json")).unwrap(), before);
+    assert_eq!(
+        names(&out),
+        ["convergence.png", "convergence.svg", "results.json"]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
