@@ -653,3 +653,217 @@ fn an_interrupted_run_leaves_the_old_outputs_and_no_staging_files() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+mod properties {
+    //! Property tests over the configuration, merge parts, session tells and store rows:
+    //! whatever the input, a typed error or a usable result, never a panic.
+    use direx::session::{Session, SessionSpec};
+    use direx_core::{Outcome, Signal};
+    use direx_tasks::experiment::{
+        LearnerKind, Partial, Registry, RunDescription, RunSpec, Shard, merge, resolve_config,
+        run_shard,
+    };
+    use nalgebra::DMatrix;
+    use proptest::prelude::*;
+    use std::sync::OnceLock;
+
+    /// A number of any magnitude and sign, or a special value.
+    fn magnitude() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            (-320.0f64..320.0, any::<bool>()).prop_map(|(e, neg)| {
+                let m = 10f64.powf(e);
+                if neg { -m } else { m }
+            }),
+            (0u32..70).prop_map(|k| 2f64.powi(k as i32)),
+            Just(0.0),
+            Just(f64::MAX),
+            Just(f64::MIN_POSITIVE),
+        ]
+    }
+
+    fn parts() -> &'static (Partial, Partial) {
+        static PARTS: OnceLock<(Partial, Partial)> = OnceLock::new();
+        PARTS.get_or_init(|| {
+            let registry = Registry::builtin();
+            let entry = registry.get("demo").unwrap();
+            let experiment = entry.build(entry.default_config()).unwrap();
+            let mut spec = RunSpec::defaults_for(&experiment);
+            spec.series = 3;
+            spec.iterations = 4;
+            let d = RunDescription::of(&experiment, &spec).unwrap();
+            let part = |i| run_shard(&experiment, &d, Shard::new(i, 2).unwrap(), 1, &()).unwrap();
+            (part(0), part(1))
+        })
+    }
+
+    /// Sets the `pick`-th numeric leaf (cyclically) of `value` to `to`.
+    fn set_leaf(value: &mut serde_json::Value, pick: usize, to: f64) {
+        fn count(v: &serde_json::Value) -> usize {
+            match v {
+                serde_json::Value::Number(_) => 1,
+                serde_json::Value::Array(a) => a.iter().map(count).sum(),
+                serde_json::Value::Object(m) => m.values().map(count).sum(),
+                _ => 0,
+            }
+        }
+        fn walk(v: &mut serde_json::Value, i: &mut usize, to: f64) -> bool {
+            match v {
+                serde_json::Value::Number(_) if *i == 0 => {
+                    *v = serde_json::Number::from_f64(to)
+                        .map_or(serde_json::Value::Null, Into::into);
+                    true
+                }
+                serde_json::Value::Number(_) => {
+                    *i -= 1;
+                    false
+                }
+                serde_json::Value::Array(a) => a.iter_mut().any(|x| walk(x, i, to)),
+                serde_json::Value::Object(m) => m.values_mut().any(|x| walk(x, i, to)),
+                _ => false,
+            }
+        }
+        let n = count(value);
+        if n > 0 {
+            walk(value, &mut (pick % n), to);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        #[test]
+        fn any_setting_of_any_task_builds_or_names_the_problem(
+            task in 0usize..4,
+            pick in any::<usize>(),
+            value in magnitude(),
+            integer in any::<bool>(),
+        ) {
+            let registry = Registry::builtin();
+            let name = ["viapoint", "pendulum", "cup", "demo"][task];
+            let entry = registry.get(name).unwrap();
+            let defaults = entry.default_config();
+            let keys: Vec<&String> = defaults.as_object().unwrap().keys().collect();
+            let key = keys[pick % keys.len()];
+            let text = if integer { format!("{}", value.abs().min(1e19) as u64) } else { format!("{value:e}") };
+            let set = format!("{key}={text}");
+            match resolve_config(entry, None, std::slice::from_ref(&set)) {
+                Err(e) => prop_assert!(!e.to_string().is_empty()),
+                Ok(config) => {
+                    if let Err(e) = entry.build(config) {
+                        prop_assert!(!e.to_string().is_empty(), "{set}");
+                    }
+                }
+            }
+        }
+
+        #[test]
+        fn a_part_with_any_field_changed_merges_or_is_refused(pick in any::<usize>(), to in magnitude()) {
+            let (a, b) = parts();
+            let mut v = serde_json::to_value(a).unwrap();
+            set_leaf(&mut v, pick, to);
+            if let Ok(mut p) = serde_json::from_value::<Partial>(v) {
+                p.digest = p.content_digest();
+                let names = ["a".to_owned(), "b".to_owned()];
+                if let Ok(r) = merge(&[p, b.clone()], &names) {
+                    prop_assert!(r.runs.iter().all(|run| run.mean.len() == 4));
+                }
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// A session told anything either refuses the tell (nothing written) or accepts it
+        /// and can ask again, in this process and after reopening the store.
+        #[test]
+        fn a_session_told_anything_refuses_or_goes_on(
+            count in prop_oneof![Just(0usize), Just(1), Just(51), Just(52), 0usize..3000],
+            stamps in 0usize..4,
+            cost in magnitude(),
+            signal_rows in prop_oneof![Just(None), Just(Some(51usize)), (0usize..100).prop_map(Some)],
+            learner in prop_oneof![Just(LearnerKind::Pi2), Just(LearnerKind::IlcPi2), Just(LearnerKind::Rwr)],
+        ) {
+            let dir = super::scratch(&format!("prop-tell-{count}-{stamps}-{}", learner.name()));
+            let registry = Registry::builtin();
+            let entry = registry.get("viapoint").unwrap();
+            let experiment = entry.build(entry.default_config()).unwrap();
+            let spec = SessionSpec::new(&experiment, learner);
+            let s = dir.join("s");
+            let mut session = Session::create(&s, spec).unwrap();
+            let p = session.ask().unwrap();
+            let n = p.plan.len();
+            let mut outcome = Outcome::new(vec![cost.abs().min(1e300); count], 0.0);
+            outcome.phase = match stamps {
+                0 => Vec::new(),
+                1 if count == n => p.plan.phase.clone(),
+                _ => (0..count).map(|k| k as f64).collect(),
+            };
+            if let Some(rows) = signal_rows {
+                for name in ["ilc.error", "ilc.control"] {
+                    let stamps: Vec<f64> = p.plan.time.iter().copied().cycle().take(rows).collect();
+                    outcome.signals.insert(name.into(), Signal::new(stamps, DMatrix::from_element(rows, 2, 0.01)));
+                }
+            }
+            if session.tell(p.id.index, outcome).is_ok() {
+                prop_assert!(session.ask().is_ok());
+                let mut reopened = Session::open(&s).unwrap();
+                prop_assert!(reopened.ask().is_ok());
+            } else {
+                // Nothing was written: the same proposal is still pending.
+                let mut reopened = Session::open(&s).unwrap();
+                prop_assert_eq!(reopened.ask().unwrap().id, p.id);
+            }
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
+
+    /// Store rows changed by hand: every change is refused with a message or read as it
+    /// is, never a panic or an endless loop.
+    #[test]
+    fn store_rows_changed_by_hand_are_refused_or_read() {
+        let edits = [
+            "UPDATE proposals SET status = 'told' WHERE id = 0",
+            "UPDATE proposals SET theta = x'00' WHERE id = 0",
+            "UPDATE proposals SET plan_time = x'0102030405060708090a' WHERE id = 0",
+            "UPDATE proposals SET exploration = 'sideways' WHERE id = 0",
+            "UPDATE proposals SET iteration = 99 WHERE id = 0",
+            "UPDATE proposals SET slot = -5 WHERE id = 0",
+            "UPDATE state SET learner = '{' WHERE id = 1",
+            "UPDATE state SET learner = '{}' WHERE id = 1",
+            "UPDATE state SET revision = -1 WHERE id = 1",
+            "UPDATE session SET spec = '[]' WHERE id = 1",
+            "DELETE FROM state",
+            "UPDATE trials SET costs = x'00' WHERE id = 0",
+            "UPDATE trials SET phase = x'' WHERE id = 0",
+            "UPDATE trials SET parts = 'x' WHERE id = 0",
+            "DELETE FROM trials WHERE id = 0",
+            "UPDATE signals SET cols = 1000000000",
+            "UPDATE signals SET vals = x''",
+            "PRAGMA user_version = 99",
+        ];
+        for (k, edit) in edits.iter().enumerate() {
+            let dir = super::scratch(&format!("rows-{k}"));
+            let s = dir.join("s");
+            let registry = Registry::builtin();
+            let entry = registry.get("demo").unwrap();
+            let experiment = entry.build(entry.default_config()).unwrap();
+            let mut session =
+                Session::create(&s, SessionSpec::new(&experiment, LearnerKind::Pi2)).unwrap();
+            session.run(2, |_| {}).unwrap();
+            session.ask().unwrap();
+            drop(session);
+            let conn = rusqlite::Connection::open(s.join("session.db")).unwrap();
+            conn.execute_batch(edit).unwrap();
+            drop(conn);
+            match Session::open(&s) {
+                Err(e) => assert!(!e.to_string().is_empty(), "{edit}"),
+                Ok(mut session) => {
+                    let _ = session.status();
+                    let _ = session.run(3, |_| {});
+                }
+            }
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
+}
