@@ -180,6 +180,18 @@ def test_a_session_continues_across_python_and_the_cli(tmp_path):
     assert again.describe()["task"]["theta_length"] == 20
 
 
+def test_a_tell_the_learner_could_not_use_is_refused_and_the_session_goes_on(tmp_path):
+    s = direx.Session.create(tmp_path / "s", direx.task("viapoint"), "pi2")
+    p = s.ask()
+    n = len(p["plan"]["t"])
+    # PI² reads every step's cost at its phase: one total cost would fail every later update.
+    with pytest.raises((ValueError, direx.DirexError), match="phase stamp"):
+        s.tell(p["id"], [1.0])
+    assert s.status()["trials"] == 0
+    s.tell(p["id"], np.ones(n))
+    assert direx.Session.open(tmp_path / "s").ask()["id"] == 1
+
+
 def runs_without_the_gil(work):
     """How often a Python loop ran while `work` was inside direx: holding the GIL, direx
     would let it run only in the microseconds before the call; released, all through it."""
