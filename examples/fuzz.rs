@@ -268,7 +268,7 @@ fn main() {
     for k in 0..inputs {
         let target = k % 6;
         let t0 = Instant::now();
-        if target >= 3 {
+        let (outcome, what) = if target >= 3 {
             let (outcome, what) = match target {
                 3 => {
                     let t = rng.random_range(0..tasks.len());
@@ -347,65 +347,46 @@ fn main() {
                     (outcome, what)
                 }
             };
-            // Building a task may take seconds where its tables approach the limits (a
-            // 3600 s via-point motion tabulated every ms): slow, but bounded by them.
-            let took = t0.elapsed();
-            if target == 3 && took > Duration::from_secs(5) {
-                heavy += 1;
-                heaviest = heaviest.max(took.as_secs_f64());
-            }
-            let limit = if target == 3 { 60 } else { 1 };
-            let slow = took > Duration::from_secs(limit);
-            match outcome {
-                Err(_) => {
-                    panics += 1;
-                    if panics <= 5 {
-                        eprintln!("panic on {what}");
+            (outcome, what)
+        } else {
+            let input = match target {
+                0 if rng.random_bool(0.1) => {
+                    let bytes: Vec<u8> = (0..rng.random_range(0..200))
+                        .map(|_| rng.random())
+                        .collect();
+                    String::from_utf8_lossy(&bytes).into_owned()
+                }
+                0 => mutate(GOOD_CSV, &mut rng),
+                1 => mutate(&good_json, &mut rng),
+                _ => mutate(&theta, &mut rng),
+            };
+            let outcome = catch_unwind(AssertUnwindSafe(|| match target {
+                0 => parse_demo_csv(&input, "fuzz.csv").ok().map(|demo| {
+                    assert!(demo.positions().iter().all(|v| v.is_finite()));
+                    if let Ok(dmp) = fit(&demo, &FitOptions::with_kernels(2).unwrap()) {
+                        check_rollout(&dmp);
                     }
-                }
-                Ok(Some(())) => {
-                    accepted += 1;
-                    per_target[target] += 1;
-                }
-                Ok(None) => {}
-            }
-            if slow {
-                hangs += 1;
-                if hangs <= 5 {
-                    eprintln!("slow ({:?}) on {what}", t0.elapsed());
-                }
-            }
-            continue;
-        }
-        let input = match target {
-            0 if rng.random_bool(0.1) => {
-                let bytes: Vec<u8> = (0..rng.random_range(0..200))
-                    .map(|_| rng.random())
-                    .collect();
-                String::from_utf8_lossy(&bytes).into_owned()
-            }
-            0 => mutate(GOOD_CSV, &mut rng),
-            1 => mutate(&good_json, &mut rng),
-            _ => mutate(&theta, &mut rng),
+                }),
+                1 => Dmp::from_json(&input).ok().map(|dmp| check_rollout(&dmp)),
+                _ => score_line(&experiment, &input).ok().map(|reply| {
+                    assert!(reply["total"].as_f64().is_some_and(f64::is_finite));
+                }),
+            }));
+            (outcome, format!("target {target}: {input:?}"))
         };
-        let outcome = catch_unwind(AssertUnwindSafe(|| match target {
-            0 => parse_demo_csv(&input, "fuzz.csv").ok().map(|demo| {
-                assert!(demo.positions().iter().all(|v| v.is_finite()));
-                if let Ok(dmp) = fit(&demo, &FitOptions::with_kernels(2).unwrap()) {
-                    check_rollout(&dmp);
-                }
-            }),
-            1 => Dmp::from_json(&input).ok().map(|dmp| check_rollout(&dmp)),
-            _ => score_line(&experiment, &input).ok().map(|reply| {
-                assert!(reply["total"].as_f64().is_some_and(f64::is_finite));
-            }),
-        }));
-        let slow = t0.elapsed() > Duration::from_secs(1);
+        // Building a task may take seconds where its tables approach the limits (a 3600 s
+        // via-point motion tabulated every ms): slow, but bounded by them.
+        let took = t0.elapsed();
+        if target == 3 && took > Duration::from_secs(5) {
+            heavy += 1;
+            heaviest = heaviest.max(took.as_secs_f64());
+        }
+        let limit = if target == 3 { 60 } else { 1 };
         match outcome {
             Err(_) => {
                 panics += 1;
                 if panics <= 5 {
-                    eprintln!("panic on target {target}: {input:?}");
+                    eprintln!("panic on {what}");
                 }
             }
             Ok(Some(())) => {
@@ -414,10 +395,10 @@ fn main() {
             }
             Ok(None) => {}
         }
-        if slow {
+        if took > Duration::from_secs(limit) {
             hangs += 1;
             if hangs <= 5 {
-                eprintln!("slow ({:?}) on target {target}: {input:?}", t0.elapsed());
+                eprintln!("slow ({took:?}) on {what}");
             }
         }
     }

@@ -295,6 +295,11 @@ fn load(conn: &Connection, experiment: &Instance, spec: &SessionSpec) -> Result<
             proposal,
         })
         .collect();
+    Ok((restore(experiment, spec, snap)?, revision))
+}
+
+/// The session's learner assembled afresh from its spec and set to `snapshot`.
+fn restore(experiment: &Instance, spec: &SessionSpec, snapshot: Snapshot) -> Result<Learner> {
     let fresh = assemble(
         experiment,
         spec.learner,
@@ -302,7 +307,7 @@ fn load(conn: &Connection, experiment: &Instance, spec: &SessionSpec) -> Result<
         spec.seed,
         spec.series,
     )?;
-    Ok((fresh.restored(snap)?, revision))
+    Ok(fresh.restored(snapshot)?)
 }
 
 /// [`begin_step`] on a session's own fields: `begin!(self)` for a step that writes (the
@@ -720,14 +725,7 @@ impl Session {
 /// Whether `learner`'s next `ask` succeeds on a copy of it (nothing is written; a full
 /// batch awaiting outcomes counts as success).
 fn next_step_works(experiment: &Instance, spec: &SessionSpec, learner: &Learner) -> Result<()> {
-    let fresh = assemble(
-        experiment,
-        spec.learner,
-        &spec.settings,
-        spec.seed,
-        spec.series,
-    )?;
-    let mut copy = fresh.restored(learner.snapshot())?;
+    let mut copy = restore(experiment, spec, learner.snapshot())?;
     match copy.ask() {
         Ok(_) | Err(direx_core::Error::BatchFull { .. }) => Ok(()),
         Err(e) => Err(e.into()),
