@@ -867,3 +867,26 @@ mod properties {
         }
     }
 }
+
+#[test]
+fn staging_databases_a_killed_session_new_left_are_removed_once_stale() {
+    let dir = scratch("stale");
+    let s = dir.join("s");
+    std::fs::create_dir_all(&s).unwrap();
+    let plant = |name: &str, age: u64| {
+        let f = std::fs::File::create(s.join(name)).unwrap();
+        f.set_modified(std::time::SystemTime::now() - Duration::from_secs(age))
+            .unwrap();
+    };
+    plant(".direx-Ab3dE5fG7hJ9-session.db", 3600);
+    plant(".direx-Ab3dE5fG7hJ9-session.db-journal", 3600);
+    plant(".direx-Zy8xW7vU6tS5-session.db", 1);
+    plant("notes.txt", 3600);
+    ok(&["session", "new", s.to_str().unwrap(), "--task", "demo"]);
+    assert_eq!(
+        names(&s),
+        [".direx-Zy8xW7vU6tS5-session.db", "notes.txt", "session.db"],
+        "only the stale staging files are removed"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -298,6 +298,38 @@ fn load(conn: &Connection, experiment: &Instance, spec: &SessionSpec) -> Result<
     Ok((restore(experiment, spec, snap)?, revision))
 }
 
+/// How old a staging database must be before `create` takes it for the remains of a
+/// killed `session new` (which takes milliseconds) and removes it.
+const STALE_STAGING: std::time::Duration = std::time::Duration::from_secs(600);
+
+/// Removes the staging databases (and their journals) that a `session new` killed with
+/// SIGKILL left in `dir`: those older than [`STALE_STAGING`]. A process that is creating
+/// one now is never disturbed.
+fn remove_stale_staging(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        let staging = name.starts_with(".direx-")
+            && [DATABASE, "-journal", "-wal", "-shm"]
+                .iter()
+                .any(|end| name.ends_with(end))
+            && name.contains(DATABASE);
+        let old = entry
+            .metadata()
+            .ok()
+            .filter(std::fs::Metadata::is_file)
+            .and_then(|m| m.modified().ok())
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age > STALE_STAGING);
+        if staging && old {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
 /// The session's learner assembled afresh from its spec and set to `snapshot`.
 fn restore(experiment: &Instance, spec: &SessionSpec, snapshot: Snapshot) -> Result<Learner> {
     let fresh = assemble(
@@ -370,6 +402,7 @@ impl Session {
         // Built under a temporary name and linked into place complete, so a crash during
         // creation leaves no half-made session, and of two processes creating the same
         // session one gets `Exists` (a hard link, unlike a rename, never replaces a file).
+        remove_stale_staging(dir);
         // An empty file created exclusively under an unpredictable name (SQLite builds the
         // database in it); removed below, or by the command line's signal handler.
         let temp = crate::io::staging_file(dir, DATABASE).map_err(|source| StoreError::Io {
@@ -429,6 +462,7 @@ impl Session {
         if !path.is_file() {
             return Err(SessionError::NotASession(dir.to_owned()));
         }
+        remove_stale_staging(dir);
         let raw = store::open_raw(&path, false).map_err(store_err)?;
         let found = store::version(&raw).map_err(store_err)?;
         if found > SCHEMA_VERSION {
