@@ -208,7 +208,8 @@ fn an_output_that_cannot_be_replaced_leaves_every_output_as_it_was() {
     let (code, _, err) = run("4");
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("convergence.png"), "{err}");
-    assert_eq!(std::fs::read(out.join("results.json")).unwrap(), before);
+    let after = std::fs::read(out.join("results.json")).unwrap();
+    assert!(after == before, "results.json was replaced");
     assert_eq!(
         names(&out),
         ["convergence.png", "convergence.svg", "results.json"],
@@ -225,9 +226,10 @@ fn planted_staging_links_are_never_written_through() {
     std::fs::create_dir_all(&out).unwrap();
     let victim = dir.join("victim.txt");
     std::fs::write(&victim, "precious\n").unwrap();
-    // Links under every name a predictable scheme would use for the next PIDs.
+    // Links under every name a predictable scheme would use for the next PIDs (the tests
+    // of this file run in parallel and start many processes).
     let me = std::process::id();
-    for pid in me..me + 300 {
+    for pid in me..me + 4000 {
         for name in ["results.json", "convergence.png", "convergence.svg"] {
             let link = out.join(format!(".tmp-{pid}-{name}"));
             std::os::unix::fs::symlink(&victim, link).unwrap();
@@ -236,7 +238,7 @@ fn planted_staging_links_are_never_written_through() {
     let dmp_out = out.join("dmp.json");
     let csv = dir.join("d.csv");
     std::fs::write(&csv, "t,y1\n0,0\n0.5,0.4\n1,1\n").unwrap();
-    for pid in me..me + 300 {
+    for pid in me..me + 4000 {
         std::os::unix::fs::symlink(&victim, out.join(format!(".tmp-{pid}-dmp.json"))).unwrap();
     }
     let (code, _, err) = direx_within(
@@ -357,7 +359,8 @@ fn merge_checks_every_field_of_every_part_before_writing() {
         edit(&mut v);
         std::fs::write(&file, v.to_string()).unwrap();
         fails_with(&["merge", o, p0, p1], expected);
-        assert_eq!(std::fs::read(out.join("results.json")).unwrap(), good);
+        let now = std::fs::read(out.join("results.json")).unwrap();
+        assert!(now == good, "results.json was replaced");
         assert_eq!(
             names(&out),
             ["convergence.png", "convergence.svg", "results.json"]
