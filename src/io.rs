@@ -508,6 +508,12 @@ pub fn remove_staging_files() {
 /// Creates an empty staging file for `name` in `dir`, exclusively and under an
 /// unpredictable name, and registers it for [`remove_staging_files`].
 pub fn staging_file(dir: &Path, name: &str) -> std::io::Result<tempfile::TempPath> {
+    Ok(staging_open(dir, name)?.into_temp_path())
+}
+
+/// [`staging_file`], open for writing: what is written through it cannot go anywhere else,
+/// whatever happens to the name meanwhile.
+fn staging_open(dir: &Path, name: &str) -> std::io::Result<tempfile::NamedTempFile> {
     let suffix = format!("-{name}");
     let mut builder = tempfile::Builder::new();
     builder.prefix(".direx-").suffix(&suffix).rand_bytes(12);
@@ -517,8 +523,8 @@ pub fn staging_file(dir: &Path, name: &str) -> std::io::Result<tempfile::TempPat
         // Outputs get the permissions of any new file (0666 less the umask), not 0600.
         builder.permissions(std::fs::Permissions::from_mode(0o666));
     }
-    let temp = builder.tempfile_in(dir)?.into_temp_path();
-    live().push(temp.to_path_buf());
+    let temp = builder.tempfile_in(dir)?;
+    live().push(temp.path().to_path_buf());
     Ok(temp)
 }
 
@@ -547,14 +553,7 @@ impl Staged {
     /// Staging for the one file `path`, in its directory; returns the temporary path to
     /// write it to.
     pub fn beside(path: &Path) -> Result<(Self, std::path::PathBuf), OutputError> {
-        let dir = match path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p,
-            _ => Path::new("."),
-        };
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .ok_or_else(|| OutputError::NotAFileName(path.to_owned()))?;
+        let (dir, name) = split(path)?;
         let mut staged = Self::new(dir)?;
         let temp = staged.path(&name)?;
         Ok((staged, temp))
@@ -579,11 +578,20 @@ impl Staged {
         name: &str,
         write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
     ) -> Result<(), OutputError> {
-        let path = self.path(name)?;
-        write_file(&path, write).map_err(|source| OutputError::Write {
-            path: self.dir.join(name),
+        let final_path = self.dir.join(name);
+        let failed = |source| OutputError::Write {
+            path: final_path.clone(),
             source,
-        })
+        };
+        let mut temp = staging_open(&self.dir, name).map_err(failed)?;
+        let written = write_to(temp.as_file_mut(), write);
+        let temp = temp.into_temp_path();
+        if let Err(source) = written {
+            forget_staging_file(&temp);
+            return Err(failed(source));
+        }
+        self.staged.push((temp, final_path));
+        Ok(())
     }
 
     /// Moves every staged file into place, after checking that each can be: an output
@@ -628,20 +636,30 @@ impl Drop for Staged {
     }
 }
 
-/// Writes a file through a buffer and flushes it, reporting any write error. The file is
-/// a staging file [`staging_file`] created; it is truncated, not created anew.
-fn write_file(
-    path: &Path,
+/// The directory of the output `path` (`.` when it has none) and its file name.
+fn split(path: &Path) -> Result<(&Path, String), OutputError> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .ok_or_else(|| OutputError::NotAFileName(path.to_owned()))?;
+    Ok((dir, name))
+}
+
+/// Writes `file` through a buffer, flushes it and syncs it to disk, reporting any write
+/// error.
+fn write_to(
+    file: &mut std::fs::File,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
-    let file = std::fs::OpenOptions::new()
-        .write(true)
-        .truncate(true)
-        .open(path)?;
-    let mut f = std::io::BufWriter::new(file);
+    let mut f = std::io::BufWriter::new(&mut *file);
     write(&mut f)?;
     f.flush()?;
-    f.into_inner().map_err(|e| e.into_error())?.sync_all()
+    drop(f);
+    file.sync_all()
 }
 
 /// Writes `path` atomically: into a temporary file beside it, then renamed over it.
@@ -649,11 +667,9 @@ pub fn write_atomic(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), OutputError> {
-    let (staged, temp) = Staged::beside(path)?;
-    write_file(&temp, write).map_err(|source| OutputError::Write {
-        path: path.to_owned(),
-        source,
-    })?;
+    let (dir, name) = split(path)?;
+    let mut staged = Staged::new(dir)?;
+    staged.write(&name, write)?;
     staged.commit().map(|_| ())
 }
 
