@@ -69,6 +69,17 @@ fn settings_that_size_memory_or_work_name_the_setting_and_the_limit() {
         fails_with(&["eval", task, "--set", set], expected);
     }
     fails_with(&["optimum", "viapoint", "--set", "dt=1e-300"], "tau / dt");
+    fails_with(
+        &[
+            "sweep",
+            "viapoint",
+            "--set",
+            "dt=1e-300",
+            "--grid",
+            "sigma=1,2",
+        ],
+        "tau / dt",
+    );
     let dir = scratch("sizes");
     let s = dir.join("s");
     fails_with(
