@@ -1,0 +1,214 @@
+//! CMA-ES against values worked out from Hansen's tutorial (2016, arXiv:1604.00772) without
+//! the code under test: the strategy constants of its Table 1 for n = 2 (computed
+//! separately, to 16 digits), whole generations from C = I with known samples (the mean,
+//! σ, C, and through the next generation p_σ and p_c), the stall rule h_σ on both sides of
+//! its threshold, and the sampling factor A with A Aᵀ = σ² C after every generation.
+
+use direx_updaters::{CmaEs, CmaEsConfig};
+use nalgebra::{DMatrix, DVector};
+
+/// Relative closeness for values that went through a few dozen floating-point operations.
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-13 * (1.0 + b.abs())
+}
+
+fn close_m(a: &DMatrix<f64>, b: &DMatrix<f64>) -> bool {
+    a.shape() == b.shape() && a.iter().zip(b.iter()).all(|(x, y)| close(*x, *y))
+}
+
+/// Table 1 for n = 2, computed from its formulas outside this code base (Python, f64):
+/// λ = 4 + ⌊3 ln 2⌋ = 6, μ = 3, w_i ∝ ln 3.5 − ln i.
+const WEIGHTS: [f64; 3] = [0.6370425712412168, 0.28457025743803294, 0.07838717132075033];
+const MU_EFF: f64 = 2.0286114646100617;
+const C_SIGMA: f64 = 0.44620498737831715;
+const D_SIGMA: f64 = 1.4462049873783172;
+const C_C: f64 = 0.6245545390268264;
+const C_1: f64 = 0.1548153998964136;
+const C_MU: f64 = 0.057859085071916304;
+const CHI_N: f64 = 1.254272742818995;
+
+#[test]
+fn the_strategy_constants_are_table_1s_for_two_dimensions() {
+    let s = CmaEsConfig::new(0.5).check(2).unwrap().strategy().clone();
+    assert_eq!((s.n, s.lambda, s.mu), (2, 6, 3));
+    for (w, hand) in s.weights.iter().zip(WEIGHTS) {
+        assert!(close(*w, hand), "{w} vs {hand}");
+    }
+    for (name, got, hand) in [
+        ("mu_eff", s.mu_eff, MU_EFF),
+        ("c_sigma", s.c_sigma, C_SIGMA),
+        ("d_sigma", s.d_sigma, D_SIGMA),
+        ("c_c", s.c_c, C_C),
+        ("c_1", s.c_1, C_1),
+        ("c_mu", s.c_mu, C_MU),
+        ("chi_n", s.chi_n, CHI_N),
+    ] {
+        assert!(close(got, hand), "{name}: {got} vs {hand}");
+    }
+    // ⌈1/(10 n (c₁ + c_μ))⌉ = ⌈0.235…⌉ = 1: a decomposition every generation.
+    assert_eq!(s.eigen_gap, 1);
+}
+
+fn v(x: f64, y: f64) -> DVector<f64> {
+    DVector::from_vec(vec![x, y])
+}
+
+/// The tutorial's generation from mean `m`, step size `sigma`, paths `p_sigma`, `p_c`,
+/// covariance `c` (decomposed for C^{−1/2}) at generation `g` (1-based after it): the new
+/// (m, σ, p_σ, p_c, C, h_σ), written from its Appendix A equations for this test.
+#[allow(clippy::type_complexity)]
+fn by_hand(
+    m: &DVector<f64>,
+    sigma: f64,
+    p_sigma: &DVector<f64>,
+    p_c: &DVector<f64>,
+    c: &DMatrix<f64>,
+    g: i32,
+    ranked: &[DVector<f64>],
+) -> (
+    DVector<f64>,
+    f64,
+    DVector<f64>,
+    DVector<f64>,
+    DMatrix<f64>,
+    bool,
+) {
+    let ys: Vec<DVector<f64>> = ranked.iter().take(3).map(|t| (t - m) / sigma).collect();
+    let y_w: DVector<f64> = ys.iter().zip(WEIGHTS).map(|(y, w)| y * w).sum();
+    let m_new = m + &y_w * sigma;
+    let eig = c.clone().symmetric_eigen();
+    let d_inv = DMatrix::from_diagonal(&eig.eigenvalues.map(|e| 1.0 / e.sqrt()));
+    let c_inv_sqrt = &eig.eigenvectors * d_inv * eig.eigenvectors.transpose();
+    let ps =
+        p_sigma * (1.0 - C_SIGMA) + c_inv_sqrt * &y_w * (C_SIGMA * (2.0 - C_SIGMA) * MU_EFF).sqrt();
+    let threshold = (1.4 + 2.0 / 3.0) * CHI_N;
+    let h = ps.norm() / (1.0 - (1.0 - C_SIGMA).powi(2 * g)).sqrt() < threshold;
+    let hf = if h { 1.0 } else { 0.0 };
+    let pc = p_c * (1.0 - C_C) + &y_w * (hf * (C_C * (2.0 - C_C) * MU_EFF).sqrt());
+    let delta = (1.0 - hf) * C_C * (2.0 - C_C);
+    let rank_mu: DMatrix<f64> = ys
+        .iter()
+        .zip(WEIGHTS)
+        .map(|(y, w)| y * y.transpose() * w)
+        .sum();
+    let c_new = c * (1.0 + C_1 * delta - C_1 - C_MU) + &pc * pc.transpose() * C_1 + rank_mu * C_MU;
+    let sigma_new = sigma * ((C_SIGMA / D_SIGMA) * (ps.norm() / CHI_N - 1.0)).exp();
+    (m_new, sigma_new, ps, pc, c_new, h)
+}
+
+/// The samples of a generation, listed worst first, and their costs (the sample's index
+/// from the end: the last is the best), so the ranking reverses the order given.
+fn generation(samples: &[DVector<f64>]) -> (Vec<&DVector<f64>>, Vec<f64>, Vec<DVector<f64>>) {
+    let costs: Vec<f64> = (0..samples.len())
+        .map(|k| (samples.len() - k) as f64)
+        .collect();
+    let ranked: Vec<DVector<f64>> = samples.iter().rev().cloned().collect();
+    (samples.iter().collect(), costs, ranked)
+}
+
+#[test]
+fn two_generations_from_the_identity_match_the_tutorial_by_hand() {
+    let mut cma = CmaEsConfig::new(0.5).check(2).unwrap();
+    let m0 = v(0.1, -0.2);
+    let first = [
+        v(0.9, 0.4),
+        v(-0.6, 0.5),
+        v(0.3, -0.9),
+        v(0.2, 0.1),
+        v(-0.1, -0.5),
+        v(0.35, -0.3),
+    ];
+    let (thetas, costs, ranked) = generation(&first);
+    let m1 = cma.generation_update(&m0, &thetas, &costs).unwrap();
+    let zero = DVector::zeros(2);
+    let eye = DMatrix::identity(2, 2);
+    let (hm, hs, hps, hpc, hc, h) = by_hand(&m0, 0.5, &zero, &zero, &eye, 1, &ranked);
+    assert!(h, "a small step keeps h_sigma = 1");
+    assert!(close(m1[0], hm[0]) && close(m1[1], hm[1]), "{m1} vs {hm}");
+    assert!(close(cma.sigma(), hs), "{} vs {hs}", cma.sigma());
+    assert!(close_m(cma.c(), &hc), "{} vs {hc}", cma.c());
+    assert_eq!(cma.generation(), 1);
+    // The second generation reads p_σ, p_c and C^{−1/2} of the first: any of them wrong
+    // shows here.
+    let second = [
+        v(1.0, 1.0),
+        v(-0.4, 0.2),
+        v(0.5, -0.6),
+        v(0.0, -0.1),
+        v(0.3, 0.2),
+        v(0.25, -0.35),
+    ];
+    let (thetas, costs, ranked) = generation(&second);
+    let m2 = cma.generation_update(&m1, &thetas, &costs).unwrap();
+    let (hm2, hs2, _, _, hc2, h2) = by_hand(&hm, hs, &hps, &hpc, &hc, 2, &ranked);
+    assert!(h2);
+    assert!(
+        close(m2[0], hm2[0]) && close(m2[1], hm2[1]),
+        "{m2} vs {hm2}"
+    );
+    assert!(close(cma.sigma(), hs2), "{} vs {hs2}", cma.sigma());
+    assert!(close_m(cma.c(), &hc2), "{} vs {hc2}", cma.c());
+}
+
+#[test]
+fn the_stall_rule_decides_on_both_sides_of_its_threshold() {
+    // After one generation from p_σ = 0 and C = I, ‖p_σ‖/√(1 − (1 − c_σ)²) = 1.42427 ‖y_w‖
+    // against (1.4 + 2/(n + 1)) χ_n = 2.59216: h_σ = 1 up to ‖y_w‖ = 1.81996. All three
+    // best samples at one point make y_w that point over σ.
+    let m = v(0.0, 0.0);
+    for (norm, expect) in [(1.7, true), (1.9, false), (2.5, false)] {
+        let mut cma = CmaEsConfig::new(0.5).check(2).unwrap();
+        let best = v(0.5 * norm, 0.0);
+        let samples = [
+            v(-3.0, 1.0),
+            v(-2.0, 2.0),
+            v(1.0, -3.0),
+            best.clone(),
+            best.clone(),
+            best.clone(),
+        ];
+        let (thetas, costs, ranked) = generation(&samples);
+        cma.generation_update(&m, &thetas, &costs).unwrap();
+        let zero = DVector::zeros(2);
+        let (_, _, _, _, hc, h) =
+            by_hand(&m, 0.5, &zero, &zero, &DMatrix::identity(2, 2), 1, &ranked);
+        assert_eq!(h, expect, "‖y_w‖ = {norm}");
+        // With h_σ = 0, p_c stays 0 and C loses c₁ δ(h_σ)'s share instead.
+        assert!(close_m(cma.c(), &hc), "‖y_w‖ = {norm}: {} vs {hc}", cma.c());
+    }
+}
+
+#[test]
+fn the_sampling_factor_squares_to_sigma_squared_c_after_every_generation() {
+    let mut cma = CmaEsConfig::new(0.3).check(2).unwrap();
+    let mut m = v(0.4, -0.1);
+    let mut stream = 0.37_f64;
+    for g in 0..12 {
+        let a = cma.sampling_factor_matrix();
+        let samples: Vec<DVector<f64>> = (0..6)
+            .map(|_| {
+                let mut z = || {
+                    stream = (stream * 9301.0 + 0.49297).fract();
+                    2.0 * stream - 1.0
+                };
+                let zk = v(z(), z());
+                &m + &a * zk
+            })
+            .collect();
+        let refs: Vec<&DVector<f64>> = samples.iter().collect();
+        let costs: Vec<f64> = samples
+            .iter()
+            .map(|x| (x[0] - 1.0).powi(2) + 10.0 * (x[1] + 0.5).powi(2))
+            .collect();
+        m = cma.generation_update(&m, &refs, &costs).unwrap();
+        let a = cma.sampling_factor_matrix();
+        let s2c = cma.c() * cma.sigma().powi(2);
+        let aat = &a * a.transpose();
+        assert!(
+            aat.iter()
+                .zip(s2c.iter())
+                .all(|(x, y)| (x - y).abs() <= 1e-12 * s2c.norm()),
+            "generation {g}: A Aᵀ = {aat} but σ²C = {s2c}"
+        );
+    }
+}
