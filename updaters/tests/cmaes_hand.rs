@@ -4,7 +4,7 @@
 //! σ, C, and through the next generation p_σ and p_c), the stall rule h_σ on both sides of
 //! its threshold, and the sampling factor A with A Aᵀ = σ² C after every generation.
 
-use direx_updaters::{CmaEs, CmaEsConfig};
+use direx_updaters::CmaEsConfig;
 use nalgebra::{DMatrix, DVector};
 
 /// Relative closeness for values that went through a few dozen floating-point operations.
