@@ -2,7 +2,7 @@
 //! boundaries on both sides, and the cup's windows and settle against cases worked out by
 //! hand.
 
-use direx_core::{Check, Plan};
+use direx_core::Plan;
 use direx_tasks::cup::{Cup, CupConfig};
 use direx_tasks::pendulum::{Pendulum, PendulumConfig};
 use direx_tasks::viapoint::{ViaPoint, ViaPointConfig};
