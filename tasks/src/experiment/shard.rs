@@ -426,7 +426,7 @@ pub fn merge(parts: &[Partial], names: &[String]) -> Result<Results> {
                 problem,
             })
         })?;
-        if p.hash != first.hash {
+        if p.hash != first.hash || p.description != first.description {
             return Err(shard_error(ShardError::OtherRun {
                 part: name(k),
                 first: name(0),

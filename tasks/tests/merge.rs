@@ -1,0 +1,106 @@
+//! Merge beside its code: parts of runs that differ in any one field of the run's
+//! description are refused, each field on its own; parts of one run merge to the unsharded
+//! run's record; a changed series, shard or count is refused by the checks that guard it.
+
+use direx_tasks::experiment::{
+    Instance, LearnerKind, Partial, Registry, RunDescription, RunSpec, Shard, ShardError, merge,
+    run, run_shard,
+};
+
+fn demo(k_via: f64) -> Instance {
+    let registry = Registry::builtin();
+    let entry = registry.get("demo").unwrap();
+    let mut config = entry.default_config();
+    config["k_via"] = k_via.into();
+    entry.build(config).unwrap()
+}
+
+fn spec(experiment: &Instance) -> RunSpec {
+    let mut s = RunSpec::defaults_for(experiment);
+    s.series = 3;
+    s.iterations = 6;
+    s
+}
+
+fn part(experiment: &Instance, spec: &RunSpec, index: usize) -> Partial {
+    let d = RunDescription::of(experiment, spec).unwrap();
+    run_shard(experiment, &d, Shard::new(index, 2).unwrap(), 1, &()).unwrap()
+}
+
+fn names() -> [String; 2] {
+    ["p0".to_owned(), "p1".to_owned()]
+}
+
+#[test]
+fn parts_of_one_run_merge_to_the_unsharded_record() {
+    let e = demo(1000.0);
+    let s = spec(&e);
+    let merged = merge(&[part(&e, &s, 1), part(&e, &s, 0)], &names()).unwrap();
+    let whole = run(&e, &s, &()).unwrap();
+    assert_eq!(merged.runs.len(), whole.runs.len());
+    for (a, b) in merged.runs.iter().zip(&whole.runs) {
+        assert_eq!(a.costs, b.costs);
+        assert_eq!(a.policy_costs, b.policy_costs);
+        assert_eq!(a.mean, b.mean);
+    }
+}
+
+#[test]
+fn parts_of_runs_that_differ_in_one_field_are_refused() {
+    let e = demo(1000.0);
+    let base = spec(&e);
+    let first = part(&e, &base, 0);
+    type Change = fn(&mut RunSpec);
+    let changes: [(&str, Change); 6] = [
+        ("trials", |s| s.iterations = 7),
+        ("seed", |s| s.seed = 2),
+        ("series", |s| s.series = 4),
+        ("learners", |s| s.learners = vec![LearnerKind::Pi2]),
+        ("settings", |s| s.overrides.sigma = Some(3.0)),
+        ("grid", |s| s.grid = vec![Default::default(), Default::default()]),
+    ];
+    for (field, change) in changes {
+        let mut other = base.clone();
+        change(&mut other);
+        let second = part(&e, &other, 1);
+        let err = merge(&[first.clone(), second], &names()).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                direx_tasks::experiment::ExperimentError::Shard(ShardError::OtherRun { .. })
+            ),
+            "{field}: {err}"
+        );
+    }
+    // The task's configuration is part of the run too.
+    let other_task = demo(999.0);
+    let second = part(&other_task, &spec(&other_task), 1);
+    let err = merge(&[first.clone(), second], &names()).unwrap_err();
+    assert!(err.to_string().contains("another run"), "{err}");
+}
+
+#[test]
+fn a_part_whose_description_or_results_were_edited_is_refused() {
+    let e = demo(1000.0);
+    let s = spec(&e);
+    let (a, b) = (part(&e, &s, 0), part(&e, &s, 1));
+    let mut edited = a.clone();
+    edited.description.iterations = 5;
+    let err = merge(&[edited, b.clone()], &names()).unwrap_err();
+    assert!(matches!(
+        err,
+        direx_tasks::experiment::ExperimentError::Shard(ShardError::Tampered { .. })
+    ));
+    let mut edited = a.clone();
+    edited.series[1].costs[0] += 1.0;
+    let err = merge(&[edited, b.clone()], &names()).unwrap_err();
+    assert!(matches!(
+        err,
+        direx_tasks::experiment::ExperimentError::Shard(ShardError::Edited { .. })
+    ));
+    // A shard given twice, and one missing.
+    let err = merge(&[a.clone(), a.clone()], &names()).unwrap_err();
+    assert!(err.to_string().contains("given twice"), "{err}");
+    let err = merge(std::slice::from_ref(&a), &names()).unwrap_err();
+    assert!(err.to_string().contains("shards missing: 1/2"), "{err}");
+}
