@@ -600,3 +600,46 @@ fn a_session_holding_a_trial_without_its_signal_opens_and_goes_on() {
     assert_eq!(s.status().unwrap().trials, 3);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A step's rows and the learner's state are written in one transaction: with the state
+/// write made to fail, neither a tell's trial row nor an ask's proposal row remains, and
+/// the step succeeds once the state can be written again.
+#[test]
+fn a_step_writes_its_rows_and_the_state_in_one_transaction() {
+    let dir = std::env::temp_dir().join(format!("direx-session-tx-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let registry = direx_tasks::experiment::Registry::builtin();
+    let entry = registry.get("demo").unwrap();
+    let experiment = entry.build(entry.default_config()).unwrap();
+    let spec = SessionSpec::new(&experiment, LearnerKind::Pi2);
+    let mut s = Session::create(&dir, spec).unwrap();
+    let db = rusqlite::Connection::open(dir.join("session.db")).unwrap();
+    let count = |table: &str| -> i64 {
+        db.query_row(&format!("SELECT count(*) FROM {table}"), [], |r| r.get(0))
+            .unwrap()
+    };
+    let block =
+        "CREATE TRIGGER block BEFORE UPDATE ON state BEGIN SELECT RAISE(ABORT, 'blocked'); END;";
+    db.execute_batch(block).unwrap();
+    assert!(s.ask().is_err());
+    assert_eq!(count("proposals"), 0, "the ask's proposal was rolled back");
+    db.execute_batch("DROP TRIGGER block").unwrap();
+    let p = s.ask().unwrap();
+    assert_eq!(count("proposals"), 1);
+    let mut outcome = Outcome::new(vec![1.0; p.plan.len()], 0.0);
+    outcome.phase = p.plan.phase.clone();
+    db.execute_batch(block).unwrap();
+    assert!(s.tell(p.id.index, outcome.clone()).is_err());
+    assert_eq!(count("trials"), 0, "the tell's trial row was rolled back");
+    let status: String = db
+        .query_row("SELECT status FROM proposals WHERE id = 0", [], |r| {
+            r.get(0)
+        })
+        .unwrap();
+    assert_eq!(status, "pending");
+    db.execute_batch("DROP TRIGGER block").unwrap();
+    s.tell(p.id.index, outcome).unwrap();
+    assert_eq!(count("trials"), 1);
+    drop(db);
+    let _ = std::fs::remove_dir_all(&dir);
+}
