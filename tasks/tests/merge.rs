@@ -57,7 +57,9 @@ fn parts_of_runs_that_differ_in_one_field_are_refused() {
         ("series", |s| s.series = 4),
         ("learners", |s| s.learners = vec![LearnerKind::Pi2]),
         ("settings", |s| s.overrides.sigma = Some(3.0)),
-        ("grid", |s| s.grid = vec![Default::default(), Default::default()]),
+        ("grid", |s| {
+            s.grid = vec![Default::default(), Default::default()]
+        }),
     ];
     for (field, change) in changes {
         let mut other = base.clone();
@@ -103,4 +105,43 @@ fn a_part_whose_description_or_results_were_edited_is_refused() {
     assert!(err.to_string().contains("given twice"), "{err}");
     let err = merge(std::slice::from_ref(&a), &names()).unwrap_err();
     assert!(err.to_string().contains("shards missing: 1/2"), "{err}");
+}
+
+#[test]
+fn a_forged_part_whose_digest_was_recomputed_fails_the_field_checks() {
+    let e = demo(1000.0);
+    let s = spec(&e);
+    let (a, b) = (part(&e, &s, 0), part(&e, &s, 1));
+    type Edit = fn(&mut Partial);
+    let edits: [(Edit, &str); 9] = [
+        (|p| p.shard.index = 7, "need 0 <= index < count"),
+        (|p| p.shard.count = 0, "need 0 <= index < count"),
+        (
+            |p| p.series[0].policy_costs.truncate(2),
+            "2 values of `policy_costs`, expected 6",
+        ),
+        (|p| p.series[1].costs.push(1.0), "7 values of `costs`"),
+        (|p| p.series.truncate(1), "1 series for 2 jobs"),
+        (|p| p.series[0].series = 2, "holds series 2, expected 0"),
+        (
+            |p| p.series[0].switch_iteration = Some(0),
+            "switch at trial 0",
+        ),
+        (|p| p.wall_s = f64::INFINITY, "wall_s inf"),
+        (|p| p.threads = 0, "threads 0"),
+    ];
+    for (edit, expected) in edits {
+        let mut forged = a.clone();
+        edit(&mut forged);
+        forged.digest = forged.content_digest();
+        let err = merge(&[forged, b.clone()], &names()).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                direx_tasks::experiment::ExperimentError::Shard(ShardError::Field { .. })
+            ),
+            "{expected}: {err}"
+        );
+        assert!(err.to_string().contains(expected), "{expected}: {err}");
+    }
 }
