@@ -75,3 +75,38 @@ pub(crate) fn lifted(p: &Physical, n: usize, sample_dt: f64, per: usize) -> DMat
     }
     g
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pendulum::sim::{Dynamics, simulate};
+
+    /// The linear model is the nonlinear plant's linearisation: a command bump of 0.1 mm at
+    /// one sample moves the plant's bob by that much times the lifted model's column, to
+    /// well within the bump's second-order effects (a wrong mass, length or gravity term in
+    /// the model shifts its frequencies and fails this by orders of magnitude).
+    #[test]
+    fn the_lifted_model_is_the_plants_linearisation() {
+        let p = Physical::default();
+        let (n, dt, per) = (300, 0.01, 10);
+        let g = lifted(&p, n, dt, per);
+        let dynamics = Dynamics::new(&p);
+        let eps = 1e-4;
+        for j in [1, 40, 150, 290] {
+            let mut command = vec![[0.0, 0.0]; n];
+            command[j][0] = eps;
+            let r = simulate(&dynamics, &command, dt / per as f64, per);
+            let scale = (0..n).map(|k| g[(k, j)].abs()).fold(0.0, f64::max);
+            assert!(scale > 1e-3, "column {j} is not empty");
+            for k in 0..n {
+                let plant = r.bob[k][0] / eps;
+                assert!(
+                    (plant - g[(k, j)]).abs() <= 1e-4 * scale,
+                    "column {j}, sample {k}: plant {plant} vs model {}",
+                    g[(k, j)]
+                );
+                assert!(r.bob[k][1].abs() < 1e-15, "the bump moves x only");
+            }
+        }
+    }
+}
