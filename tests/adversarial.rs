@@ -305,6 +305,21 @@ fn a_foreign_or_empty_store_is_refused_and_left_unchanged() {
     fails_with(&["session", "ask", sd], "not a direx session store");
     assert_eq!(std::fs::metadata(&db).unwrap().len(), 0);
     assert_eq!(names(&s), ["session.db"]);
+    // Another program's SQLite database: refused, and not switched to WAL.
+    std::fs::remove_file(&db).unwrap();
+    let conn = rusqlite::Connection::open(&db).unwrap();
+    conn.execute_batch(
+        "CREATE TABLE readings (t REAL, v REAL); INSERT INTO readings VALUES (0, 1);",
+    )
+    .unwrap();
+    drop(conn);
+    let before = std::fs::read(&db).unwrap();
+    fails_with(&["session", "status", sd], "not a direx session store");
+    assert!(
+        std::fs::read(&db).unwrap() == before,
+        "the foreign database was changed"
+    );
+    assert_eq!(names(&s), ["session.db"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
