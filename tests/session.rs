@@ -643,3 +643,30 @@ fn a_step_writes_its_rows_and_the_state_in_one_transaction() {
     drop(db);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Checking that the next ask would work changes nothing: a learner checked before every
+/// ask proposes what an unchecked twin proposes, bit for bit, through the switch from
+/// directed to random exploration.
+#[test]
+fn checking_the_next_ask_changes_nothing() {
+    let e = viapoint();
+    let spec = spec(LearnerKind::IlcPi2, 3);
+    let mut checked = assemble(&e, spec.learner, &spec.settings, 3, 0).unwrap();
+    let mut plain = assemble(&e, spec.learner, &spec.settings, 3, 0).unwrap();
+    for _ in 0..30 {
+        checked.check_next_ask().unwrap();
+        let (a, b) = (checked.ask().unwrap(), plain.ask().unwrap());
+        assert_eq!(a.theta, b.theta);
+        assert_eq!(a.exploration, b.exploration);
+        let task = e.task();
+        let mut rng = checked.task_rng(&a);
+        let outcome = task.run(&a.plan, &a.theta, &mut rng).unwrap();
+        checked.tell(a.id, outcome.clone()).unwrap();
+        plain.tell(b.id, outcome).unwrap();
+    }
+    assert!(
+        checked.history().switch_iteration().is_some(),
+        "the run switched"
+    );
+    assert_eq!(checked.theta(), plain.theta());
+}

@@ -226,6 +226,31 @@ impl Learner {
     ///
     /// Errors with [`Error::BatchFull`] when every trial of the iteration is already out.
     pub fn ask(&mut self) -> Result<Proposal> {
+        let (slot, attempt, explored, plan) = self.propose_next()?;
+        let proposal = Proposal {
+            id: ProposalId {
+                series: self.series,
+                index: self.next_index,
+            },
+            iteration: self.iteration,
+            slot,
+            theta: explored.theta,
+            exploration: explored.kind,
+            plan,
+            attempt,
+        };
+        self.next_index += 1;
+        self.next_attempt = 0;
+        self.slots.push(PendingSlot {
+            proposal: proposal.clone(),
+            outcome: None,
+        });
+        Ok(proposal)
+    }
+
+    /// The next proposal's slot, attempt, θ and plan, as [`ask`](Self::ask) makes them,
+    /// without recording it (the explorer's state advances as in `ask`).
+    fn propose_next(&mut self) -> Result<(usize, u64, crate::traits::Explored, Plan)> {
         if self.slots.len() >= self.batch {
             return Err(Error::BatchFull {
                 iteration: self.iteration,
@@ -253,25 +278,21 @@ impl Learner {
         )?;
         check_finite("proposed theta", explored.theta.as_slice())?;
         let plan = self.policy.plan(&explored.theta)?;
-        let proposal = Proposal {
-            id: ProposalId {
-                series: self.series,
-                index: self.next_index,
-            },
-            iteration: self.iteration,
-            slot,
-            theta: explored.theta,
-            exploration: explored.kind,
-            plan,
-            attempt,
-        };
-        self.next_index += 1;
-        self.next_attempt = 0;
-        self.slots.push(PendingSlot {
-            proposal: proposal.clone(),
-            outcome: None,
-        });
-        Ok(proposal)
+        Ok((slot, attempt, explored, plan))
+    }
+
+    /// Whether the next [`ask`](Self::ask) would succeed, found by making its proposal and
+    /// discarding it: nothing of the learner changes (the explorer's state is restored).
+    /// A full batch awaiting outcomes counts as success. What a robot session checks a tell
+    /// with before it records it, so that no tell leaves the learner unable to ask.
+    pub fn check_next_ask(&mut self) -> Result<()> {
+        if self.slots.len() >= self.batch {
+            return Ok(());
+        }
+        let saved = self.explorer.save_state();
+        let result = self.propose_next().map(|_| ());
+        self.explorer.restore_state(&saved)?;
+        result
     }
 
     /// Which slot of the current iteration `id` names, or why it names none.

@@ -619,9 +619,10 @@ impl Session {
             }
         };
         // The learner's next step must be able to use what was told (the ILC error a
-        // directed explorer needs, a phase stamp per cost step for PI²): try it on a copy
-        // before anything is written, so a tell that would wedge the session is refused.
-        if let Err(e) = next_step_works(&self.experiment, &self.spec, &self.learner) {
+        // directed explorer needs, a phase stamp per cost step for PI²): make the next
+        // proposal and discard it before anything is written, so a tell that would wedge
+        // the session is refused.
+        if let Err(e) = self.learner.check_next_ask() {
             self.revision = -1;
             return Err(SessionError::BadOutcome {
                 id,
@@ -753,16 +754,6 @@ impl Session {
             }
         }
         Ok(())
-    }
-}
-
-/// Whether `learner`'s next `ask` succeeds on a copy of it (nothing is written; a full
-/// batch awaiting outcomes counts as success).
-fn next_step_works(experiment: &Instance, spec: &SessionSpec, learner: &Learner) -> Result<()> {
-    let mut copy = restore(experiment, spec, learner.snapshot())?;
-    match copy.ask() {
-        Ok(_) | Err(direx_core::Error::BatchFull { .. }) => Ok(()),
-        Err(e) => Err(e.into()),
     }
 }
 
