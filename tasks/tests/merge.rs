@@ -32,6 +32,28 @@ fn names() -> [String; 2] {
 }
 
 #[test]
+fn run_hashes_are_fnv_1a_of_the_description_and_stay_as_published() {
+    // FNV-1a 64 of "hello" is a430d84680aabd0b (the algorithm's published test vector
+    // family); a run hash is that of the description's JSON, so a stored part's hash
+    // reproduces.
+    let e = demo(1000.0);
+    let d = RunDescription::of(&e, &spec(&e)).unwrap();
+    let json = serde_json::to_string(&d).unwrap();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in json.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    assert_eq!(d.hash(), format!("{h:016x}"));
+    let mut hello: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in "hello".bytes() {
+        hello ^= u64::from(b);
+        hello = hello.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    assert_eq!(format!("{hello:016x}"), "a430d84680aabd0b");
+}
+
+#[test]
 fn parts_of_one_run_merge_to_the_unsharded_record() {
     let e = demo(1000.0);
     let s = spec(&e);

@@ -148,6 +148,68 @@ fn two_generations_from_the_identity_match_the_tutorial_by_hand() {
     );
     assert!(close(cma.sigma(), hs2), "{} vs {hs2}", cma.sigma());
     assert!(close_m(cma.c(), &hc2), "{} vs {hc2}", cma.c());
+    assert_eq!(cma.generation(), 2);
+}
+
+#[test]
+fn the_stall_rules_bias_correction_uses_the_generation_count() {
+    // At generation 2 the correction is √(1 − (1 − c_σ)⁴); a second step whose ‖p_σ‖ keeps
+    // h_σ = 1 only under that correction (not under √(1 − (1 − c_σ)^(2/g)) or the first
+    // generation's) is chosen from the formulas, then the code must agree with them.
+    let m0 = v(0.0, 0.0);
+    let first = [
+        v(0.9, 0.4),
+        v(-0.6, 0.5),
+        v(0.3, -0.9),
+        v(0.2, 0.1),
+        v(-0.1, -0.5),
+        v(0.05, 0.02),
+    ];
+    let zero = DVector::zeros(2);
+    let eye = DMatrix::identity(2, 2);
+    let (_, _, _, _, _, h1) = by_hand(&m0, 0.5, &zero, &zero, &eye, 1, &generation(&first).2);
+    assert!(h1);
+    let threshold = (1.4 + 2.0 / 3.0) * CHI_N;
+    let mut found = false;
+    for step in (1..200).map(|k| k as f64 * 0.01) {
+        let mut cma = CmaEsConfig::new(0.5).check(2).unwrap();
+        let (thetas, costs, ranked) = generation(&first);
+        let m1 = cma.generation_update(&m0, &thetas, &costs).unwrap();
+        let (hm, hs, hps, hpc, hc, _) = by_hand(&m0, 0.5, &zero, &zero, &eye, 1, &ranked);
+        let best = &hm + v(step, 0.0);
+        let second = [
+            v(-3.0, 1.0),
+            v(-2.0, 2.0),
+            v(1.0, -3.0),
+            best.clone(),
+            best.clone(),
+            best,
+        ];
+        let (_, _, ps, _, _, h2) = by_hand(&hm, hs, &hps, &hpc, &hc, 2, &generation(&second).2);
+        let first_bias = (1.0 - (1.0 - C_SIGMA).powi(2)).sqrt();
+        if h2 && ps.norm() / first_bias >= threshold {
+            let (thetas, costs, ranked) = generation(&second);
+            cma.generation_update(&m1, &thetas, &costs).unwrap();
+            let (_, _, _, _, hc2, _) = by_hand(&hm, hs, &hps, &hpc, &hc, 2, &ranked);
+            assert!(close_m(cma.c(), &hc2), "step {step}: {} vs {hc2}", cma.c());
+            found = true;
+            break;
+        }
+    }
+    assert!(found, "no step separates the two corrections");
+}
+
+#[test]
+fn a_generation_of_the_wrong_size_is_refused() {
+    let mut cma = CmaEsConfig::new(0.5).check(2).unwrap();
+    let m = v(0.0, 0.0);
+    let six: Vec<DVector<f64>> = (0..6).map(|k| v(k as f64, 0.0)).collect();
+    let refs: Vec<&DVector<f64>> = six.iter().collect();
+    assert!(cma.generation_update(&m, &refs[..5], &[1.0; 5]).is_err());
+    assert!(cma.generation_update(&m, &refs, &[1.0; 5]).is_err());
+    assert!(cma.generation_update(&m, &refs[..5], &[1.0; 6]).is_err());
+    assert_eq!(cma.generation(), 0, "nothing changed");
+    assert!(cma.generation_update(&m, &refs, &[1.0; 6]).is_ok());
 }
 
 #[test]
