@@ -73,6 +73,29 @@ fn by_hand(
     DMatrix<f64>,
     bool,
 ) {
+    by_hand_with(m, sigma, p_sigma, p_c, c, g, ranked, C_1, C_MU)
+}
+
+/// [`by_hand`] with the rank-one and rank-μ rates given (sep-CMA scales them).
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
+fn by_hand_with(
+    m: &DVector<f64>,
+    sigma: f64,
+    p_sigma: &DVector<f64>,
+    p_c: &DVector<f64>,
+    c: &DMatrix<f64>,
+    g: i32,
+    ranked: &[DVector<f64>],
+    c_1: f64,
+    c_mu: f64,
+) -> (
+    DVector<f64>,
+    f64,
+    DVector<f64>,
+    DVector<f64>,
+    DMatrix<f64>,
+    bool,
+) {
     let ys: Vec<DVector<f64>> = ranked.iter().take(3).map(|t| (t - m) / sigma).collect();
     let y_w: DVector<f64> = ys.iter().zip(WEIGHTS).map(|(y, w)| y * w).sum();
     let m_new = m + &y_w * sigma;
@@ -91,7 +114,7 @@ fn by_hand(
         .zip(WEIGHTS)
         .map(|(y, w)| y * y.transpose() * w)
         .sum();
-    let c_new = c * (1.0 + C_1 * delta - C_1 - C_MU) + &pc * pc.transpose() * C_1 + rank_mu * C_MU;
+    let c_new = c * (1.0 + c_1 * delta - c_1 - c_mu) + &pc * pc.transpose() * c_1 + rank_mu * c_mu;
     let sigma_new = sigma * ((C_SIGMA / D_SIGMA) * (ps.norm() / CHI_N - 1.0)).exp();
     (m_new, sigma_new, ps, pc, c_new, h)
 }
@@ -272,5 +295,237 @@ fn the_sampling_factor_squares_to_sigma_squared_c_after_every_generation() {
                 .all(|(x, y)| (x - y).abs() <= 1e-12 * s2c.norm()),
             "generation {g}: A Aᵀ = {aat} but σ²C = {s2c}"
         );
+    }
+}
+
+/// Two generations of sep-CMA (a diagonal C, c₁ and c_μ scaled by (n + 2)/3 = 4/3): the
+/// diagonal of the full update with those rates, and C^{−1/2} = diag(1/√c_ii).
+#[test]
+fn sep_cma_keeps_the_diagonal_of_the_update_with_scaled_rates() {
+    let config = CmaEsConfig {
+        diagonal: true,
+        ..CmaEsConfig::new(0.5)
+    };
+    let mut cma = config.check(2).unwrap();
+    let (c_1, c_mu) = (C_1 * 4.0 / 3.0, C_MU * 4.0 / 3.0);
+    assert!(close(cma.strategy().c_1, c_1) && close(cma.strategy().c_mu, c_mu));
+    let diagonal = |c: &DMatrix<f64>| DMatrix::from_diagonal(&c.diagonal());
+    let m0 = v(0.1, -0.2);
+    let first = [
+        v(0.9, 0.4),
+        v(-0.6, 0.5),
+        v(0.3, -0.9),
+        v(0.2, 0.1),
+        v(-0.1, -0.5),
+        v(0.35, -0.3),
+    ];
+    let (thetas, costs, ranked) = generation(&first);
+    let m1 = cma.generation_update(&m0, &thetas, &costs).unwrap();
+    let zero = DVector::zeros(2);
+    let eye = DMatrix::identity(2, 2);
+    let (hm, hs, hps, hpc, hc, _) =
+        by_hand_with(&m0, 0.5, &zero, &zero, &eye, 1, &ranked, c_1, c_mu);
+    let hc = diagonal(&hc);
+    assert!(close(m1[0], hm[0]) && close(m1[1], hm[1]));
+    assert!(close(cma.sigma(), hs));
+    assert!(close_m(cma.c(), &hc), "{} vs {hc}", cma.c());
+    let second = [
+        v(1.0, 1.0),
+        v(-0.4, 0.2),
+        v(0.5, -0.6),
+        v(0.0, -0.1),
+        v(0.3, 0.2),
+        v(0.25, -0.35),
+    ];
+    let (thetas, costs, ranked) = generation(&second);
+    cma.generation_update(&m1, &thetas, &costs).unwrap();
+    let (_, hs2, _, _, hc2, _) = by_hand_with(&hm, hs, &hps, &hpc, &hc, 2, &ranked, c_1, c_mu);
+    assert!(close(cma.sigma(), hs2), "{} vs {hs2}", cma.sigma());
+    assert!(close_m(cma.c(), &diagonal(&hc2)), "{} vs {hc2}", cma.c());
+    // A = σ diag(√c_ii).
+    let a = cma.sampling_factor_matrix();
+    for i in 0..2 {
+        assert!(close(a[(i, i)], cma.sigma() * cma.c()[(i, i)].sqrt()));
+    }
+    assert_eq!(a[(0, 1)], 0.0);
+}
+
+#[test]
+fn with_a_gap_of_three_the_factor_is_renewed_every_third_generation() {
+    let config = CmaEsConfig {
+        eigen_gap: Some(3),
+        ..CmaEsConfig::new(0.5)
+    };
+    let mut cma = config.check(2).unwrap();
+    let mut m = v(0.0, 0.0);
+    for g in 1..=6 {
+        let samples: Vec<DVector<f64>> = (0..6)
+            .map(|k| v(0.1 * k as f64 - 0.2, 0.05 * (k * k) as f64 - 0.3))
+            .map(|d| &m + d)
+            .collect();
+        let refs: Vec<&DVector<f64>> = samples.iter().collect();
+        let costs: Vec<f64> = samples
+            .iter()
+            .map(|x| x[0] * x[0] + 5.0 * x[1] * x[1])
+            .collect();
+        m = cma.generation_update(&m, &refs, &costs).unwrap();
+        let a = cma.sampling_factor_matrix();
+        let aat = &a * a.transpose();
+        let s2c = cma.c() * cma.sigma().powi(2);
+        let renewed = aat
+            .iter()
+            .zip(s2c.iter())
+            .all(|(x, y)| (x - y).abs() <= 1e-12 * s2c.norm());
+        assert_eq!(renewed, g % 3 == 0, "generation {g}");
+        if g < 3 {
+            // Still the initial decomposition: A = σ I.
+            assert!(
+                close_m(&a, &(DMatrix::identity(2, 2) * cma.sigma())),
+                "generation {g}: {a}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_step_size_that_overflows_is_an_error() {
+    let mut cma = CmaEsConfig::new(0.5).check(2).unwrap();
+    let m = v(0.0, 0.0);
+    // ‖y_w‖ ≈ 2·10⁴ makes exp((c_σ/d_σ)(‖p_σ‖/χ_n − 1)) overflow while C stays finite.
+    let far: Vec<DVector<f64>> = (0..6).map(|k| v(1e4, k as f64 * 1e3)).collect();
+    let refs: Vec<&DVector<f64>> = far.iter().collect();
+    let e = cma.generation_update(&m, &refs, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    assert!(e.is_err(), "{e:?}");
+}
+
+mod as_updater {
+    //! The [`Updater`] side: the batch, which trials form a generation, what the learner
+    //! reads back (σ²C and the factor) and the state's save and restore.
+    use super::*;
+    use direx_core::{
+        Exploration, History, Outcome, Params, Plan, Policy, ProposalId, Trial, UpdateContext,
+        Updater,
+    };
+
+    struct Free;
+    impl Policy for Free {
+        fn n_params(&self) -> usize {
+            2
+        }
+        fn plan(&self, _: &Params) -> direx_core::Result<Plan> {
+            unreachable!("CMA-ES never plans")
+        }
+    }
+
+    fn trial(iteration: usize, index: u64, theta: Params, total: f64, kind: Exploration) -> Trial {
+        Trial {
+            id: ProposalId { series: 0, index },
+            iteration,
+            base: theta.clone(),
+            theta,
+            exploration: kind,
+            total,
+            outcome: Outcome::new(vec![total], 0.0),
+        }
+    }
+
+    fn update(cma: &mut CmaEs, theta: &Params, history: &History, iteration: usize) -> Params {
+        cma.update(&UpdateContext {
+            theta,
+            history,
+            policy: &Free,
+            n_best: 3,
+            iteration,
+        })
+        .unwrap()
+    }
+
+    use direx_updaters::CmaEs;
+
+    #[test]
+    fn a_generation_is_the_last_iterations_lambda_random_trials() {
+        let mut cma = CmaEsConfig::new(0.5).check(2).unwrap();
+        assert_eq!(cma.batch(), 6);
+        let mut twin = cma.clone();
+        let m = v(0.1, -0.2);
+        let samples = [
+            v(0.9, 0.4),
+            v(-0.6, 0.5),
+            v(0.3, -0.9),
+            v(0.2, 0.1),
+            v(-0.1, -0.5),
+            v(0.35, -0.3),
+        ];
+        let mut history = History::new();
+        // An earlier iteration's trial, better than all: not part of this generation.
+        history.push(trial(1, 0, v(5.0, 5.0), -100.0, Exploration::Random));
+        for (k, s) in samples.iter().enumerate() {
+            history.push(trial(
+                2,
+                1 + k as u64,
+                s.clone(),
+                (6 - k) as f64,
+                Exploration::Random,
+            ));
+        }
+        let next = update(&mut cma, &m, &history, 2);
+        let (thetas, costs, _) = generation(&samples);
+        let expected = twin.generation_update(&m, &thetas, &costs).unwrap();
+        assert_eq!(next, expected);
+        assert_eq!(cma.generation(), 1);
+        assert_eq!(cma.sigma(), twin.sigma());
+        // What the learner samples the next generation with.
+        let s2c = cma.c() * cma.sigma().powi(2);
+        assert!(close_m(&cma.covariance().unwrap(), &s2c));
+        assert_eq!(
+            cma.sampling_factor().unwrap(),
+            Some(cma.sampling_factor_matrix())
+        );
+        assert!(!close(cma.sigma(), 0.5), "sigma moved");
+    }
+
+    #[test]
+    fn an_iteration_that_is_not_a_generation_follows_the_best_trial() {
+        let m = v(0.0, 0.0);
+        // Directed trials, or fewer than λ random ones: the best θ so far, no generation.
+        for (kind, count) in [(Exploration::Directed, 1), (Exploration::Random, 5)] {
+            let mut cma = CmaEsConfig::new(0.5).check(2).unwrap();
+            let mut history = History::new();
+            history.push(trial(1, 0, v(2.0, 0.0), 3.0, Exploration::Directed));
+            for k in 0..count {
+                history.push(trial(2, 1 + k, v(k as f64, 1.0), 10.0 + k as f64, kind));
+            }
+            assert_eq!(update(&mut cma, &m, &history, 2), v(2.0, 0.0));
+            assert_eq!(cma.generation(), 0);
+            assert_eq!(cma.sigma(), 0.5);
+        }
+    }
+
+    #[test]
+    fn the_state_restores_and_a_state_of_another_size_is_refused() {
+        let mut cma = CmaEsConfig::new(0.5).check(2).unwrap();
+        let samples: Vec<DVector<f64>> = (0..6).map(|k| v(k as f64 * 0.1, 0.2)).collect();
+        let refs: Vec<&DVector<f64>> = samples.iter().collect();
+        cma.generation_update(&v(0.0, 0.0), &refs, &[6.0, 5.0, 4.0, 3.0, 2.0, 1.0])
+            .unwrap();
+        let saved = cma.save_state();
+        let mut other = CmaEsConfig::new(0.5).check(2).unwrap();
+        other.restore_state(&saved).unwrap();
+        assert_eq!(other.sigma(), cma.sigma());
+        assert_eq!(other.c(), cma.c());
+        other.restore_state(&serde_json::Value::Null).unwrap();
+        assert_eq!((other.sigma(), other.generation()), (0.5, 0));
+        let three = CmaEsConfig::new(0.5).check(3).unwrap().save_state();
+        assert!(other.restore_state(&three).is_err());
+        // Each size on its own: p_σ, C's rows, C's columns.
+        for field in ["p_sigma", "c_rows", "c_cols"] {
+            let mut bad = saved.clone();
+            match field {
+                "p_sigma" => bad["p_sigma"] = three["p_sigma"].clone(),
+                "c_rows" => bad["c"] = serde_json::json!([[1.0, 0.0, 0.0, 1.0, 0.0, 0.0], 3, 2]),
+                _ => bad["c"] = serde_json::json!([[1.0, 0.0, 0.0, 1.0, 0.0, 0.0], 2, 3]),
+            }
+            assert!(other.restore_state(&bad).is_err(), "{field}");
+        }
     }
 }
