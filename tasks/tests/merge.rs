@@ -135,7 +135,15 @@ fn a_forged_part_whose_digest_was_recomputed_fails_the_field_checks() {
     let s = spec(&e);
     let (a, b) = (part(&e, &s, 0), part(&e, &s, 1));
     type Edit = fn(&mut Partial);
-    let edits: [(Edit, &str); 9] = [
+    let edits: [(Edit, &str); 14] = [
+        (
+            |p| p.series[0].switch_iteration = Some(7),
+            "switch at trial 7",
+        ),
+        (|p| p.wall_s = -1.0, "wall_s -1"),
+        (|p| p.wall_s = 1e13, "wall_s 10000000000000"),
+        (|p| p.wall_s = 1e12, "wall_s 1000000000000"),
+        (|p| p.threads = (1 << 20) + 1, "threads 1048577"),
         (|p| p.shard.index = 7, "need 0 <= index < count"),
         (|p| p.shard.count = 0, "need 0 <= index < count"),
         (
@@ -165,5 +173,17 @@ fn a_forged_part_whose_digest_was_recomputed_fails_the_field_checks() {
             "{expected}: {err}"
         );
         assert!(err.to_string().contains(expected), "{expected}: {err}");
+    }
+    // The limits themselves are allowed: a switch at the last trial, 2^20 threads.
+    type Keep = fn(&mut Partial);
+    let allowed: [Keep; 2] = [
+        |p| p.series[0].switch_iteration = Some(6),
+        |p| p.threads = 1 << 20,
+    ];
+    for edit in allowed {
+        let mut forged = a.clone();
+        edit(&mut forged);
+        forged.digest = forged.content_digest();
+        merge(&[forged, b.clone()], &names()).unwrap();
     }
 }

@@ -457,18 +457,21 @@ mod as_updater {
             v(0.35, -0.3),
         ];
         let mut history = History::new();
-        // An earlier iteration's trial, better than all: not part of this generation.
-        history.push(trial(1, 0, v(5.0, 5.0), -100.0, Exploration::Random));
-        for (k, s) in samples.iter().enumerate() {
+        // Earlier iterations' trials, better than all: not part of this generation.
+        for k in 0..3 {
             history.push(trial(
-                2,
-                1 + k as u64,
-                s.clone(),
-                (6 - k) as f64,
+                1 + k,
+                k as u64,
+                v(5.0, 5.0),
+                -100.0,
                 Exploration::Random,
             ));
         }
-        let next = update(&mut cma, &m, &history, 2);
+        for (k, s) in samples.iter().enumerate() {
+            let cost = (6 - k) as f64;
+            history.push(trial(4, 3 + k as u64, s.clone(), cost, Exploration::Random));
+        }
+        let next = update(&mut cma, &m, &history, 4);
         let (thetas, costs, _) = generation(&samples);
         let expected = twin.generation_update(&m, &thetas, &costs).unwrap();
         assert_eq!(next, expected);
