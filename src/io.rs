@@ -104,7 +104,7 @@ pub fn read_input(path: &Path, cap: u64) -> Result<String, InputError> {
         Ok(text) => Ok(text.to_owned()),
         Err(e) => Err(fail(format!(
             "not UTF-8 text (invalid byte at offset {})",
-            e.valid_up_to() + (body.len() < bytes.len()) as usize * 3
+            bytes.len() - body.len() + e.valid_up_to()
         ))),
     }
 }

@@ -69,6 +69,13 @@ pub fn table(
     a: usize,
     b: usize,
 ) -> Result<usize, direx_core::Invalid> {
-    let n = a as f64 * b as f64;
-    count(name, requirement, n.max(1.0), MAX_TABLE_VALUES).map(|_| a * b)
+    if table_fits(a, b) {
+        Ok(a * b)
+    } else {
+        Err(direx_core::Invalid::Setting {
+            name,
+            requirement,
+            value: a as f64 * b as f64,
+        })
+    }
 }
