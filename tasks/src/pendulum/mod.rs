@@ -203,12 +203,6 @@ impl Check for PendulumConfig {
         positive("speed", self.speed)?;
         non_negative("hold", self.hold)?;
         at_least("samples", self.samples, 2)?;
-        require(
-            "samples",
-            "<= 100000",
-            self.samples as f64,
-            self.samples <= 100_000,
-        )?;
         // The ILC's lifted model G is samples × samples.
         limits::table(
             "samples × samples",
