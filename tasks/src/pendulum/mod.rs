@@ -908,6 +908,329 @@ mod tests {
 }
 
 #[cfg(test)]
+mod map_tests {
+    use super::*;
+    use direx_core::{Exploration, ProposalId};
+
+    fn task_with(change: impl FnOnce(&mut PendulumConfig)) -> Pendulum {
+        let mut c = PendulumConfig::default();
+        change(&mut c);
+        Pendulum::new(c.check().unwrap()).unwrap()
+    }
+
+    fn trial_of(task: &Pendulum, theta: &Params) -> Trial {
+        let outcome = task.outcome(&task.policy().command(theta)).unwrap();
+        Trial {
+            id: ProposalId {
+                series: 0,
+                index: 0,
+            },
+            iteration: 1,
+            theta: theta.clone(),
+            base: theta.clone(),
+            exploration: Exploration::Directed,
+            total: outcome.total(),
+            outcome,
+        }
+    }
+
+    /// A θ away from θ₁, so that the error and the weights are not flat.
+    fn moved(task: &Pendulum) -> Params {
+        task.theta_1() + Params::from_fn(80, |i, _| 0.01 * (i as f64 * 0.7).sin())
+    }
+
+    #[test]
+    fn the_reference_visits_the_squares_corners_at_its_speed() {
+        let (side, speed) = (0.3, 0.6);
+        let at = |t: f64| reference(side, speed, t);
+        let close =
+            |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12;
+        for (t, want) in [
+            (0.0, [0.0, 0.0]),
+            (0.25, [0.15, 0.0]),
+            (0.5, [0.3, 0.0]),
+            (0.75, [0.3, 0.15]),
+            (1.0, [0.3, 0.3]),
+            (1.25, [0.15, 0.3]),
+            (1.5, [0.0, 0.3]),
+            (1.75, [0.0, 0.15]),
+            (2.0, [0.0, 0.0]),
+            (2.5, [0.0, 0.0]),
+            (-1.0, [0.0, 0.0]),
+        ] {
+            assert!(close(at(t), want), "t = {t}: {:?} vs {want:?}", at(t));
+        }
+    }
+
+    #[test]
+    fn the_kernels_are_normalised_gaussians_one_spacing_wide() {
+        let t = task_with(|c| c.kernel_width = 0.7);
+        let policy = t.policy();
+        let (k, span) = (40, 2.99);
+        let spacing = span / (k - 1) as f64;
+        let sigma = 0.7 * spacing;
+        for time in [0.0, 0.013, 1.0, 2.5, 2.99] {
+            let raw: Vec<f64> = (0..k)
+                .map(|i| (-(time - i as f64 * spacing).powi(2) / (2.0 * sigma * sigma)).exp())
+                .collect();
+            let sum: f64 = raw.iter().sum();
+            let got = policy.activations(time);
+            for i in 0..k {
+                let want = raw[i] / sum;
+                let want = if want < NEGLIGIBLE { 0.0 } else { want };
+                assert!((got[i] - want).abs() <= 1e-14, "t = {time}, kernel {i}");
+            }
+        }
+        // Φ is φ(t_k) − φ(0).
+        let a0 = policy.activations(0.0);
+        let a1 = policy.activations(1.0);
+        for i in 0..k {
+            assert_eq!(policy.basis_matrix()[(0, i)], 0.0);
+            assert_eq!(policy.basis_matrix()[(100, i)], a1[i] - a0[i]);
+        }
+    }
+
+    #[test]
+    fn the_first_weights_move_x_and_the_last_move_y() {
+        let t = task_with(|_| ());
+        let phi = t.policy().basis_matrix();
+        let start = t.desired()[0];
+        for (i, axis) in [(3, 0), (40 + 7, 1)] {
+            let mut theta = Params::zeros(80);
+            theta[i] = 0.5;
+            let c = t.policy().command(&theta);
+            for (s, p) in c.iter().enumerate() {
+                let moved = 0.5 * phi[(s, i % 40)];
+                assert_eq!(p[axis], start[axis] + moved);
+                assert_eq!(p[1 - axis], start[1 - axis]);
+            }
+        }
+        // The fit of a command the basis can render renders it again (the normalised
+        // kernels sum to 1, so Φ's columns sum to 0 and θ itself is not recovered).
+        let theta = moved(&t);
+        let command = t.policy().command(&theta);
+        let m = DMatrix::from_fn(300, 2, |k, a| command[k][a]);
+        let again = t.policy().command(&t.fit(&m));
+        let worst = again
+            .iter()
+            .zip(&command)
+            .map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs()))
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-12, "{worst}");
+    }
+
+    #[test]
+    fn a_plan_is_the_command_stamped_with_its_times_and_wrong_thetas_are_refused() {
+        let t = task_with(|_| ());
+        let theta = moved(&t);
+        let plan = t.policy().plan(&theta).unwrap();
+        let command = t.policy().command(&theta);
+        assert_eq!(plan.len(), 300);
+        assert_eq!(plan.time[123], 1.23);
+        assert_eq!(plan.phase, plan.time);
+        for k in [0, 77, 299] {
+            assert_eq!(plan.position[(k, 0)], command[k][0]);
+            assert_eq!(plan.position[(k, 1)], command[k][1]);
+        }
+        assert!(t.policy().plan(&Params::zeros(79)).is_err());
+        let mut nan = theta.clone();
+        nan[5] = f64::NAN;
+        assert!(t.policy().plan(&nan).is_err());
+        // The task runs only two-axis plans.
+        let mut rng = direx_core::StreamId {
+            seed: 0,
+            series: 0,
+            iteration: 0,
+            slot: 0,
+        }
+        .rng(direx_core::Purpose::Task);
+        let run = t.run(&plan, &theta, &mut rng).unwrap();
+        assert_eq!(run.total(), t.outcome(&command).unwrap().total());
+        let mut three = plan.clone();
+        three.position = DMatrix::zeros(300, 3);
+        assert!(t.run(&three, &theta, &mut rng).is_err());
+    }
+
+    #[test]
+    fn the_outcome_is_the_error_of_the_simulated_bob_sample_by_sample() {
+        let t = task_with(|_| ());
+        let command = t.policy().command(&moved(&t));
+        let o = t.outcome(&command).unwrap();
+        let r = t.simulate(&command);
+        let e = &o.signals[signal::ILC_ERROR].values;
+        for k in [0, 1, 150, 299] {
+            for a in 0..2 {
+                assert_eq!(e[(k, a)], t.desired()[k][a] - r.bob[k][a]);
+                assert_eq!(o.signals[BOB].values[(k, a)], r.bob[k][a]);
+                assert_eq!(o.signals[WRIST].values[(k, a)], r.wrist[k][a]);
+                assert_eq!(o.signals[COMMAND].values[(k, a)], command[k][a]);
+            }
+            assert!((o.costs[k] - e[(k, 0)].hypot(e[(k, 1)])).abs() <= 1e-15);
+            assert_eq!(o.phase[k], k as f64 * 0.01);
+        }
+        assert_eq!(o.terminal, 0.0);
+        assert!(t.outcome(&command[1..]).is_err());
+        let mut nan = command.clone();
+        nan[10][1] = f64::NAN;
+        assert!(t.outcome(&nan).is_err());
+        // A command far too fast for the plant at this step blows the simulation up.
+        let wild: Vec<[f64; 2]> = (0..300)
+            .map(|k| [if k % 2 == 0 { 0.0 } else { 1e150 }, 0.0])
+            .collect();
+        assert!(t.outcome(&wild).is_err());
+    }
+
+    /// Δθ from (MᵀWM + λI) Δθ = MᵀW δ per block of the solution, λ = r · tr(MᵀWM)/size,
+    /// solved by LU on matrices built here.
+    fn weighted_step(m: &DMatrix<f64>, w: &[f64], delta: &DVector<f64>, r: f64) -> DVector<f64> {
+        let wm = DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| w[i] * m[(i, j)]);
+        let mut normal = m.transpose() * &wm;
+        let lambda = r * normal.trace() / m.ncols() as f64;
+        normal += DMatrix::identity(m.ncols(), m.ncols()) * lambda;
+        normal.lu().solve(&(wm.transpose() * delta)).unwrap()
+    }
+
+    #[test]
+    fn the_norm_optimal_step_solves_its_weighted_regularised_normal_equations() {
+        for eps in [Some(0.01), None] {
+            let t = task_with(|c| {
+                c.ilc_map = PendulumIlcMap::NormOptimal;
+                c.ilc_l1_epsilon = eps;
+                c.ilc_regularisation = Some(0.3);
+            });
+            let theta = moved(&t);
+            let trial = trial_of(&t, &theta);
+            let e = trial.signal(signal::ILC_ERROR).unwrap().values.clone();
+            let w: Vec<f64> = (0..300)
+                .map(|k| match eps {
+                    Some(eps) => 1.0 / (e[(k, 0)].hypot(e[(k, 1)]) + eps),
+                    None => 1.0,
+                })
+                .collect();
+            let bob = trial.signal(BOB).unwrap();
+            let delta = &e * 0.7;
+            let u = Signal::new(bob.stamps.clone(), &bob.values + &delta);
+            let next = t.to_params(&u, &trial).unwrap();
+            for axis in 0..2 {
+                let want =
+                    weighted_step(&t.lifted_basis, &w, &delta.column(axis).into_owned(), 0.3);
+                let got = next.rows(axis * 40, 40) - theta.rows(axis * 40, 40);
+                assert!(
+                    (&got - &want).amax() <= 1e-9 * want.amax(),
+                    "ε {eps:?}, axis {axis}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_time_varying_step_solves_its_normal_equations_along_the_models_states() {
+        let t = task_with(|c| c.ilc_regularisation = Some(0.2));
+        let theta = moved(&t);
+        let trial = trial_of(&t, &theta);
+        let e = trial.signal(signal::ILC_ERROR).unwrap().values.clone();
+        let command = trial.signal(COMMAND).unwrap().values.clone();
+        let rows: Vec<[f64; 2]> = (0..300)
+            .map(|r| [command[(r, 0)], command[(r, 1)]])
+            .collect();
+        let states = sim::simulate_states(&t.model_dynamics, &rows, 1e-3, 10);
+        let jac = ltv::jacobian_along(
+            &t.model_dynamics,
+            0.4,
+            &states,
+            &command,
+            t.policy().basis_matrix(),
+            0.01,
+        );
+        let w: Vec<f64> = (0..600)
+            .map(|r| 1.0 / (e[(r % 300, 0)].hypot(e[(r % 300, 1)]) + 0.01))
+            .collect();
+        let delta = &e * 0.5;
+        let stacked = DVector::from_fn(600, |r, _| delta[(r % 300, r / 300)]);
+        let want = weighted_step(&jac, &w, &stacked, 0.2);
+        let bob = trial.signal(BOB).unwrap();
+        let u = Signal::new(bob.stamps.clone(), &bob.values + &delta);
+        let got = t.to_params(&u, &trial).unwrap() - &theta;
+        assert!(
+            (&got - &want).amax() <= 1e-8 * want.amax(),
+            "{} vs {}",
+            (&got - &want).amax(),
+            want.amax()
+        );
+        // A signal of the wrong shape is refused by name.
+        let short = Signal::new(
+            bob.stamps[1..].to_vec(),
+            bob.values.rows(1, 299).into_owned(),
+        );
+        assert!(t.to_params(&short, &trial).is_err());
+        let wrong = DMatrix::zeros(299, 2);
+        let err = t
+            .norm_optimal_tv_step(&theta, &delta, &e, &wrong, &bob.values, &command)
+            .unwrap_err();
+        assert!(err.to_string().contains("wrist"), "{err}");
+    }
+
+    #[test]
+    fn the_papers_map_fits_the_filtered_command_correction() {
+        for cutoff in [None, Some(5.0)] {
+            let t = task_with(|c| {
+                c.ilc_map = PendulumIlcMap::Paper;
+                c.ilc_q_cutoff = cutoff;
+            });
+            assert_eq!(t.required_shift_for_map(), 1);
+            let theta = moved(&t);
+            let trial = trial_of(&t, &theta);
+            let command = trial.signal(COMMAND).unwrap();
+            assert_eq!(t.control(&trial).unwrap(), *command);
+            let mut delta =
+                DMatrix::from_fn(300, 2, |k, a| 0.01 * ((k * (a + 1)) as f64 * 0.2).sin());
+            let u = Signal::new(command.stamps.clone(), &command.values + &delta);
+            let got = t.to_params(&u, &trial).unwrap();
+            if let Some(f) = cutoff {
+                let alpha = direx_explorers::low_pass_alpha(0.01, f);
+                direx_explorers::zero_phase_low_pass(&mut delta, alpha);
+            }
+            let want = t.fit(&(&command.values + &delta));
+            assert!((&got - &want).amax() <= 1e-12, "cut-off {cutoff:?}");
+        }
+    }
+
+    #[test]
+    fn each_map_controls_its_own_signal_with_its_own_shift_and_regularisation() {
+        for (map, states, signal, lambda) in [
+            (PendulumIlcMap::NormOptimal, TvStates::Model, BOB, 1.0),
+            (PendulumIlcMap::NormOptimal, TvStates::Measured, BOB, 1.0),
+            (PendulumIlcMap::NormOptimalTv, TvStates::Model, BOB, 0.5),
+            (PendulumIlcMap::NormOptimalTv, TvStates::Measured, BOB, 0.1),
+            (PendulumIlcMap::Paper, TvStates::Model, COMMAND, 1.0),
+        ] {
+            let t = task_with(|c| {
+                c.ilc_map = map;
+                c.ilc_tv_states = states;
+            });
+            assert_eq!(t.config().regularisation(), lambda, "{map:?} {states:?}");
+            let trial = trial_of(&t, t.theta_1());
+            assert_eq!(t.control(&trial).unwrap(), trial.outcome.signals[signal]);
+            let shift = if map == PendulumIlcMap::Paper { 1 } else { 0 };
+            assert_eq!(t.required_shift(), Some(shift));
+            let mut bare = trial.clone();
+            bare.outcome.signals.clear();
+            assert!(t.control(&bare).is_err());
+        }
+        let t = task_with(|c| c.ilc_regularisation = Some(2.5));
+        assert_eq!(t.config().regularisation(), 2.5);
+    }
+
+    #[test]
+    fn the_gram_matrix_is_the_transpose_times_the_matrix() {
+        let a = DMatrix::from_fn(37, 9, |i, j| ((i * 9 + j) as f64 * 0.31).sin());
+        let want = a.transpose() * &a;
+        let got = gram(&a);
+        assert!((&got - &want).amax() <= 1e-12, "{}", (&got - &want).amax());
+    }
+}
+
+#[cfg(test)]
 mod ltv_tests {
     use super::*;
 
