@@ -50,6 +50,19 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_held_acceleration_tilts_the_liquid_against_it_by_a_over_g() {
+        // At rest under a held a the mode settles where ω²φ = −a/L = −a ω²/g.
+        let (omega, zeta, g, a) = (22.7151, 0.5, 9.81, 2.0);
+        let s = Slosh::new(omega, zeta, g, 0.001);
+        let mut state = Vector2::zeros();
+        for _ in 0..5000 {
+            s.step(&mut state, a);
+        }
+        assert!((state[0] + a / g).abs() < 1e-12, "{}", state[0]);
+        assert!(state[1].abs() < 1e-12);
+    }
+
+    #[test]
     fn slosh_free_response_is_the_damped_oscillator() {
         let (omega, zeta, dt) = (22.7151, 0.02, 0.001);
         let s = Slosh::new(omega, zeta, 9.81, dt);
