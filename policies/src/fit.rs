@@ -138,6 +138,17 @@ impl Demo {
         &self.y
     }
 
+    /// Velocities, samples × DOF: the ones given, or the finite differences
+    /// [`Demo::from_positions`] computed.
+    pub fn velocities(&self) -> &DMatrix<f64> {
+        &self.yd
+    }
+
+    /// Accelerations, samples × DOF (given or differenced, as the velocities).
+    pub fn accelerations(&self) -> &DMatrix<f64> {
+        &self.ydd
+    }
+
     /// Number of DOFs.
     pub fn dof(&self) -> usize {
         self.y.ncols()

@@ -1,0 +1,396 @@
+//! The cup task beside its code: the path and the demonstration against their derivatives,
+//! the slosh mode's frequency and elevation by their formulas, the sensor and the cost of
+//! eq. (22) window by window, and both directed explorers' steps worked out from a trial.
+
+use direx_core::{
+    Exploration, ExploreContext, Explorer, History, IlcModel, Params, Plan, ProposalId, Trial,
+};
+use direx_tasks::cup::{
+    Cup, CupConfig, LEVEL, LevelIlc, Liquid, ModelIlc, XI, demonstration, path,
+};
+use nalgebra::DMatrix;
+use std::sync::Arc;
+
+fn cup_with(change: impl FnOnce(&mut CupConfig)) -> Cup {
+    let mut c = CupConfig::default();
+    change(&mut c);
+    Cup::new(c.check().unwrap()).unwrap()
+}
+
+fn trial_of(cup: &Cup, theta: &Params) -> Trial {
+    let outcome = cup.evaluate(theta).unwrap().outcome;
+    Trial {
+        id: ProposalId {
+            series: 0,
+            index: 3,
+        },
+        iteration: 1,
+        theta: theta.clone(),
+        base: theta.clone(),
+        exploration: Exploration::Directed,
+        total: outcome.total(),
+        outcome,
+    }
+}
+
+/// A still plan of `n` steps of 1 ms whose phase falls linearly from 1 to 0.005, with the
+/// accelerations `accel(step)`.
+fn plan(n: usize, accel: impl Fn(usize) -> [f64; 3]) -> Plan {
+    Plan {
+        time: (0..n).map(|k| k as f64 * 0.001).collect(),
+        phase: (0..n)
+            .map(|k| 1.0 - 0.995 * k as f64 / (n - 1) as f64)
+            .collect(),
+        position: DMatrix::zeros(n, 3),
+        velocity: DMatrix::zeros(n, 3),
+        acceleration: DMatrix::from_fn(n, 3, |k, a| accel(k)[a]),
+    }
+}
+
+#[test]
+fn the_path_is_its_formula_and_its_derivatives_are_the_differences() {
+    let [start, _, _] = path(0.0);
+    let [end, _, _] = path(1.0);
+    let close = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol;
+    assert!(start.iter().all(|v| v.abs() < 1e-15));
+    assert!(close(end[0], 0.6, 1e-15) && close(end[1], 0.2, 1e-15) && close(end[2], 0.0, 1e-15));
+    let [mid, _, _] = path(0.5);
+    assert!(close(mid[1], 0.1, 1e-15) && close(mid[2], 0.1, 1e-15));
+    let h = 1e-6;
+    for s in [0.1, 0.37, 0.8] {
+        let [_, dp, ddp] = path(s);
+        let ([pp, dpp, _], [pm, dpm, _]) = (path(s + h), path(s - h));
+        for j in 0..3 {
+            assert!(
+                close(dp[j], (pp[j] - pm[j]) / (2.0 * h), 1e-8),
+                "dp/ds at {s}"
+            );
+            assert!(
+                close(ddp[j], (dpp[j] - dpm[j]) / (2.0 * h), 1e-7),
+                "d²p/ds² at {s}"
+            );
+        }
+        // s is the normalised arc length: |p'(s)| is the same everywhere.
+        let speed = dp.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let speed0 = path(0.0)[1].iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(close(speed, speed0, 1e-14));
+    }
+}
+
+#[test]
+fn the_demonstration_runs_the_path_with_minimum_jerk_timing() {
+    let demo = demonstration(3.0, 0.001).unwrap();
+    let (t, y, yd, ydd) = (
+        demo.time(),
+        demo.positions(),
+        demo.velocities(),
+        demo.accelerations(),
+    );
+    assert_eq!(t.len(), 3001);
+    assert_eq!(t[0], 0.0);
+    assert_eq!(t[3000], 3.0);
+    // Minimum jerk: s(T/2) = 1/2, at rest at both ends.
+    let half = path(0.5)[0];
+    for j in 0..3 {
+        assert!((y[(1500, j)] - half[j]).abs() < 1e-12);
+        assert!(yd[(0, j)].abs() < 1e-15 && yd[(3000, j)].abs() < 1e-12);
+        assert!(ydd[(0, j)].abs() < 1e-15 && ydd[(3000, j)].abs() < 1e-12);
+    }
+    // The derivative columns are the positions' and velocities' central differences.
+    for k in [200, 1100, 2700] {
+        for j in 0..3 {
+            let v = (y[(k + 1, j)] - y[(k - 1, j)]) / 0.002;
+            let a = (yd[(k + 1, j)] - yd[(k - 1, j)]) / 0.002;
+            assert!((yd[(k, j)] - v).abs() < 1e-6, "velocity {k} {j}");
+            assert!((ydd[(k, j)] - a).abs() < 1e-5, "acceleration {k} {j}");
+        }
+    }
+    assert_eq!(demonstration(2.0, 0.01).unwrap().time().len(), 201);
+}
+
+#[test]
+fn the_slosh_mode_has_the_tanks_frequency_and_wall_elevation() {
+    let l = Liquid::default();
+    let g = 9.81;
+    let want = (g * 1.841184 / 0.035 * (1.841184 * 0.09 / 0.035_f64).tanh()).sqrt();
+    assert!((l.omega(g) - want).abs() < 1e-12);
+    assert!((l.elevation_per_radian() - 2.0 / (XI * XI - 1.0) * 0.035).abs() < 1e-15);
+    // A shallower fill is slower; the cup's ω is its plant's.
+    let shallow = Liquid { fill: 0.02, ..l };
+    assert!(shallow.omega(g) < l.omega(g));
+    let c = CupConfig {
+        plant: shallow,
+        ..CupConfig::default()
+    };
+    assert_eq!(c.omega(), shallow.omega(9.81));
+}
+
+#[test]
+fn the_sensor_reads_the_resultant_tilt_of_both_axes_from_rest() {
+    let cup = cup_with(|_| ());
+    let n = 400;
+    let x = cup.levels(&plan(n, |k| [if k == 10 { 50.0 } else { 0.0 }, 0.0, 0.0]));
+    let y = cup.levels(&plan(n, |k| [0.0, if k == 10 { 80.0 } else { 0.0 }, 0.0]));
+    let both = cup.levels(&plan(
+        n,
+        |k| {
+            if k == 10 { [50.0, 80.0, 0.0] } else { [0.0; 3] }
+        },
+    ));
+    let vertical = cup.levels(&plan(n, |k| [0.0, 0.0, if k == 10 { 80.0 } else { 0.0 }]));
+    assert_eq!(x.len(), n);
+    // Reading k is taken before step k's acceleration acts.
+    assert!(x[..=10].iter().all(|&v| v == 0.0));
+    assert!(x[11] > 0.0);
+    for k in 0..n {
+        let r = x[k].hypot(y[k]);
+        assert!((both[k] - r).abs() <= 1e-12 * r.max(1e-300), "reading {k}");
+        assert_eq!(vertical[k], 0.0, "the lift does not tilt the liquid");
+    }
+}
+
+#[test]
+fn each_window_costs_gamma_when_its_highest_reading_reaches_the_ring() {
+    let cup = cup_with(|_| ());
+    let p = plan(250, |k| [if k == 55 { 300.0 } else { 0.0 }, 0.0, 0.0]);
+    let levels = cup.levels(&p);
+    let run = cup.score(&p).unwrap();
+    let o = &run.outcome;
+    let peaks: Vec<f64> = levels
+        .chunks(10)
+        .map(|w| w.iter().copied().fold(0.0, f64::max))
+        .collect();
+    assert_eq!(o.signals[LEVEL].values.as_slice(), peaks.as_slice());
+    let deviation = &o.signals[direx_core::signal::ILC_DEVIATION].values;
+    let mut spills = 0;
+    for (w, &peak) in peaks.iter().enumerate() {
+        let spilled = peak >= 0.012;
+        spills += usize::from(spilled);
+        assert_eq!(o.costs[w], if spilled { 10.0 } else { 0.0 }, "window {w}");
+        // b = U − U₀ with U = 9 V on a spill, 0 V otherwise.
+        assert_eq!(deviation[w], if spilled { 4.0 } else { -5.0 });
+        assert_eq!(o.phase[w], p.phase[10 * w]);
+    }
+    assert!(
+        spills >= 2,
+        "the kick must spill for the test to mean something"
+    );
+    assert_eq!(run.spill_windows, spills);
+    let (step, peak) = levels
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, 0.0), |b, (k, l)| if l > b.1 { (k, l) } else { b });
+    assert_eq!((run.peak_step, run.peak_level), (step, peak));
+    assert!(step > 55);
+    let part = |name: &str| o.parts.iter().find(|p| p.name == name).unwrap().value;
+    assert_eq!(part("peak_level"), peak);
+    assert_eq!(part("spill_windows"), spills as f64);
+    assert_eq!(part("duration"), run.duration);
+    assert_eq!(o.terminal, 50.0 * run.duration);
+    // The ring met exactly counts as a spill: a ring at the peak reading spills its window.
+    let at_peak = cup_with(|c| c.ring = peak);
+    let run = at_peak.score(&p).unwrap();
+    assert_eq!(run.spill_windows, 1);
+    assert_eq!(run.outcome.costs[step / 10], 10.0);
+    // Other weights, sensor and threshold: the cost and the deviation follow them.
+    let other = cup_with(|c| {
+        c.gamma = 3.0;
+        c.sensor_high = 7.0;
+        c.u0 = 2.0;
+        c.duration_weight = 20.0;
+        c.window = 25;
+    });
+    let run = other.score(&p).unwrap();
+    assert_eq!(run.outcome.costs.len(), 10);
+    assert!(run.outcome.costs.iter().all(|&c| c == 0.0 || c == 3.0));
+    let dev = &run.outcome.signals[direx_core::signal::ILC_DEVIATION].values;
+    assert!(dev.iter().all(|&d| d == 5.0 || d == -2.0));
+    assert!(dev.iter().any(|&d| d == 5.0));
+    assert_eq!(run.outcome.terminal, 20.0 * run.duration);
+}
+
+#[test]
+fn the_motions_end_is_where_the_phase_crosses_and_a_plan_that_never_does_is_refused() {
+    let cup = cup_with(|_| ());
+    let p = plan(250, |_| [0.0; 3]);
+    // The phase falls by 0.995/249 a step and crosses 0.01 between steps 247 and 248.
+    let run = cup.score(&p).unwrap();
+    let per = 0.995 / 249.0;
+    let crossing = (1.0 - 0.01) / per * 0.001;
+    assert!(
+        (run.duration - crossing).abs() < 1e-9,
+        "{} vs {crossing}",
+        run.duration
+    );
+    assert_eq!(run.spill_windows, 0);
+    let mut never = p.clone();
+    never.phase.iter_mut().for_each(|x| *x = x.max(0.5));
+    assert!(cup.score(&never).is_err());
+    let wild = plan(250, |k| [if k == 3 { 1e300 } else { 0.0 }, 1e300, 0.0]);
+    let err = cup.score(&wild).unwrap_err().to_string();
+    assert!(err.contains("peak level"), "{err}");
+}
+
+#[test]
+fn the_model_levels_are_the_nominal_liquids_window_peaks() {
+    let p = plan(300, |k| [if k == 20 { 100.0 } else { 0.0 }, 0.0, 0.0]);
+    let same = cup_with(|_| ());
+    let levels = same.levels(&p);
+    let peaks: Vec<f64> = levels
+        .chunks(10)
+        .map(|w| w.iter().copied().fold(0.0, f64::max))
+        .collect();
+    assert_eq!(same.model_window_levels(&p), peaks);
+    // A deeper nominal liquid is a different mode: the model no longer reads the plant.
+    let deeper = cup_with(|c| c.model.radius = 0.05);
+    assert_ne!(deeper.model_window_levels(&p), peaks);
+    assert_eq!(deeper.levels(&p), levels, "the plant is unchanged");
+}
+
+#[test]
+fn the_speed_ilc_controls_nu_at_the_windows_and_fits_it_back_to_v() {
+    let cup = cup_with(|_| ());
+    let theta = Params::from_fn(10, |i, _| 0.3 * (i as f64 * 0.9).sin());
+    let trial = trial_of(&cup, &theta);
+    let u = cup.control(&trial).unwrap();
+    assert_eq!(u.stamps, trial.outcome.phase);
+    for (x, v) in u.stamps.iter().zip(u.values.iter()) {
+        assert_eq!(*v, cup.policy().nu(&theta, *x));
+    }
+    let back = cup.to_params(&u, &trial).unwrap();
+    assert!(
+        (&back - &theta).amax() < 1e-6,
+        "{}",
+        (&back - &theta).amax()
+    );
+}
+
+#[test]
+fn the_level_ilc_scales_the_whole_profile_by_the_measured_peak() {
+    let cup = Arc::new(cup_with(|_| ()));
+    let theta = Params::zeros(10);
+    let trial = trial_of(&cup, &theta);
+    let peak = trial.signal(LEVEL).unwrap().values.max();
+    assert!(peak > 0.0 && peak < 0.0114);
+    let (kappa, eta) = (0.9, 0.5);
+    let next = LevelIlc::new(cup.clone(), kappa, eta)
+        .corrected(&trial)
+        .unwrap();
+    let nu = cup.control(&trial).unwrap();
+    // ln ν' = κ ln ν + η ln(0.95 · 12 mm / peak), the step within ±ln 1.5, ν' ≤ 8.
+    let step = (eta * (0.95 * 0.012 / peak).ln()).clamp(-1.5f64.ln(), 1.5f64.ln());
+    assert!(step > 0.0);
+    for (got, nu) in next.values.iter().zip(nu.values.iter()) {
+        let want = (kappa * nu.ln() + step).exp().min(8.0);
+        assert!((got - want).abs() <= 1e-12 * want, "{got} vs {want}");
+    }
+    assert_eq!(next.stamps, nu.stamps);
+    // A dry trial with no elevation at all steps by the largest factor, capped.
+    let mut flat = trial.clone();
+    let level = flat.outcome.signals.get_mut(LEVEL).unwrap();
+    level.values.fill(0.0);
+    let capped = cup_with(|c| c.ilc_nu_cap = 1.2);
+    let next = LevelIlc::new(Arc::new(capped), 1.0, 0.5)
+        .corrected(&flat)
+        .unwrap();
+    for (got, nu) in next.values.iter().zip(nu.values.iter()) {
+        assert!((got - (nu * 1.5).min(1.2)).abs() <= 1e-12);
+    }
+    // A spilled trial slows down by at most the factor.
+    let mut wet = trial.clone();
+    wet.outcome.signals.get_mut(LEVEL).unwrap().values.fill(1.0);
+    let next = LevelIlc::new(cup.clone(), 1.0, 0.5)
+        .corrected(&wet)
+        .unwrap();
+    for (got, nu) in next.values.iter().zip(nu.values.iter()) {
+        assert!((got - nu / 1.5).abs() <= 1e-12);
+    }
+    let mut bare = trial.clone();
+    bare.outcome.signals.remove(LEVEL);
+    assert!(LevelIlc::new(cup, 1.0, 0.5).corrected(&bare).is_err());
+}
+
+/// The explorer's first proposal is the policy itself; later ones step from the last trial.
+fn proposals(explorer: &mut dyn Explorer, cup: &Cup, trial: &Trial) -> (Params, Params) {
+    let theta = Params::from_fn(10, |i, _| 0.01 * i as f64);
+    let mut history = History::new();
+    let mut rng = direx_core::StreamId {
+        seed: 1,
+        series: 0,
+        iteration: 1,
+        slot: 0,
+    }
+    .rng(direx_core::Purpose::Explore);
+    let mut propose = |history: &History| {
+        let ctx = ExploreContext {
+            theta: &theta,
+            history,
+            policy: cup.policy().as_ref(),
+            iteration: 1,
+            slot: 0,
+            sampling_factor: None,
+        };
+        let e = explorer.propose(&ctx, &mut rng).unwrap();
+        assert_eq!(e.kind, Exploration::Directed);
+        e.theta
+    };
+    let first = propose(&history);
+    history.push(trial.clone());
+    (first, propose(&history))
+}
+
+#[test]
+fn both_directed_explorers_start_at_the_policy_and_step_from_the_last_trial() {
+    let cup = Arc::new(cup_with(|_| ()));
+    let trial = trial_of(&cup, &Params::zeros(10));
+    let mut level = LevelIlc::new(cup.clone(), 1.0, 0.5);
+    assert!(level.directs());
+    let (first, second) = proposals(&mut level, &cup, &trial);
+    assert_eq!(first, Params::from_fn(10, |i, _| 0.01 * i as f64));
+    let want = cup
+        .to_params(&level.corrected(&trial).unwrap(), &trial)
+        .unwrap();
+    assert_eq!(second, want);
+    let mut model = ModelIlc::new(cup.clone(), 1.0);
+    assert!(model.directs());
+    let (first, second) = proposals(&mut model, &cup, &trial);
+    assert_eq!(first, Params::from_fn(10, |i, _| 0.01 * i as f64));
+    assert_eq!(second, model.step(&trial).unwrap());
+}
+
+#[test]
+fn the_model_ilc_shortens_the_motion_within_the_ring_and_its_trust_region() {
+    let cup = Arc::new(cup_with(|_| ()));
+    let theta = Params::zeros(10);
+    let trial = trial_of(&cup, &theta);
+    let before = cup.evaluate(&theta).unwrap();
+    for (eta, trust) in [(1.0, 2.0), (0.5, 2.0), (1.0, 0.3)] {
+        let c = cup_with(|c| c.ilc_trust = trust);
+        let next = ModelIlc::new(Arc::new(c), eta).step(&trial).unwrap();
+        let len = (&next - &theta).norm();
+        assert!(len > 1e-3, "η {eta}, trust {trust}: a step is taken");
+        assert!(len <= eta * trust + 1e-12, "η {eta}, trust {trust}: {len}");
+        let after = cup.evaluate(&next).unwrap();
+        assert!(after.duration < before.duration, "η {eta}, trust {trust}");
+        // The model is the plant here: the predicted levels stay under the margin.
+        assert!(
+            after.peak_level <= 0.95 * 0.012 + 1e-9,
+            "{}",
+            after.peak_level
+        );
+    }
+    // A trial measured far above the ring is slowed down, not sped up.
+    let mut wet = trial.clone();
+    wet.outcome
+        .signals
+        .get_mut(LEVEL)
+        .unwrap()
+        .values
+        .fill(0.02);
+    let next = ModelIlc::new(cup.clone(), 1.0).step(&wet).unwrap();
+    assert!(cup.evaluate(&next).unwrap().duration > before.duration);
+    let mut bare = trial.clone();
+    bare.outcome.signals.remove(LEVEL);
+    assert!(ModelIlc::new(cup, 1.0).step(&bare).is_err());
+}
