@@ -835,3 +835,36 @@ fn runs_are_bounded_before_integrating_and_an_overflow_is_named() {
         e.map(|e| e.to_string())
     );
 }
+
+#[test]
+fn the_speed_bound_is_one_plus_the_largest_weight_or_the_floor() {
+    let k = Kernels::spaced(3, 4.6).unwrap();
+    let profile = SpeedProfile::new(k.clone(), vec![0.3, -0.2, 0.5]).unwrap();
+    assert_eq!(profile.nu_bound(), 1.5);
+    // No phase exceeds it: the normalised kernels weigh the weights convexly.
+    for i in 0..=1000 {
+        let x = (-4.6 * i as f64 / 1000.0).exp();
+        assert!(profile.nu(x) <= 1.5);
+    }
+    let slow = SpeedProfile::new(k.clone(), vec![-0.5, -0.9, -0.7]).unwrap();
+    assert_eq!(slow.nu_bound(), 1.0);
+    let floored = slow.with_nu_min(2.0).unwrap();
+    assert_eq!(floored.nu_bound(), 2.0);
+    assert_eq!(floored.nu(0.5), 2.0);
+}
+
+#[test]
+fn a_stored_speed_profile_with_the_wrong_number_of_weights_is_refused_at_rollout() {
+    let dmp = fit_n(&smooth_demo(&[0.0], &[1.0], &[0.2], 1.0), 8);
+    let k = Kernels::spaced(3, dmp.gains().alpha_x).unwrap();
+    let mut stored =
+        serde_json::to_value(SpeedProfile::new(k, vec![0.1, 0.2, 0.3]).unwrap()).unwrap();
+    stored["weights"].as_array_mut().unwrap().pop();
+    let broken: SpeedProfile = serde_json::from_value(stored).unwrap();
+    let err = dmp
+        .with_speed(broken)
+        .rollout(&Sampling::every_step(0.001))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("speed weights"), "{err}");
+}
