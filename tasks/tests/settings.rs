@@ -426,3 +426,24 @@ fn each_cup_setting_is_refused_just_past_its_rule() {
     ];
     check_cases(cases, |c| refused(c.check()));
 }
+
+#[test]
+fn a_slosh_mode_at_exactly_one_radian_per_step_is_refused() {
+    let omega = direx_tasks::cup::Liquid::default().omega(9.81);
+    // The dt nearest 1/ω whose product with ω is exactly 1.
+    let dt = [
+        1.0 / omega,
+        (1.0 / omega).next_up(),
+        (1.0 / omega).next_down(),
+    ]
+    .into_iter()
+    .find(|dt| omega * dt == 1.0)
+    .expect("a dt with ω dt = 1 exactly");
+    let with_dt = |dt: f64| CupConfig {
+        dt,
+        demo_duration: 1.0,
+        ..CupConfig::default()
+    };
+    assert_eq!(refused(with_dt(dt).check()), Some("omega * dt"));
+    assert_eq!(refused(with_dt(dt.next_down()).check()), None);
+}
