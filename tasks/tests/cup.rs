@@ -139,6 +139,16 @@ fn the_sensor_reads_the_resultant_tilt_of_both_axes_from_rest() {
     ));
     let vertical = cup.levels(&plan(n, |k| [0.0, 0.0, if k == 10 { 80.0 } else { 0.0 }]));
     assert_eq!(x.len(), n);
+    // Under a held acceleration a the liquid settles at φ = −a/g: the wall stands
+    // k R a/g above rest, k = 2/(ξ² − 1).
+    let damped = cup_with(|c| c.plant.zeta = 0.9);
+    let held = damped.levels(&plan(3000, |_| [0.5, 0.0, 0.0]));
+    let want = 2.0 / (XI * XI - 1.0) * 0.035 * 0.5 / 9.81;
+    assert!(
+        (held[2999] - want).abs() < 1e-9 * want,
+        "{} vs {want}",
+        held[2999]
+    );
     // Reading k is taken before step k's acceleration acts.
     assert!(x[..=10].iter().all(|&v| v == 0.0));
     assert!(x[11] > 0.0);
@@ -224,6 +234,19 @@ fn the_motions_end_is_where_the_phase_crosses_and_a_plan_that_never_does_is_refu
         run.duration
     );
     assert_eq!(run.spill_windows, 0);
+    // A still cup never tilts: its peak is the first reading.
+    assert_eq!((run.peak_step, run.peak_level), (0, 0.0));
+    // The task's run is the score's outcome.
+    let mut rng = direx_core::StreamId {
+        seed: 0,
+        series: 0,
+        iteration: 0,
+        slot: 0,
+    }
+    .rng(direx_core::Purpose::Task);
+    let moving = plan(250, |k| [if k == 30 { 200.0 } else { 0.0 }, 0.0, 0.0]);
+    let outcome = direx_core::Task::run(&cup, &moving, &Params::zeros(10), &mut rng).unwrap();
+    assert_eq!(outcome, cup.score(&moving).unwrap().outcome);
     let mut never = p.clone();
     never.phase.iter_mut().for_each(|x| *x = x.max(0.5));
     assert!(cup.score(&never).is_err());
