@@ -991,6 +991,45 @@ mod map_tests {
     }
 
     #[test]
+    fn the_policy_offers_its_basis_two_blocks_of_its_kernels() {
+        let t = task_with(|c| c.kernels = 17);
+        let basis = t
+            .policy()
+            .basis()
+            .expect("a linear basis for PI²'s projection");
+        assert_eq!((basis.blocks(), basis.per_block()), (2, 17));
+        assert_eq!(t.policy().n_params(), 34);
+        // Far outside the command's span every Gaussian underflows: the normalised
+        // activations are zeros, not 0/0.
+        let mut far = vec![f64::NAN; 17];
+        basis.activations_into(1e3, &mut far);
+        assert!(far.iter().all(|&v| v == 0.0), "{far:?}");
+    }
+
+    #[test]
+    fn the_kernels_are_refused_exactly_where_their_inverse_width_overflows() {
+        // σ = kernel_width × (samples − 1) sample_dt / (kernels − 1), and 1/(2σ²) must be
+        // finite: σ > √(0.5 / f64::MAX).
+        for (samples, kernels, sample_dt) in [(300, 40, 0.01), (51, 7, 0.02)] {
+            let spacing = (samples - 1) as f64 * sample_dt / (kernels - 1) as f64;
+            let width = (0.5 / f64::MAX).sqrt() / spacing;
+            let check = |factor: f64| {
+                PendulumConfig {
+                    samples,
+                    kernels,
+                    sample_dt,
+                    kernel_width: width * factor,
+                    ..PendulumConfig::default()
+                }
+                .check()
+                .is_ok()
+            };
+            assert!(check(1.002), "{samples} samples, {kernels} kernels");
+            assert!(!check(0.998), "{samples} samples, {kernels} kernels");
+        }
+    }
+
+    #[test]
     fn the_first_weights_move_x_and_the_last_move_y() {
         let t = task_with(|_| ());
         let phi = t.policy().basis_matrix();
