@@ -417,3 +417,115 @@ fn the_model_ilc_shortens_the_motion_within_the_ring_and_its_trust_region() {
     bare.outcome.signals.remove(LEVEL);
     assert!(ModelIlc::new(cup, 1.0).step(&bare).is_err());
 }
+
+/// The nominal model's window levels (as fractions of the ring) and duration at `theta`.
+fn model_of(cup: &Cup, theta: &Params) -> (Vec<f64>, f64) {
+    let plan = cup.policy().rollout(theta).unwrap();
+    (
+        cup.model_window_levels(&plan),
+        cup.policy().duration(&plan).unwrap(),
+    )
+}
+
+#[test]
+fn the_model_ilc_step_is_the_ring_constrained_qp_on_the_models_differences() {
+    // (η, the plant's fill, the speed weights' level): the measured plant differs from the
+    // model in its fill; at speed level 0 no window comes near the ring, at 1.5 and more
+    // the ring constrains the step.
+    let mut branches = [0, 0];
+    for (eta, fill, level) in [
+        (1.0, 0.09, 0.0),
+        (0.6, 0.06, 0.0),
+        (1.0, 0.09, 1.5),
+        (0.6, 0.09, 2.0),
+        (1.0, 0.06, 2.5),
+    ] {
+        let label = format!("η {eta}, fill {fill}, level {level}");
+        let measured_cup = cup_with(|c| c.plant.fill = fill);
+        let cup = Arc::new(cup_with(|_| ()));
+        let theta = Params::from_fn(10, |i, _| level + 0.1 * (i as f64 * 0.8).cos());
+        let trial = trial_of(&measured_cup, &theta);
+        let c = cup.config().clone();
+        let measured: Vec<f64> = trial
+            .signal(LEVEL)
+            .unwrap()
+            .values
+            .iter()
+            .map(|l| l / c.ring)
+            .collect();
+        // J = ∂η/∂v and g = ∂(50 T)/∂v of the nominal model by forward differences of 1e-3.
+        let (base, t0) = model_of(&cup, &theta);
+        let h = 1e-3;
+        let mut columns = vec![];
+        let mut g = vec![0.0; 10];
+        for i in 0..10 {
+            let mut t = theta.clone();
+            t[i] += h;
+            let (levels, duration) = model_of(&cup, &t);
+            g[i] = 50.0 * (duration - t0) / h;
+            columns.push(levels);
+        }
+        let rows = columns
+            .iter()
+            .map(Vec::len)
+            .chain([base.len(), measured.len()])
+            .min()
+            .unwrap();
+        let jac = DMatrix::from_fn(rows, 10, |n, i| (columns[i][n] - base[n]) / (h * c.ring));
+        // The QP's unconstrained minimiser, −ρ⁻¹g with ρ = ‖g‖/trust: the whole trust step
+        // down the gradient. Where it keeps every window under the margin it is the QP's
+        // solution.
+        let gnorm = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let d: Vec<f64> = g.iter().map(|v| -c.ilc_trust * v / gnorm).collect();
+        let dnorm = c.ilc_trust;
+        let predicted = &jac * DMatrix::from_column_slice(10, 1, &d);
+        let binding = (0..rows)
+            .filter(|&n| measured[n] + predicted[n] > c.ilc_margin)
+            .count();
+        let got = ModelIlc::new(cup.clone(), eta).step(&trial).unwrap() - &theta;
+        let len = got.norm();
+        assert!(len <= eta * c.ilc_trust + 1e-9, "{label}: step {len}");
+        // The backtracking's rule on the nonlinear model: shorter, and no window above the
+        // target (or above the trial's own worst, when that was higher already).
+        let worst = |levels: &[f64]| {
+            (0..rows.min(levels.len()))
+                .map(|n| measured[n] + (levels[n] - base[n]) / c.ring)
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let allowed = c.ilc_margin.max(worst(&base));
+        let accepts = |step: &Params| {
+            let (levels, duration) = model_of(&cup, &(&theta + step));
+            duration < t0 && worst(&levels) <= allowed
+        };
+        branches[usize::from(binding > 0)] += 1;
+        if binding == 0 {
+            // Far from the ring the explorer takes η 2⁻ᵏ of it for the first k ≤ 5 the
+            // nonlinear model accepts.
+            let along: f64 = got.iter().zip(&d).map(|(a, b)| a * b).sum::<f64>() / (dnorm * dnorm);
+            let k = (eta / along).log2().round();
+            assert!((0.0..=5.0).contains(&k), "{label}: factor {along}");
+            let f = eta * 0.5f64.powi(k as i32);
+            for (a, b) in got.iter().zip(&d) {
+                assert!(
+                    (a - f * b).abs() <= 1e-4 * dnorm,
+                    "{label}: {a} vs {}",
+                    f * b
+                );
+            }
+            for j in 0..=k as i32 {
+                let f = eta * 0.5f64.powi(j);
+                let step = Params::from_iterator(10, d.iter().map(|v| f * v));
+                assert_eq!(accepts(&step), j == k as i32, "{label}, halving {j}");
+            }
+        } else {
+            // Near the ring the step is one the nonlinear model accepts, or, when no
+            // halving was accepted, the sixth halving. (The penalty iteration that solves
+            // the QP here is not checked against the QP's solution: see docs/testing.md.)
+            assert!(
+                accepts(&got) || len <= eta * c.ilc_trust / 64.0 + 1e-12,
+                "{label}: an unaccepted step of length {len}"
+            );
+        }
+    }
+    assert_eq!(branches, [2, 3], "far from the ring, near it");
+}
