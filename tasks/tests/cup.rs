@@ -457,7 +457,7 @@ fn the_model_ilc_step_is_the_ring_constrained_qp_on_the_models_differences() {
         let (base, t0) = model_of(&cup, &theta);
         let h = 1e-3;
         let mut columns = vec![];
-        let mut g = vec![0.0; 10];
+        let mut g = [0.0; 10];
         for i in 0..10 {
             let mut t = theta.clone();
             t[i] += h;
