@@ -230,6 +230,59 @@ mod tests {
     }
 
     #[test]
+    fn the_states_are_the_measured_angles_with_central_difference_rates() {
+        // Wrist and angles quadratic in time: central differences are exact inside, one-sided
+        // ones at the ends.
+        let (n, dt, l) = (12, 0.01, 0.4);
+        let t = |k: usize| k as f64 * dt;
+        let q = |k: usize| {
+            let t = t(k);
+            [
+                0.1 + 0.3 * t * t,
+                -0.2 * t + t * t,
+                0.2 - 2.0 * t * t,
+                0.1 + 0.5 * t + 3.0 * t * t,
+            ]
+        };
+        let rate = |k: usize| {
+            let t = t(k);
+            [0.6 * t, -0.2 + 2.0 * t, -4.0 * t, 0.5 + 6.0 * t]
+        };
+        let wrist = DMatrix::from_fn(n, 2, |k, c| q(k)[c]);
+        let bob = DMatrix::from_fn(n, 2, |k, c| {
+            let [x, y, a, b] = q(k);
+            if c == 0 {
+                x + l * a.sin()
+            } else {
+                y + l * a.cos() * b.sin()
+            }
+        });
+        let s = states(&wrist, &bob, l, dt);
+        for k in 0..n {
+            for i in 0..4 {
+                assert!(
+                    (s[k][i] - q(k)[i]).abs() < 1e-12,
+                    "sample {k}, coordinate {i}"
+                );
+                let want = match k {
+                    0 => (q(1)[i] - q(0)[i]) / dt,
+                    k if k == n - 1 => (q(k)[i] - q(k - 1)[i]) / dt,
+                    _ => rate(k)[i],
+                };
+                assert!((s[k][4 + i] - want).abs() < 1e-9, "sample {k}, rate {i}");
+            }
+        }
+        // One sample has no rate to difference: at rest, not 0/0.
+        let one = states(
+            &wrist.rows(0, 1).into_owned(),
+            &bob.rows(0, 1).into_owned(),
+            l,
+            dt,
+        );
+        assert_eq!(&one[0][4..], &[0.0; 4]);
+    }
+
+    #[test]
     fn the_structured_linearisation_matches_differences_in_every_direction() {
         let model = Dynamics::new(&Physical::default());
         for k in 0..20 {
