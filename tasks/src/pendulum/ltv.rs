@@ -258,10 +258,10 @@ mod tests {
             }
         });
         let s = states(&wrist, &bob, l, dt);
-        for k in 0..n {
+        for (k, state) in s.iter().enumerate() {
             for i in 0..4 {
                 assert!(
-                    (s[k][i] - q(k)[i]).abs() < 1e-12,
+                    (state[i] - q(k)[i]).abs() < 1e-12,
                     "sample {k}, coordinate {i}"
                 );
                 let want = match k {
@@ -269,7 +269,7 @@ mod tests {
                     k if k == n - 1 => (q(k)[i] - q(k - 1)[i]) / dt,
                     _ => rate(k)[i],
                 };
-                assert!((s[k][4 + i] - want).abs() < 1e-9, "sample {k}, rate {i}");
+                assert!((state[4 + i] - want).abs() < 1e-9, "sample {k}, rate {i}");
             }
         }
         // One sample has no rate to difference: at rest, not 0/0.
