@@ -230,6 +230,33 @@ mod tests {
     }
 
     #[test]
+    fn kernels_that_are_exactly_zero_before_and_after_still_carry_their_sensitivity() {
+        // Compact bumps (exact zeros before and after, as the pendulum's negligible
+        // activations are) and one-sample spikes, one at the start: skipping a weight's step is only right
+        // before its kernel starts.
+        let model = Dynamics::new(&Physical::default());
+        let (n, dt) = (50, 0.01);
+        let t = |r: usize| r as f64 * dt;
+        let wrist = DMatrix::from_fn(n, 2, |r, c| 0.1 * (t(r) * (2.0 + c as f64)).sin());
+        let bob = DMatrix::from_fn(n, 2, |r, c| wrist[(r, c)] + 0.05 * (3.0 * t(r)).sin());
+        let command = DMatrix::from_fn(n, 2, |r, c| 1.1 * wrist[(r, c)]);
+        let basis = DMatrix::from_fn(n, 5, |r, j| match j {
+            3 => f64::from(u8::from(r == 20)),
+            4 => f64::from(u8::from(r == 0)),
+            _ => {
+                let x = (r as f64 - 10.0 * (j + 1) as f64) / 4.0;
+                (1.0 - x * x).max(0.0)
+            }
+        });
+        assert!(basis[(0, 0)] == 0.0 && basis[(30, 0)] == 0.0 && basis[(10, 0)] > 0.0);
+        let fast = jacobian(&model, 0.4, &wrist, &bob, &command, &basis, dt);
+        let slow = stagewise(&model, 0.4, &wrist, &bob, &command, &basis, dt);
+        let scale = slow.amax();
+        assert!(scale > 1e-3);
+        assert!((fast - &slow).amax() <= 1e-12 * scale);
+    }
+
+    #[test]
     fn the_states_are_the_measured_angles_with_central_difference_rates() {
         // Wrist and angles quadratic in time: central differences are exact inside, one-sided
         // ones at the ends.
