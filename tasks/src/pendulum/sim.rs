@@ -470,6 +470,31 @@ mod tests {
     }
 
     #[test]
+    fn scaling_multiplies_each_parameter_but_gravity() {
+        let p = Physical {
+            m_r: 2.0,
+            k: 500.0,
+            zeta: 0.7,
+            m: 0.2,
+            l: 0.4,
+            g: 9.81,
+        };
+        let s = p.scaled([1.5, 0.5, 2.0, 3.0, 0.25]);
+        assert_eq!(
+            s,
+            Physical {
+                m_r: 3.0,
+                k: 250.0,
+                zeta: 1.4,
+                m: 0.2 * 3.0,
+                l: 0.1,
+                g: 9.81,
+            }
+        );
+        assert_eq!(s.damping(), 2.0 * 1.4 * (250.0f64 * 3.0).sqrt());
+    }
+
+    #[test]
     fn the_eliminated_equations_solve_the_mass_matrix_system() {
         let plants = [
             Physical::default(),
