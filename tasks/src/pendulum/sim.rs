@@ -542,6 +542,9 @@ mod tests {
                 [-0.004, 0.0099],
                 [0.02, 0.0],
                 [0.5, -0.3],
+                // One large increment is enough to evaluate both anew.
+                [0.3, 0.0],
+                [0.0, -0.3],
             ] {
                 let moved = [angles[0] + delta[0], angles[1] + delta[1]];
                 let t = base.advanced(delta, moved);
