@@ -470,6 +470,41 @@ mod tests {
     }
 
     #[test]
+    fn a_step_is_classical_rk4_with_each_stages_sines_evaluated_anew() {
+        let p = Physical::default();
+        let d = Dynamics::new(&p);
+        let h = 1e-3;
+        for k in 0..50 {
+            let w = |i: usize| ((k * 8 + i) as f64 * 0.913).sin();
+            let s: State = [
+                0.1 * w(0),
+                0.1 * w(1),
+                0.6 * w(2),
+                0.6 * w(3),
+                w(4),
+                w(5),
+                4.0 * w(6),
+                4.0 * w(7),
+            ];
+            let pr = [[0.1 * w(8), 0.0], [0.1 * w(8), 0.01], [0.1 * w(8), 0.02]];
+            let f = |s: &State, u: [f64; 2]| d.derivative(s, u);
+            let k1 = f(&s, pr[0]);
+            let k2 = f(&stage_state(&s, &k1, 0.5 * h), pr[1]);
+            let k3 = f(&stage_state(&s, &k2, 0.5 * h), pr[1]);
+            let k4 = f(&stage_state(&s, &k3, h), pr[2]);
+            let got = d.rk4(&s, h, pr);
+            for i in 0..8 {
+                let want = s[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+                let scale = want.abs().max(1.0);
+                assert!(
+                    (got[i] - want).abs() <= 1e-14 * scale,
+                    "state {k}, entry {i}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn scaling_multiplies_each_parameter_but_gravity() {
         let p = Physical {
             m_r: 2.0,
