@@ -326,15 +326,12 @@ impl Dynamics {
         o
     }
 
-    /// The bob's position r.
-    pub(crate) fn bob(&self, s: &State) -> [f64; 3] {
+    /// The bob's horizontal position p_p = (x + l sin a, y + l cos a sin b): what the sensor
+    /// reads (r's height never enters the task).
+    pub(crate) fn bob(&self, s: &State) -> [f64; 2] {
         let (sa, ca) = sin_cos(s[2]);
-        let (sb, cb) = sin_cos(s[3]);
-        [
-            s[0] + self.l * sa,
-            s[1] + self.l * ca * sb,
-            -self.l * ca * cb,
-        ]
+        let (sb, _) = sin_cos(s[3]);
+        [s[0] + self.l * sa, s[1] + self.l * ca * sb]
     }
 }
 
@@ -361,8 +358,7 @@ pub(crate) fn simulate(
     let mut bob = Vec::with_capacity(n);
     let mut wrist = Vec::with_capacity(n);
     integrate(dynamics, command, h, steps_per_sample, |s| {
-        let r = dynamics.bob(s);
-        bob.push([r[0], r[1]]);
+        bob.push(dynamics.bob(s));
         wrist.push([s[0], s[1]]);
     });
     Response { bob, wrist }
