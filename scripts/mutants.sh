@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # Mutation testing of the algorithm files with cargo-mutants (https://mutants.rs): on
-# demand, not in CI (about an hour on 2 cores). Which files, what is excluded and how each
-# mutant is tested are in .cargo/mutants.toml.
+# demand, not in CI (every listed file: over two hours on 2 cores). Which files, what is
+# excluded and how each mutant is tested are in .cargo/mutants.toml.
 #
 #   scripts/mutants.sh                      # every algorithm file
-#   scripts/mutants.sh --file updaters/src/pi2.rs   # extra arguments go to cargo mutants
+#   scripts/mutants.sh --config F           # F: a copy of .cargo/mutants.toml listing fewer
+#                                           # files (--file adds to examine_globs, it does
+#                                           # not narrow them); extra arguments go to
+#                                           # cargo mutants
 #   scripts/mutants.sh --iterate            # only what the last run did not catch
 #
 # Prints, per file, the mutants tried, caught, missed, timed out and unviable, and the
