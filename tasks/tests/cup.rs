@@ -320,6 +320,21 @@ fn the_level_ilc_scales_the_whole_profile_by_the_measured_peak() {
     for (got, nu) in next.values.iter().zip(nu.values.iter()) {
         assert!((got - (nu * 1.5).min(1.2)).abs() <= 1e-12);
     }
+    // A peak just under the target takes the unclipped step η ln(target / peak).
+    let mut near = trial.clone();
+    near.outcome
+        .signals
+        .get_mut(LEVEL)
+        .unwrap()
+        .values
+        .fill(0.9 * 0.95 * 0.012);
+    let next = LevelIlc::new(cup.clone(), 1.0, 0.5)
+        .corrected(&near)
+        .unwrap();
+    for (got, nu) in next.values.iter().zip(nu.values.iter()) {
+        let want = nu * (0.5 * (1.0f64 / 0.9).ln()).exp();
+        assert!((got - want).abs() <= 1e-12 * want, "{got} vs {want}");
+    }
     // A spilled trial slows down by at most the factor.
     let mut wet = trial.clone();
     wet.outcome.signals.get_mut(LEVEL).unwrap().values.fill(1.0);
