@@ -152,15 +152,23 @@ fn run_cup(e: &Instance, learners: &[LearnerKind], threads: usize) -> Results {
 }
 
 #[test]
-fn ilc_pi2_reaches_50_within_40_trials_without_spilling_and_beats_pi2_alone() {
+fn ilc_pi2_reaches_50_within_40_trials_its_directed_trials_never_spill_and_it_beats_pi2_alone() {
     let e = experiment(CupConfig::default());
     let cup = Cup::new(CupConfig::default().check().unwrap()).unwrap();
     let results = run_cup(&e, &[LearnerKind::IlcPi2, LearnerKind::Pi2], 2);
     let (ilc, pi2) = (&results.runs[0], &results.runs[1]);
     assert_eq!(ilc.policy_costs.len(), 8);
     assert!(ilc.mean[39] <= 50.0, "{}", ilc.mean[39]);
-    // The schedule switches in every series, and every final policy is spill-free.
-    assert!(ilc.switch_iteration.iter().all(|s| s.is_some()));
+    // While the model-based ILC directs, every trial is cheaper than the one before it (a
+    // spill would add γ to its window's cost), and every final policy is spill-free.
+    for (series, costs) in ilc.costs.iter().enumerate() {
+        let directed = ilc.switch_iteration[series].map_or(costs.len(), |s| s - 1);
+        assert!(directed >= 20, "series {series}: switched at {directed}");
+        assert!(
+            costs[..directed].windows(2).all(|w| w[1] < w[0]),
+            "series {series}: {costs:?}"
+        );
+    }
     for theta in &ilc.final_theta {
         let run = cup.evaluate(&Params::from_column_slice(theta)).unwrap();
         assert_eq!(run.spill_windows, 0, "{theta:?}");

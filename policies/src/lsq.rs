@@ -154,7 +154,7 @@ pub(crate) fn constrained_least_squares(
         });
     }
     constraints.check(cols)?;
-    // Normal matrix GᵀG, upper triangle in CSC (clarabel reads only the upper triangle).
+    // Normal matrix GᵀG, its upper triangle accumulated.
     let mut gtg = vec![0.0; cols * cols];
     for row in g.chunks_exact(cols) {
         for i in 0..cols {
@@ -170,67 +170,25 @@ pub(crate) fn constrained_least_squares(
             kernels: cols,
         });
     }
-    let mut colptr = vec![0usize];
-    let mut rowval = Vec::new();
-    let mut nzval = Vec::new();
-    for j in 0..cols {
-        for i in 0..=j {
-            rowval.push(i);
-            nzval.push(gtg[i * cols + j] / scale);
-        }
-        colptr.push(rowval.len());
-    }
-    let p = CscMatrix::new(cols, cols, colptr, rowval, nzval);
-    check_csc(&p)?;
-
-    // Constraint rows: equalities (zero cone), then w ≤ u and −w ≤ −l (non-negative cone).
-    let mut dense_rows: Vec<Vec<f64>> = Vec::new();
-    let mut b = Vec::new();
-    for (a, rhs_v) in &constraints.equalities {
-        dense_rows.push(a.clone());
-        b.push(*rhs_v);
-    }
-    let n_eq = dense_rows.len();
+    let p: Vec<f64> = (0..cols * cols)
+        .map(|k| {
+            let (i, j) = (k / cols, k % cols);
+            gtg[i.min(j) * cols + i.max(j)] / scale
+        })
+        .collect();
     let unit = |i: usize, s: f64| -> Vec<f64> {
         let mut r = vec![0.0; cols];
         r[i] = s;
         r
     };
+    // w ≤ u and −w ≤ −l.
+    let mut inequalities = Vec::new();
     if let Some(u) = constraints.upper {
-        for i in 0..cols {
-            dense_rows.push(unit(i, 1.0));
-            b.push(u);
-        }
+        inequalities.extend((0..cols).map(|i| (unit(i, 1.0), u)));
     }
     if let Some(l) = constraints.lower {
-        for i in 0..cols {
-            dense_rows.push(unit(i, -1.0));
-            b.push(-l);
-        }
+        inequalities.extend((0..cols).map(|i| (unit(i, -1.0), -l)));
     }
-    let m = dense_rows.len();
-    let mut colptr = vec![0usize];
-    let mut rowval = Vec::new();
-    let mut nzval = Vec::new();
-    for j in 0..cols {
-        for (i, r) in dense_rows.iter().enumerate() {
-            if r[j] != 0.0 {
-                rowval.push(i);
-                nzval.push(r[j]);
-            }
-        }
-        colptr.push(rowval.len());
-    }
-    let a_mat = CscMatrix::new(m, cols, colptr, rowval, nzval);
-    check_csc(&a_mat)?;
-    let mut cones = Vec::new();
-    if n_eq > 0 {
-        cones.push(SupportedConeT::ZeroConeT(n_eq));
-    }
-    if m > n_eq {
-        cones.push(SupportedConeT::NonnegativeConeT(m - n_eq));
-    }
-
     let mut out = vec![0.0; cols * rhs];
     for d in 0..rhs {
         let mut q = vec![0.0; cols];
@@ -240,32 +198,133 @@ pub(crate) fn constrained_least_squares(
                 q[j] -= row[j] * fk / scale;
             }
         }
-        let settings = DefaultSettings {
-            verbose: false,
-            tol_gap_abs: 1e-12,
-            tol_gap_rel: 1e-12,
-            tol_feas: 1e-12,
-            max_iter: 400,
-            ..DefaultSettings::default()
-        };
-        let mut solver = DefaultSolver::new(&p, &q, &a_mat, &b, &cones, settings).map_err(|e| {
-            PolicyError::SolverFailed {
-                dof: d,
-                status: format!("setup error: {e}"),
-            }
-        })?;
-        solver.solve();
-        let status = solver.solution.status;
-        if status != SolverStatus::Solved {
-            return Err(PolicyError::SolverFailed {
-                dof: d,
-                status: format!("{status:?}"),
-            });
-        }
-        out[d * cols..(d + 1) * cols].copy_from_slice(&solver.solution.x);
+        let x =
+            quadratic_program(&p, &q, &constraints.equalities, &inequalities).map_err(
+                |e| match e {
+                    PolicyError::SolverFailed { status, .. } => {
+                        PolicyError::SolverFailed { dof: d, status }
+                    }
+                    other => other,
+                },
+            )?;
+        out[d * cols..(d + 1) * cols].copy_from_slice(&x);
     }
     finite("fitted weights", &out)?;
     Ok(out)
+}
+
+/// Solves the convex quadratic program
+///
+/// ```text
+/// min ½ xᵀP x + qᵀx   subject to   aᵀx = b for each equality (a, b),
+///                                  aᵀx ≤ b for each inequality (a, b)
+/// ```
+///
+/// with clarabel's interior-point method (tolerances 1e-12). `p` is the n × n matrix P,
+/// row-major, symmetric positive semidefinite (only its upper triangle is read); n =
+/// `q.len()`. Zero coefficients are left out of the sparse matrices, so a sparse problem
+/// written densely costs only its scan. A problem without a solution (infeasible,
+/// unbounded) or a solver failure is [`PolicyError::SolverFailed`] naming clarabel's status
+/// (`dof` 0); a malformed input (a wrong length, a non-finite entry) is
+/// [`PolicyError::InvalidConstraints`] naming it.
+pub fn quadratic_program(
+    p: &[f64],
+    q: &[f64],
+    equalities: &[(Vec<f64>, f64)],
+    inequalities: &[(Vec<f64>, f64)],
+) -> Result<Vec<f64>> {
+    let n = q.len();
+    if p.len() != n * n {
+        return Err(PolicyError::InvalidConstraints(format!(
+            "the QP's matrix has {} entries for {n} variables",
+            p.len()
+        )));
+    }
+    if p.iter().chain(q).any(|v| !v.is_finite()) {
+        return Err(PolicyError::InvalidConstraints(
+            "the QP's objective has a non-finite coefficient".into(),
+        ));
+    }
+    for (kind, rows) in [("equality", equalities), ("inequality", inequalities)] {
+        for (k, (a, b)) in rows.iter().enumerate() {
+            if a.len() != n {
+                return Err(PolicyError::InvalidConstraints(format!(
+                    "{kind} {k} has {} coefficients for {n} variables",
+                    a.len()
+                )));
+            }
+            if a.iter().chain([b]).any(|v| !v.is_finite()) {
+                return Err(PolicyError::InvalidConstraints(format!(
+                    "{kind} {k} has a non-finite coefficient"
+                )));
+            }
+        }
+    }
+    // P's upper triangle, column by column (clarabel reads only the upper triangle).
+    let mut colptr = vec![0usize];
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    for j in 0..n {
+        for i in 0..=j {
+            if p[i * n + j] != 0.0 {
+                rowval.push(i);
+                nzval.push(p[i * n + j]);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    let p_mat = CscMatrix::new(n, n, colptr, rowval, nzval);
+    check_csc(&p_mat)?;
+    // Constraint rows: the equalities (zero cone), then the inequalities (non-negative cone
+    // of b − aᵀx).
+    let rows: Vec<&(Vec<f64>, f64)> = equalities.iter().chain(inequalities).collect();
+    let mut colptr = vec![0usize];
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    for j in 0..n {
+        for (i, (a, _)) in rows.iter().enumerate() {
+            if a[j] != 0.0 {
+                rowval.push(i);
+                nzval.push(a[j]);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    let a_mat = CscMatrix::new(rows.len(), n, colptr, rowval, nzval);
+    check_csc(&a_mat)?;
+    let b: Vec<f64> = rows.iter().map(|(_, b)| *b).collect();
+    let mut cones = Vec::new();
+    if !equalities.is_empty() {
+        cones.push(SupportedConeT::ZeroConeT(equalities.len()));
+    }
+    if !inequalities.is_empty() {
+        cones.push(SupportedConeT::NonnegativeConeT(inequalities.len()));
+    }
+    let settings = DefaultSettings {
+        verbose: false,
+        tol_gap_abs: 1e-12,
+        tol_gap_rel: 1e-12,
+        tol_feas: 1e-12,
+        max_iter: 400,
+        ..DefaultSettings::default()
+    };
+    let mut solver = DefaultSolver::new(&p_mat, q, &a_mat, &b, &cones, settings).map_err(|e| {
+        PolicyError::SolverFailed {
+            dof: 0,
+            status: format!("setup error: {e}"),
+        }
+    })?;
+    solver.solve();
+    let status = solver.solution.status;
+    if status != SolverStatus::Solved {
+        return Err(PolicyError::SolverFailed {
+            dof: 0,
+            status: format!("{status:?}"),
+        });
+    }
+    let x = solver.solution.x.clone();
+    finite("QP solution", &x)?;
+    Ok(x)
 }
 
 /// `CscMatrix::new` does not validate; a malformed matrix is a bug here, reported as such.

@@ -534,8 +534,8 @@ fn the_model_ilc_step_is_the_ring_constrained_qp_on_the_models_differences() {
             }
         } else {
             // Near the ring the step is one the nonlinear model accepts, or, when no
-            // halving was accepted, the sixth halving. (The penalty iteration that solves
-            // the QP here is not checked against the QP's solution: see docs/testing.md.)
+            // halving was accepted, the sixth halving. (That the step before its halvings
+            // is the QP's solution is checked in the module's unit tests.)
             assert!(
                 accepts(&got) || len <= eta * c.ilc_trust / 64.0 + 1e-12,
                 "{label}: an unaccepted step of length {len}"

@@ -93,9 +93,14 @@ impl Explorer for LevelIlc {
 /// ```
 ///
 /// (m = `ilc_margin`, ρ = ‖g‖/`ilc_trust` so that the unconstrained step has length
-/// `ilc_trust`), by a quadratic penalty on the violated constraints with an active-set
-/// iteration; the step is then limited to length `ilc_trust` and scaled by the learner's η:
-/// v_{j+1} = v_j + η Δv. It is ILC in the paper's sense — each trial's measured error drives
+/// `ilc_trust`) with clarabel ([`direx_policies::quadratic_program`]). When no step meets
+/// every window (a window already above the target that the speed weights can hardly
+/// lower), the step that minimises the objective plus a large multiple of the windows'
+/// violations, each measured as a distance in weight space, is taken instead: an exact ℓ₁
+/// penalty, which is the QP's solution whenever the QP is feasible. The step is then limited
+/// to length `ilc_trust`, scaled by the learner's η, and halved up to six times until the
+/// nominal model predicts a shorter motion without a window above the target (or above the
+/// trial's own worst, when that was higher already): v_{j+1} = v_j + η 2⁻ᵏ Δv. It is ILC in the paper's sense — each trial's measured error drives
 /// the next — with the model supplying only the direction, as the nominal plant model does
 /// for the pendulum.
 #[derive(Debug, Clone)]
@@ -150,34 +155,7 @@ impl ModelIlc {
             .unwrap_or(0);
         let j = DMatrix::from_fn(rows, m, |n, i| (columns[i][n] - base[n]) / (h * c.ring));
         let rho = g.norm().max(1e-9) / c.ilc_trust;
-        let mu = 1e6;
-        // The windows whose linearised elevation exceeds the target after the step d.
-        let violated = |d: &DVector<f64>| -> Vec<usize> {
-            let predicted = &j * d;
-            (0..rows)
-                .filter(|&n| measured[n] + predicted[n] - c.ilc_margin > 0.0)
-                .collect()
-        };
-        let mut delta = DVector::zeros(m);
-        let mut active = violated(&delta);
-        for _ in 0..50 {
-            let mut hess = DMatrix::<f64>::identity(m, m) * rho;
-            let mut rhs = -&g;
-            for &n in &active {
-                let jn = j.row(n).transpose();
-                hess.ger(mu, &jn, &jn, 1.0);
-                rhs.axpy(-mu * (measured[n] - c.ilc_margin), &jn, 1.0);
-            }
-            let Some(next) = hess.cholesky().map(|ch| ch.solve(&rhs)) else {
-                break;
-            };
-            let now = violated(&next);
-            delta = next;
-            if now == active {
-                break;
-            }
-            active = now;
-        }
+        let mut delta = DVector::from_vec(trust_qp(&j, &g, rho, &measured, c.ilc_margin)?);
         let norm = delta.norm();
         if norm > c.ilc_trust {
             delta *= c.ilc_trust / norm;
@@ -204,6 +182,57 @@ impl ModelIlc {
     }
 }
 
+/// The step Δ of [`ModelIlc`]: min gᵀΔ + ½ρ‖Δ‖² subject to measured_n + J_n Δ ≤ margin,
+/// with an elastic slack s_n ≥ 0 per window so that the problem always has a solution:
+///
+/// ```text
+/// min  gᵀΔ + ½ρ‖Δ‖² + μ Σ s_n   subject to   (J_n Δ − (margin − measured_n)) / ‖J_n‖ ≤ s_n
+/// ```
+///
+/// Rows are divided by ‖J_n‖, so s_n is a distance in weight space, and a binding window's
+/// multiplier is of the size of ‖ρΔ + g‖: about ‖g‖ for a step within a few trust lengths
+/// (‖g‖/ρ). The penalty is exact — Δ is the hard QP's solution — whenever every multiplier
+/// is below μ = 10⁴‖g‖, i.e. unless the QP's solution lies thousands of trust lengths away
+/// (the step is cut to one trust length afterwards in any case). Windows whose row is zero
+/// (levels no speed weight moves) constrain nothing and are left out.
+fn trust_qp(
+    j: &DMatrix<f64>,
+    g: &DVector<f64>,
+    rho: f64,
+    measured: &[f64],
+    margin: f64,
+) -> direx_core::Result<Vec<f64>> {
+    let m = g.len();
+    let rows: Vec<(usize, f64)> = (0..j.nrows())
+        .map(|n| (n, j.row(n).norm()))
+        .filter(|&(_, norm)| norm > 0.0)
+        .collect();
+    let k = rows.len();
+    let vars = m + k;
+    let mut p = vec![0.0; vars * vars];
+    for i in 0..m {
+        p[i * vars + i] = rho;
+    }
+    let mu = 1e4 * g.norm().max(1e-9);
+    let mut q = vec![mu; vars];
+    q[..m].copy_from_slice(g.as_slice());
+    let mut inequalities = Vec::with_capacity(2 * k);
+    for (slot, &(n, norm)) in rows.iter().enumerate() {
+        let mut a = vec![0.0; vars];
+        for i in 0..m {
+            a[i] = j[(n, i)] / norm;
+        }
+        a[m + slot] = -1.0;
+        inequalities.push((a, (margin - measured[n]) / norm));
+        let mut nonneg = vec![0.0; vars];
+        nonneg[m + slot] = -1.0;
+        inequalities.push((nonneg, 0.0));
+    }
+    let x = direx_policies::quadratic_program(&p, &q, &[], &inequalities)
+        .map_err(|e| direx_core::Error::component(direx_core::Component::Explorer, e))?;
+    Ok(x[..m].to_vec())
+}
+
 impl Explorer for ModelIlc {
     fn propose(
         &mut self,
@@ -222,5 +251,104 @@ impl Explorer for ModelIlc {
 
     fn directs(&self) -> bool {
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::trust_qp;
+    use nalgebra::{DMatrix, DVector};
+
+    /// The QP's solution by enumeration: for every set S of at most m binding windows, the
+    /// stationary point of the objective on {J_S Δ = b_S} (a KKT system), kept when it
+    /// meets every window and its multipliers are ≥ 0; the convex QP's solution is such a
+    /// point (with S its binding windows), and the lowest objective among them.
+    fn enumerated(j: &DMatrix<f64>, g: &DVector<f64>, rho: f64, b: &DVector<f64>) -> DVector<f64> {
+        let (k, m) = j.shape();
+        let objective = |d: &DVector<f64>| g.dot(d) + 0.5 * rho * d.norm_squared();
+        let mut found: Option<DVector<f64>> = None;
+        for mask in 0..1usize << k {
+            let set: Vec<usize> = (0..k).filter(|n| mask >> n & 1 == 1).collect();
+            let s = set.len();
+            if s > m {
+                continue;
+            }
+            let mut kkt = DMatrix::zeros(m + s, m + s);
+            let mut rhs = DVector::zeros(m + s);
+            for i in 0..m {
+                kkt[(i, i)] = rho;
+                rhs[i] = -g[i];
+            }
+            for (r, &n) in set.iter().enumerate() {
+                for i in 0..m {
+                    kkt[(m + r, i)] = j[(n, i)];
+                    kkt[(i, m + r)] = j[(n, i)];
+                }
+                rhs[m + r] = b[n];
+            }
+            let Some(x) = kkt.clone().lu().solve(&rhs) else {
+                continue;
+            };
+            let d = x.rows(0, m).into_owned();
+            let feasible = (0..k).all(|n| (j.row(n) * &d)[0] <= b[n] + 1e-9);
+            let dual = (0..s).all(|r| x[m + r] >= -1e-9);
+            let solved = (&kkt * &x - &rhs).norm() <= 1e-9;
+            if feasible
+                && dual
+                && solved
+                && found.as_ref().is_none_or(|f| objective(&d) < objective(f))
+            {
+                found = Some(d);
+            }
+        }
+        found.expect("a feasible QP has a KKT point")
+    }
+
+    /// Deterministic pseudo-random entries in [−1, 1].
+    fn w(i: usize) -> f64 {
+        (i as f64 * 12.9898).sin()
+    }
+
+    #[test]
+    fn the_step_is_the_ring_constrained_qps_solution() {
+        let (m, k) = (3, 5);
+        let mut binding = 0;
+        for case in 0..40 {
+            let j = DMatrix::from_fn(k, m, |n, i| w(case * 97 + n * m + i + 1));
+            let g = DVector::from_fn(m, |i, _| w(case * 31 + i + 500));
+            let rho = 0.5 + 0.1 * case as f64;
+            let measured: Vec<f64> = (0..k).map(|n| 0.5 + 0.45 * w(case * 7 + n + 900)).collect();
+            let margin = 0.95;
+            let b = DVector::from_fn(k, |n, _| margin - measured[n]);
+            let expected = enumerated(&j, &g, rho, &b);
+            let got = trust_qp(&j, &g, rho, &measured, margin).unwrap();
+            for i in 0..m {
+                assert!(
+                    (got[i] - expected[i]).abs() <= 1e-7,
+                    "case {case}, weight {i}: {} vs {}",
+                    got[i],
+                    expected[i]
+                );
+            }
+            let free = -&g / rho;
+            if (0..k).any(|n| (j.row(n) * &free)[0] > b[n]) {
+                binding += 1;
+            }
+        }
+        assert!(binding >= 10, "the ring constrains {binding} of 40 cases");
+    }
+
+    #[test]
+    fn contradicting_windows_and_windows_no_weight_moves_still_give_a_step() {
+        // Two windows above the target with opposite rows: no step meets both. A third row
+        // of zeros (a window the weights do not move) constrains nothing.
+        let j = DMatrix::from_row_slice(3, 2, &[1.0, 0.0, -1.0, 0.0, 0.0, 0.0]);
+        let g = DVector::from_vec(vec![0.0, -1.0]);
+        let measured = [1.2, 1.2, 5.0];
+        let got = trust_qp(&j, &g, 1.0, &measured, 0.95).unwrap();
+        // Along the contradicting axis any |Δ₀| ≤ 0.25 violates the two windows by the
+        // same total; the objective then picks Δ₀ = 0, and Δ₁ = −g₁/ρ is free.
+        assert!(got[0].abs() <= 1e-6, "{got:?}");
+        assert!((got[1] - 1.0).abs() <= 1e-6, "{got:?}");
     }
 }
