@@ -670,3 +670,154 @@ fn checking_the_next_ask_changes_nothing() {
     );
     assert_eq!(checked.theta(), plain.theta());
 }
+
+/// The revision stored with the learner's state.
+fn stored_revision(dir: &std::path::Path) -> i64 {
+    rusqlite::Connection::open(dir.join("session.db"))
+        .unwrap()
+        .query_row("SELECT revision FROM state", [], |r| r.get(0))
+        .unwrap()
+}
+
+/// Every committed step adds one to the stored revision and the handle follows it, so a
+/// second handle on the same session sees each step of the first: its ask returns the
+/// other's pending proposal, its tell of a proposal the other told is refused, and after
+/// the other's abandon it proposes afresh.
+#[test]
+fn each_step_moves_the_revision_and_another_handle_sees_it() {
+    let dir = scratch("revision");
+    let mut a = Session::create(&dir, spec(LearnerKind::Pi2, 4)).unwrap();
+    let mut b = Session::open(&dir).unwrap();
+    assert_eq!(
+        (a.revision(), b.revision(), stored_revision(&dir)),
+        (0, 0, 0)
+    );
+    let p = a.ask().unwrap();
+    assert_eq!((a.revision(), stored_revision(&dir)), (1, 1));
+    // The pending proposal is returned as it is: no step, no new revision.
+    assert_eq!(a.ask().unwrap().id, p.id);
+    assert_eq!(a.revision(), 1);
+    let q = b.ask().unwrap();
+    assert_eq!((q.id, b.revision()), (p.id, 1), "b reloaded a's ask");
+    a.tell(p.id.index, simulate(&a, &p)).unwrap();
+    assert_eq!((a.revision(), stored_revision(&dir)), (2, 2));
+    match b.tell(q.id.index, simulate(&b, &q)) {
+        Err(SessionError::AlreadyTold(id)) => assert_eq!(id, p.id.index),
+        other => panic!("telling what the other handle told: {other:?}"),
+    }
+    let r = b.ask().unwrap();
+    assert_ne!(r.id, p.id);
+    assert_eq!((b.revision(), stored_revision(&dir)), (3, 3));
+    a.abandon(r.id.index, "dropped").unwrap();
+    assert_eq!((a.revision(), stored_revision(&dir)), (4, 4));
+    let fresh = b.ask().unwrap();
+    assert_ne!(fresh.id, r.id, "b saw the abandon");
+    assert_eq!((b.revision(), stored_revision(&dir)), (5, 5));
+    assert_eq!(b.status().unwrap().abandoned, 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A tell the learner cannot use (here: three costs and no phase stamps for a plan of
+/// many samples) is refused, writes nothing and leaves the handle to reload: its next
+/// steps are those of a session that was never told it.
+#[test]
+fn a_refused_tell_leaves_the_learner_as_the_store_has_it() {
+    let dir = scratch("refused");
+    let mut s = Session::create(&dir, spec(LearnerKind::IlcPi2, 5)).unwrap();
+    let p = s.ask().unwrap();
+    assert_eq!(s.revision(), 1);
+    let mut stampless = simulate(&s, &p);
+    stampless.costs.truncate(3);
+    stampless.phase.clear();
+    let mut short_error = simulate(&s, &p);
+    let error = short_error.signals.get_mut(signal::ILC_ERROR).unwrap();
+    *error = Signal::new(
+        error.stamps[..5].to_vec(),
+        error.values.rows(0, 5).into_owned(),
+    );
+    for (bad, says) in [
+        (stampless, "without a phase stamp"),
+        (short_error, "could not use it"),
+    ] {
+        let e = s.tell(p.id.index, bad).unwrap_err().to_string();
+        assert!(e.contains(says), "{e}");
+        assert_eq!(s.revision(), -1, "{says}: the next step reloads");
+        assert_eq!(stored_revision(&dir), 1);
+        assert_eq!(s.pending().unwrap().unwrap().id, p.id);
+        assert_eq!(s.revision(), 1);
+    }
+    let told = s.tell(p.id.index, simulate(&s, &p)).unwrap();
+    let mut twin_dir = dir.clone();
+    twin_dir.set_extension("twin");
+    let _ = std::fs::remove_dir_all(&twin_dir);
+    let mut twin = Session::create(&twin_dir, spec(LearnerKind::IlcPi2, 5)).unwrap();
+    let tp = twin.ask().unwrap();
+    let twin_told = twin.tell(tp.id.index, simulate(&twin, &tp)).unwrap();
+    assert_eq!(told.total, twin_told.total);
+    assert_eq!(s.ask().unwrap().theta, twin.ask().unwrap().theta);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&twin_dir);
+}
+
+/// A spec whose task or configuration is not the instance's is refused.
+#[test]
+fn creating_from_an_instance_of_another_configuration_is_refused() {
+    let dir = scratch("mismatch");
+    let e = viapoint();
+    let mut other = spec(LearnerKind::Pi2, 1);
+    other.config["k_u"] = serde_json::json!(0.25);
+    assert!(matches!(
+        Session::create_from(&dir, other, e),
+        Err(SessionError::Mismatch { .. })
+    ));
+    let mut renamed = spec(LearnerKind::Pi2, 1);
+    renamed.task = "pendulum".into();
+    assert!(matches!(
+        Session::create_from(&dir, renamed, viapoint()),
+        Err(SessionError::Mismatch { .. })
+    ));
+    assert!(!dir.join("session.db").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Creating a session removes the staging databases and journals that a killed `session
+/// new` left behind (older than ten minutes) and nothing else: not a fresh staging file of
+/// a creation under way, not another session's files, not an old file of another name.
+#[test]
+fn creating_a_session_removes_only_stale_staging_files() {
+    let dir = scratch("stale");
+    std::fs::create_dir_all(&dir).unwrap();
+    let old = std::time::SystemTime::now() - std::time::Duration::from_secs(3600);
+    let put = |name: &str, stale: bool| {
+        let path = dir.join(name);
+        let f = std::fs::File::create(&path).unwrap();
+        if stale {
+            f.set_modified(old).unwrap();
+        }
+        path
+    };
+    let removed = [
+        put(".direx-AAAAAAAAAAAA-session.db", true),
+        put(".direx-AAAAAAAAAAAA-session.db-journal", true),
+        put(".direx-BBBBBBBBBBBB-session.db-wal", true),
+        put(".direx-BBBBBBBBBBBB-session.db-shm", true),
+    ];
+    let kept = [
+        put(".direx-CCCCCCCCCCCC-session.db", false),
+        put(".direx-DDDDDDDDDDDD-results.json", true),
+        put(".direx-EEEEEEEEEEEE-other-journal", true),
+        put("session.db-journal.bak", true),
+        put("x-session.db-journal", true),
+        put("notes.txt", true),
+    ];
+    let old_dir = dir.join(".direx-FFFFFFFFFFFF-session.db-wal");
+    std::fs::create_dir(&old_dir).unwrap();
+    Session::create(&dir, spec(LearnerKind::Pi2, 1)).unwrap();
+    for p in &removed {
+        assert!(!p.exists(), "{} was left", p.display());
+    }
+    for p in kept.iter().chain([&old_dir]) {
+        assert!(p.exists(), "{} was removed", p.display());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -536,6 +536,14 @@ impl Session {
         &self.learner
     }
 
+    /// The store revision this handle's learner reflects: 0 when created, one more for
+    /// every committed step (ask, tell, abandon, by any process); −1 after a step that
+    /// failed, so that the next step reloads the learner from the store. A handle whose
+    /// revision differs from the store's reloads before its next step.
+    pub fn revision(&self) -> i64 {
+        self.revision
+    }
+
     /// The session's directory.
     pub fn dir(&self) -> &Path {
         &self.dir
