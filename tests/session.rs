@@ -276,7 +276,7 @@ fn a_version_1_store_is_migrated_and_continues_identically() {
 }
 
 #[test]
-fn two_writers_at_once_are_serialised_and_lose_nothing() {
+fn three_writers_at_once_are_serialised_and_lose_nothing() {
     let dir = scratch("concurrent");
     let spec = spec(LearnerKind::IlcPi2, 2);
     drop(Session::create(&dir, spec.clone()).unwrap());
@@ -298,8 +298,24 @@ fn two_writers_at_once_are_serialised_and_lose_nothing() {
             told
         })
     };
-    let (a, b) = (worker(dir.clone()), worker(dir.clone()));
-    let told = a.join().unwrap() + b.join().unwrap();
+    // A third writer drives the session with `run`, which goes on past a proposal another
+    // writer told first.
+    let runner = |dir: PathBuf| {
+        std::thread::spawn(move || {
+            let mut s = Session::open(&dir).unwrap();
+            let mut told = 0;
+            for _ in 0..40 {
+                s.run(1, |_| told += 1).unwrap();
+            }
+            told
+        })
+    };
+    let (a, b, c) = (
+        worker(dir.clone()),
+        worker(dir.clone()),
+        runner(dir.clone()),
+    );
+    let told = a.join().unwrap() + b.join().unwrap() + c.join().unwrap();
     let s = Session::open(&dir).unwrap();
     let (costs, policy) = recorded(&s);
     assert_eq!(costs.len(), told);
@@ -819,5 +835,29 @@ fn creating_a_session_removes_only_stale_staging_files() {
     for p in kept.iter().chain([&old_dir]) {
         assert!(p.exists(), "{} was removed", p.display());
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// An outcome's own phase stamps are kept (a robot's measured phase may differ from the
+/// plan's); the plan's are filled in only when none are given and there is one cost per
+/// plan sample.
+#[test]
+fn a_tells_own_phase_stamps_are_kept_and_missing_ones_come_from_the_plan() {
+    let dir = scratch("phase");
+    let mut s = Session::create(&dir, spec(LearnerKind::Pi2, 6)).unwrap();
+    let p = s.ask().unwrap();
+    let mut own = simulate(&s, &p);
+    assert_eq!(own.costs.len(), p.plan.len());
+    own.phase = p.plan.phase.iter().map(|x| 0.999 * x).collect();
+    let stamps = own.phase.clone();
+    s.tell(p.id.index, own).unwrap();
+    let q = s.ask().unwrap();
+    let mut bare = simulate(&s, &q);
+    bare.phase.clear();
+    s.tell(q.id.index, bare).unwrap();
+    let s = Session::open(&dir).unwrap();
+    let trials = s.learner().history().trials();
+    assert_eq!(trials[0].outcome.phase, stamps);
+    assert_eq!(trials[1].outcome.phase, q.plan.phase);
     let _ = std::fs::remove_dir_all(&dir);
 }

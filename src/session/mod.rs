@@ -755,14 +755,18 @@ impl Session {
                     each(&told);
                     done += 1;
                 }
-                // Another process driving the same session told it first: go on from
-                // where the store now stands.
-                Err(SessionError::AlreadyTold(id)) if id == proposal.id.index => {}
+                Err(e) if told_first_elsewhere(&e, proposal.id.index) => {}
                 Err(e) => return Err(e),
             }
         }
         Ok(())
     }
+}
+
+/// Whether telling proposal `id` failed because another process driving the same session
+/// told it first: [`Session::run`] then goes on from where the store now stands.
+fn told_first_elsewhere(e: &SessionError, id: u64) -> bool {
+    matches!(e, SessionError::AlreadyTold(told) if *told == id)
 }
 
 /// Checks an outcome told for `proposal` against the session, filling the phase
@@ -876,4 +880,16 @@ fn begin_step<'c>(
         *current = revision;
     }
     Ok((tx, revision))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{SessionError, told_first_elsewhere};
+
+    #[test]
+    fn only_the_same_proposal_told_first_elsewhere_lets_run_go_on() {
+        assert!(told_first_elsewhere(&SessionError::AlreadyTold(3), 3));
+        assert!(!told_first_elsewhere(&SessionError::AlreadyTold(2), 3));
+        assert!(!told_first_elsewhere(&SessionError::UnknownId(3), 3));
+    }
 }
