@@ -861,3 +861,63 @@ fn a_tells_own_phase_stamps_are_kept_and_missing_ones_come_from_the_plan() {
     assert_eq!(trials[1].outcome.phase, q.plan.phase);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Stores a direx session would misread are refused with the reason, and left as they
+/// are: another program's SQLite database, a `session` table without a schema version, a
+/// schema version without the table, a directory where the database should be, rows that
+/// contradict each other.
+#[test]
+fn foreign_half_made_unopenable_and_contradicting_stores_are_refused() {
+    let err = |dir: &std::path::Path| Session::open(dir).unwrap_err().to_string();
+    let dir = scratch("foreign-lib");
+    std::fs::create_dir_all(&dir).unwrap();
+    let db = dir.join("session.db");
+    for setup in [
+        "CREATE TABLE readings (t REAL, v REAL); INSERT INTO readings VALUES (0, 1);",
+        "CREATE TABLE session (id INTEGER PRIMARY KEY, spec TEXT);",
+        "CREATE TABLE readings (t REAL); PRAGMA user_version = 1;",
+    ] {
+        let _ = std::fs::remove_file(&db);
+        rusqlite::Connection::open(&db)
+            .unwrap()
+            .execute_batch(setup)
+            .unwrap();
+        let before = std::fs::read(&db).unwrap();
+        let e = err(&dir);
+        assert!(e.contains("not a direx session store"), "{setup}: {e}");
+        assert!(std::fs::read(&db).unwrap() == before, "{setup}: changed");
+    }
+    std::fs::remove_file(&db).unwrap();
+    std::fs::create_dir(&db).unwrap();
+    let e = err(&dir);
+    assert!(e.contains("not a direx session (no session.db"), "{e}");
+    std::fs::remove_dir(&db).unwrap();
+    let mut s = Session::create(&dir, spec(LearnerKind::Pi2, 1)).unwrap();
+    s.ask().unwrap();
+    drop(s);
+    rusqlite::Connection::open(&db)
+        .unwrap()
+        .execute("UPDATE proposals SET status = 'told' WHERE id = 0", [])
+        .unwrap();
+    let e = err(&dir);
+    assert!(
+        e.contains("inconsistent: proposal 0 is marked told but has no trial row"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A session another process keeps locked past the busy timeout (5 s) is a clear error,
+/// and the step goes through once the lock is released.
+#[test]
+fn a_session_locked_past_the_busy_timeout_says_so() {
+    let dir = scratch("busy");
+    let mut s = Session::create(&dir, spec(LearnerKind::Pi2, 1)).unwrap();
+    let holder = rusqlite::Connection::open(dir.join("session.db")).unwrap();
+    holder.execute_batch("BEGIN EXCLUSIVE").unwrap();
+    let e = s.ask().unwrap_err().to_string();
+    assert!(e.contains("the session is busy"), "{e}");
+    holder.execute_batch("COMMIT").unwrap();
+    s.ask().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}
