@@ -921,3 +921,39 @@ fn a_session_locked_past_the_busy_timeout_says_so() {
     s.ask().unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Stored matrices and signals whose sizes do not fit (edited by hand or by a foreign
+/// tool) are refused on opening with the item named, never read out of shape.
+#[test]
+fn stored_blobs_of_the_wrong_size_are_refused_naming_them() {
+    let dir = scratch("blobs");
+    let mut s = Session::create(&dir, spec(LearnerKind::IlcPi2, 1)).unwrap();
+    by_hand(&mut s);
+    s.ask().unwrap();
+    drop(s);
+    let db = dir.join("session.db");
+    let pristine = std::fs::read(&db).unwrap();
+    for (edit, says) in [
+        (
+            "UPDATE proposals SET plan_position = substr(plan_position, 1, length(plan_position) - 8) WHERE status = 'pending'",
+            "plan positions",
+        ),
+        (
+            "UPDATE signals SET cols = 0 WHERE name = 'ilc.error'",
+            "ilc.error",
+        ),
+        (
+            "UPDATE signals SET vals = substr(vals, 1, length(vals) - 8) WHERE name = 'ilc.error'",
+            "ilc.error",
+        ),
+    ] {
+        std::fs::write(&db, &pristine).unwrap();
+        let _ = std::fs::remove_file(dir.join("session.db-wal"));
+        let c = rusqlite::Connection::open(&db).unwrap();
+        assert_eq!(c.execute(edit, []).unwrap(), 1, "{edit}");
+        drop(c);
+        let e = Session::open(&dir).unwrap_err().to_string();
+        assert!(e.contains(says), "{edit}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
