@@ -286,3 +286,37 @@ fn demo_derivative_columns_are_used_when_given() {
     // A 50 % larger acceleration column moves the weights far more than that.
     assert!(gap(&wrong, &exact) > 0.1 * scale, "{wrong:?} vs {exact:?}");
 }
+
+#[test]
+fn while_directed_picks_the_policy_during_the_ilc_phase() {
+    let ilc = |name: &str, extra: &[&str]| {
+        let mut args = vec!["--learner", "ilc-pi2", "--n-best", "3"];
+        args.extend_from_slice(&SHORT);
+        args.extend_from_slice(extra);
+        run(name, &args)
+    };
+    let best = ilc("directed-best", &[]);
+    let update = ilc("directed-update", &["--while-directed", "update"]);
+    assert_eq!(only(&best)["settings"]["while_directed"], "best");
+    assert_eq!(only(&update)["settings"]["while_directed"], "update");
+    let switch = only(&best)["switch_iteration"][0].as_u64().unwrap() as usize;
+    assert!(switch > 4, "ILC directs past N_b: switch at {switch}");
+    // The directed trials are the same (each ILC step starts from the last trial); the
+    // policy evaluated after trial k ≥ N_b is the best trial so far, or PI²'s update.
+    let trials = curve(only(&best), "costs", 0);
+    assert_eq!(
+        trials[..switch - 1],
+        curve(only(&update), "costs", 0)[..switch - 1]
+    );
+    let (kept, updated) = (
+        curve(only(&best), "policy_costs", 0),
+        curve(only(&update), "policy_costs", 0),
+    );
+    let mut differ = 0;
+    for k in 2..switch - 1 {
+        let lowest = trials[..=k].iter().copied().fold(f64::INFINITY, f64::min);
+        assert_eq!(kept[k], lowest, "trial {}", k + 1);
+        differ += usize::from(updated[k] != lowest);
+    }
+    assert!(differ > 0, "the update is not the best trial");
+}

@@ -70,6 +70,65 @@ impl std::str::FromStr for BeforeNBest {
     }
 }
 
+/// θ_{i+1} while the explorer directs ([`Explorer::directs`], e.g. ILC before the switch),
+/// once N_b trials exist (before that [`BeforeNBest`] decides).
+///
+/// The directed trials are where the cost falls fastest, and each ILC step is computed from
+/// the last trial, not from θ_i. Algorithm 1 nevertheless sets θ_i by the updater from N_b
+/// trials on, and an update that averages over the N_b best trials (PI²'s projection and
+/// time averaging) smooths the sharp corrections ILC finds: the policy then lags its own
+/// directed trials and, on a task with a hard limit (the cup's spill ring), can break it
+/// while no directed trial does. [`WhileDirected::BestTrial`] keeps the policy at the best
+/// trial while the explorer directs, so what is evaluated, and the centre of the first random
+/// draws after the switch, is never worse than the best directed trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WhileDirected {
+    /// θ_{i+1} = θ of the trial with the lowest total cost C so far (the earliest among
+    /// equals) while the explorer directs; the updater takes over with the first iteration
+    /// after the switch. The default.
+    #[default]
+    #[serde(rename = "best")]
+    BestTrial,
+    /// The paper's Algorithm 1 literally: the updater sets θ_{i+1} from N_b trials on,
+    /// directed or not.
+    #[serde(rename = "update")]
+    Update,
+}
+
+impl WhileDirected {
+    /// The name on the command line and in stored settings: `best` or `update`.
+    pub fn name(self) -> &'static str {
+        match self {
+            WhileDirected::BestTrial => "best",
+            WhileDirected::Update => "update",
+        }
+    }
+}
+
+impl std::fmt::Display for WhileDirected {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for WhileDirected {
+    type Err = Error;
+
+    /// `best` or `update`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "best" => Ok(WhileDirected::BestTrial),
+            "update" => Ok(WhileDirected::Update),
+            _ => Err(Error::Unknown {
+                what: "while-directed rule",
+                name: s.to_owned(),
+                known: "best, update",
+            }),
+        }
+    }
+}
+
 /// One trial to execute: what [`Learner::ask`] hands out.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Proposal {
@@ -182,6 +241,7 @@ pub struct Learner {
     series: u64,
     n_best: usize,
     before_n_best: BeforeNBest,
+    while_directed: WhileDirected,
     batch: usize,
     theta_1: Params,
     theta: Params,
@@ -405,7 +465,8 @@ impl Learner {
     }
 
     /// θ_{i+1}: while fewer than N_b trials exist the best trial's θ or θ₁
-    /// ([`BeforeNBest`]), else the updater's result.
+    /// ([`BeforeNBest`]); afterwards, while the explorer directs, the best trial's θ or the
+    /// updater's result ([`WhileDirected`]); else the updater's result.
     fn next_theta(&mut self) -> Result<Params> {
         if self.history.len() < self.n_best {
             let best = match self.before_n_best {
@@ -422,6 +483,15 @@ impl Learner {
                 BeforeNBest::BestTrial => None,
             };
             return Ok(best.unwrap_or_else(|| self.theta_1.clone()));
+        }
+        // The explorer has not yet seen the trials just recorded: a directed trial that
+        // triggers the switch still counts as directed here, so the random phase starts
+        // around the best trial.
+        if self.while_directed == WhileDirected::BestTrial
+            && self.explorer.directs()
+            && let Some(best) = self.history.best(1).first()
+        {
+            return Ok(best.theta.clone());
         }
         let ctx = UpdateContext {
             theta: &self.theta,
@@ -564,6 +634,11 @@ impl Learner {
         self.before_n_best
     }
 
+    /// What θ_{i+1} is while the explorer directs.
+    pub fn while_directed(&self) -> WhileDirected {
+        self.while_directed
+    }
+
     /// Trials in the current iteration: the updater's batch, or 1 while the explorer
     /// directs ([`Explorer::directs`]).
     pub fn batch(&self) -> usize {
@@ -608,6 +683,7 @@ impl Learner {
             series: self.series,
             n_best: self.n_best,
             before_n_best: self.before_n_best,
+            while_directed: self.while_directed,
             snapshot: Some(snapshot),
         }
         .build()
@@ -667,6 +743,7 @@ pub struct LearnerBuilder {
     series: u64,
     n_best: usize,
     before_n_best: BeforeNBest,
+    while_directed: WhileDirected,
     snapshot: Option<Snapshot>,
 }
 
@@ -682,6 +759,7 @@ impl Default for LearnerBuilder {
             series: 0,
             n_best: DEFAULT_N_BEST,
             before_n_best: BeforeNBest::default(),
+            while_directed: WhileDirected::default(),
             snapshot: None,
         }
     }
@@ -779,6 +857,14 @@ impl LearnerBuilder {
         self
     }
 
+    /// What θ_{i+1} is while the explorer directs, once N_b trials exist (default
+    /// [`WhileDirected::BestTrial`]).
+    #[must_use]
+    pub fn while_directed(mut self, rule: WhileDirected) -> Self {
+        self.while_directed = rule;
+        self
+    }
+
     /// Continue from a saved [`Snapshot`] instead of starting fresh; it overrides θ₁, seed,
     /// series and N_b. The parts must be configured as they were when it was taken.
     #[must_use]
@@ -826,6 +912,7 @@ impl LearnerBuilder {
                 series: snap.series,
                 n_best: check_n_best(snap.n_best)?,
                 before_n_best: self.before_n_best,
+                while_directed: self.while_directed,
                 batch,
                 theta_1: snap.theta_1,
                 theta: snap.theta,
@@ -852,6 +939,7 @@ impl LearnerBuilder {
             series: self.series,
             n_best,
             before_n_best: self.before_n_best,
+            while_directed: self.while_directed,
             batch,
             theta: theta_1.clone(),
             theta_1,

@@ -33,7 +33,7 @@ pub use error::{Component, Error};
 pub use history::History;
 pub use learner::{
     BeforeNBest, DEFAULT_N_BEST, Learner, LearnerBuilder, PendingSlot, Proposal, Snapshot, Stepped,
-    Told,
+    Told, WhileDirected,
 };
 pub use montecarlo::{
     MonteCarlo, Observer, SeriesResult, TrialEvent, mean_std, monte_carlo, run_jobs, run_series,

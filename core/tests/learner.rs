@@ -690,3 +690,90 @@ fn a_snapshot_whose_pending_proposals_do_not_fit_its_iteration_is_refused() {
         Some(Error::DimensionMismatch { .. })
     ));
 }
+
+/// Directs its first `k` proposals (θ_i plus a fixed step, worse or better by turns), then
+/// explores at random around θ_i.
+struct DirectsFor {
+    k: usize,
+    seen: usize,
+}
+
+impl Explorer for DirectsFor {
+    fn propose(&mut self, ctx: &ExploreContext<'_>, rng: &mut StreamRng) -> Result<Explored> {
+        if self.seen < self.k {
+            let step = if self.seen % 2 == 0 { 0.3 } else { -0.1 };
+            let last = ctx.history.last().map_or(ctx.theta, |t| &t.theta);
+            return Ok(Explored {
+                theta: last.add_scalar(step),
+                kind: Exploration::Directed,
+            });
+        }
+        Jitter.propose(ctx, rng)
+    }
+    fn directs(&self) -> bool {
+        self.seen < self.k
+    }
+    fn observe(&mut self, _trial: &Trial, _history: &History) -> Result<()> {
+        self.seen += 1;
+        Ok(())
+    }
+}
+
+/// θ_{i+1} = θ_i + (0.01, 0): an update that is easy to tell from any trial's θ.
+struct Nudge;
+
+impl Updater for Nudge {
+    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<Params> {
+        let mut theta = ctx.theta.clone();
+        theta[0] += 0.01;
+        Ok(theta)
+    }
+}
+
+#[test]
+fn while_the_explorer_directs_the_policy_is_the_best_trial_or_the_update() {
+    for rule in [WhileDirected::BestTrial, WhileDirected::Update] {
+        let mut l = Learner::builder()
+            .policy(Line)
+            .explorer(DirectsFor { k: 6, seen: 0 })
+            .updater(Nudge)
+            .task(Target)
+            .theta_1(DVector::from_vec(vec![0.0, 0.0]))
+            .n_best(3)
+            .while_directed(rule)
+            .build()
+            .unwrap();
+        assert_eq!(l.while_directed(), rule);
+        let mut before = l.theta().clone();
+        for trial in 1..=9 {
+            l.step().unwrap();
+            let best = l.history().best(1)[0].theta.clone();
+            let nudged = {
+                let mut t = before.clone();
+                t[0] += 0.01;
+                t
+            };
+            // Before N_b = 3 trials the best trial (the before-N_b rule); trials 3–6 are
+            // directed (the sixth one's θ_{i+1} is computed before the explorer sees it);
+            // from trial 7 the updater.
+            let want = if trial < 3 || (rule == WhileDirected::BestTrial && trial <= 6) {
+                best
+            } else {
+                nudged
+            };
+            assert_eq!(l.theta(), &want, "{rule}, after trial {trial}");
+            before = l.theta().clone();
+        }
+    }
+    assert_eq!(
+        "best".parse::<WhileDirected>().unwrap(),
+        WhileDirected::BestTrial
+    );
+    assert_eq!(
+        "update".parse::<WhileDirected>().unwrap(),
+        WhileDirected::Update
+    );
+    let e = "literal".parse::<WhileDirected>().unwrap_err().to_string();
+    assert!(e.contains("best, update"), "{e}");
+    assert_eq!(WhileDirected::default(), WhileDirected::BestTrial);
+}

@@ -80,7 +80,7 @@ def _tell(handle: Any, id: int, costs: Any, terminal: float, signals: Optional[M
 
 
 def _overrides(overrides: Mapping[str, Any]) -> str:
-    known = {"sigma", "h", "n_best", "eta", "decay", "lambda", "before_n_best"}
+    known = {"sigma", "h", "n_best", "eta", "decay", "lambda", "before_n_best", "while_directed"}
     unknown = sorted(set(overrides) - known)
     if unknown:
         raise ValueError(
@@ -187,7 +187,7 @@ def run(
     """A Monte Carlo run as ``direx run`` does it: the same dict as its results.json, with
     ``costs``/``policy_costs`` (series, trials), ``mean``/``std`` (trials,) as arrays and
     ``switch_iteration`` per series. ``overrides`` are the learner flags (sigma, h, n_best,
-    eta, decay, lambda, before_n_best). ``callback``, when given, is called with a dict
+    eta, decay, lambda, before_n_best, while_directed). ``callback``, when given, is called with a dict
     per trial (job, series, trial, iteration, exploration, total, policy_cost), from the
     worker threads one at a time; an exception it raises stops the run. A ``PythonTask``
     runs on one thread."""

@@ -1,5 +1,6 @@
 //! Every rule of the pendulum's and the cup's settings at its boundary: the last value
-//! accepted and the first refused, each refusal naming the setting it breaks.
+//! accepted and the first refused, each refusal naming the setting it breaks; and how
+//! stored learner settings without the later rules are read.
 
 use direx_core::Invalid;
 use direx_tasks::TaskError;
@@ -446,4 +447,26 @@ fn a_slosh_mode_at_exactly_one_radian_per_step_is_refused() {
     };
     assert_eq!(refused(with_dt(dt).check()), Some("omega * dt"));
     assert_eq!(refused(with_dt(dt.next_down()).check()), None);
+}
+
+/// Learner settings stored without the rules added later (robot sessions created before
+/// them) read as the rules they were created with, the paper's; fresh settings have
+/// direx's defaults, and stored keys are read as they are.
+#[test]
+fn learner_settings_stored_without_the_later_rules_read_as_the_papers() {
+    use direx_core::{BeforeNBest, WhileDirected};
+    use direx_tasks::experiment::LearnerSettings;
+    let mut stored = serde_json::to_value(LearnerSettings::default()).unwrap();
+    assert_eq!(stored["before_n_best"], "best");
+    assert_eq!(stored["while_directed"], "best");
+    let map = stored.as_object_mut().unwrap();
+    map.remove("before_n_best");
+    map.remove("while_directed");
+    let old: LearnerSettings = serde_json::from_value(stored.clone()).unwrap();
+    assert_eq!(old.before_n_best, BeforeNBest::Theta1);
+    assert_eq!(old.while_directed, WhileDirected::Update);
+    stored["while_directed"] = "best".into();
+    let explicit: LearnerSettings = serde_json::from_value(stored).unwrap();
+    assert_eq!(explicit.while_directed, WhileDirected::BestTrial);
+    assert_eq!(explicit.before_n_best, BeforeNBest::Theta1);
 }

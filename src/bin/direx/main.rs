@@ -159,6 +159,10 @@ struct OverrideArgs {
     /// default) or `theta1` (the paper's Algorithm 1).
     #[arg(long, value_name = "best|theta1")]
     before_n_best: Option<direx_core::BeforeNBest>,
+    /// θ_{i+1} while ILC directs, from N_b trials on: `best` (the best trial so far, the
+    /// default) or `update` (the updater's, the paper's Algorithm 1).
+    #[arg(long, value_name = "best|update")]
+    while_directed: Option<direx_core::WhileDirected>,
 }
 
 impl OverrideArgs {
@@ -171,6 +175,7 @@ impl OverrideArgs {
             decay: self.decay,
             lambda: self.lambda,
             before_n_best: self.before_n_best,
+            while_directed: self.while_directed,
         }
     }
 }

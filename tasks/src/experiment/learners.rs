@@ -1,7 +1,7 @@
 //! The learners a run can assemble, their settings, and Algorithm 1's assembly.
 
 use super::{ExperimentError, Instance, Result};
-use direx_core::{BeforeNBest, Explorer, IlcModel, Learner};
+use direx_core::{BeforeNBest, Explorer, IlcModel, Learner, WhileDirected};
 use direx_explorers::{GaussianConfig, Ilc, IlcConfig, Scheduled};
 use direx_updaters::{
     CmaEs, CmaEsConfig, CovarianceUpdate, Pi2BatchConfig, Pi2Config, PiBbConfig, PowerConfig,
@@ -127,6 +127,16 @@ pub struct LearnerSettings {
     /// read as θ₁, the rule they were created with.
     #[serde(default = "paper_before_n_best")]
     pub before_n_best: BeforeNBest,
+    /// θ_{i+1} while the explorer directs, from N_b trials on: the best trial's θ (the
+    /// default) or the updater's, as Algorithm 1 has it. Settings stored without it read
+    /// as the updater's, the rule they were created with.
+    #[serde(default = "paper_while_directed")]
+    pub while_directed: WhileDirected,
+}
+
+/// What settings stored without a `while_directed` key were created with.
+fn paper_while_directed() -> WhileDirected {
+    WhileDirected::Update
 }
 
 /// What settings stored without a `before_n_best` key were created with.
@@ -148,6 +158,7 @@ impl Default for LearnerSettings {
             eta: 0.4,
             lambda: None,
             before_n_best: BeforeNBest::default(),
+            while_directed: WhileDirected::default(),
         }
     }
 }
@@ -170,6 +181,9 @@ pub struct Overrides {
     /// θ_{i+1} while fewer than N_b trials exist.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub before_n_best: Option<BeforeNBest>,
+    /// θ_{i+1} while the explorer directs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub while_directed: Option<WhileDirected>,
 }
 
 impl LearnerSettings {
@@ -184,6 +198,7 @@ impl LearnerSettings {
             decay: overrides.decay.unwrap_or(self.decay),
             lambda: overrides.lambda.or(self.lambda),
             before_n_best: overrides.before_n_best.unwrap_or(self.before_n_best),
+            while_directed: overrides.while_directed.unwrap_or(self.while_directed),
             ..self
         }
     }
@@ -225,7 +240,8 @@ pub fn assemble(
         .seed(seed)
         .series(series)
         .n_best(settings.n_best)
-        .before_n_best(settings.before_n_best);
+        .before_n_best(settings.before_n_best)
+        .while_directed(settings.while_directed);
     let pi2 = || {
         Pi2Config {
             temperature: Temperature::Spread(settings.h),
