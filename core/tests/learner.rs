@@ -701,7 +701,11 @@ struct DirectsFor {
 impl Explorer for DirectsFor {
     fn propose(&mut self, ctx: &ExploreContext<'_>, rng: &mut StreamRng) -> Result<Explored> {
         if self.seen < self.k {
-            let step = if self.seen.is_multiple_of(2) { 0.3 } else { -0.1 };
+            let step = if self.seen.is_multiple_of(2) {
+                0.3
+            } else {
+                -0.1
+            };
             let last = ctx.history.last().map_or(ctx.theta, |t| &t.theta);
             return Ok(Explored {
                 theta: last.add_scalar(step),

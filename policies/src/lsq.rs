@@ -332,3 +332,37 @@ fn check_csc(m: &CscMatrix<f64>) -> Result<()> {
     m.check_format()
         .map_err(|e| PolicyError::InvalidConstraints(format!("internal CSC matrix: {e:?}")))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::least_squares;
+    use crate::error::PolicyError;
+
+    /// G = diag(s, s δ) padded with zero rows: the column-pivoted QR's pivots are s and
+    /// s δ, so the rank test compares δ with its relative tolerance whatever the scale s.
+    fn scaled(s: f64, delta: f64) -> Vec<f64> {
+        let mut g = vec![0.0; 4 * 2];
+        g[0] = s;
+        g[3] = s * delta;
+        g
+    }
+
+    #[test]
+    fn the_rank_test_is_relative_to_the_largest_pivot_and_reports_the_rank() {
+        let f = [1.0, 1.0, 0.0, 0.0];
+        for s in [1e-3, 1.0, 1e3] {
+            let w = least_squares(&scaled(s, 1e-9), 4, 2, &f, 1).unwrap();
+            assert!((w[0] * s - 1.0).abs() < 1e-9 && (w[1] * s * 1e-9 - 1.0).abs() < 1e-6);
+            match least_squares(&scaled(s, 1e-12), 4, 2, &f, 1) {
+                Err(PolicyError::SingularFit { rank, kernels }) => {
+                    assert_eq!((rank, kernels), (1, 2), "scale {s}")
+                }
+                other => panic!("scale {s}: {other:?}"),
+            }
+        }
+        match least_squares(&[0.0; 8], 4, 2, &f, 1) {
+            Err(PolicyError::SingularFit { rank, .. }) => assert_eq!(rank, 0),
+            other => panic!("{other:?}"),
+        }
+    }
+}

@@ -868,3 +868,45 @@ fn a_stored_speed_profile_with_the_wrong_number_of_weights_is_refused_at_rollout
         .to_string();
     assert!(err.contains("speed weights"), "{err}");
 }
+
+#[test]
+fn one_sided_and_equal_bounds_are_constraints_the_default_solver_keeps() {
+    let demo = smooth_demo(&[0.0, 0.5], &[1.0, -0.5], &[0.3, -0.2], 1.0);
+    let mut opts = FitOptions::with_kernels(10).unwrap();
+    assert_eq!(opts.solver, Solver::Auto);
+    let free = fit(&demo, &opts).unwrap().theta();
+    let (lo, hi) = (free.min(), free.max());
+    let mid = 0.5 * (lo + hi);
+    for (constraints, inside) in [
+        (
+            Constraints {
+                lower: Some(mid),
+                ..Constraints::none()
+            },
+            (|w: f64, b: f64| w >= b - 1e-6) as fn(f64, f64) -> bool,
+        ),
+        (
+            Constraints {
+                upper: Some(mid),
+                ..Constraints::none()
+            },
+            |w: f64, b: f64| w <= b + 1e-6,
+        ),
+    ] {
+        assert!(!constraints.is_empty());
+        opts.constraints = constraints;
+        let bounded = fit(&demo, &opts).unwrap().theta();
+        assert!(bounded.iter().all(|w| inside(*w, mid)), "{bounded:?}");
+        assert!(bounded.iter().any(|w| (w - mid).abs() < 1e-4));
+    }
+    // Equal bounds pin every weight.
+    opts.constraints = Constraints::none().with_bounds(1.5, 1.5);
+    let pinned = fit(&demo, &opts).unwrap().theta();
+    assert!(pinned.iter().all(|w| (w - 1.5).abs() < 1e-6), "{pinned:?}");
+    assert!(Constraints::none().is_empty());
+    assert!(
+        !Constraints::none()
+            .with_equality(vec![0.0; 10], 0.0)
+            .is_empty()
+    );
+}
