@@ -291,6 +291,23 @@ fn bad_input_gives_typed_errors() {
         "{:?}",
         fit(&short, &opts)
     );
+    // The same through the QP solver, and a QP fit with as many samples as kernels.
+    let mut qp = FitOptions::with_kernels(60).unwrap();
+    qp.solver = Solver::Qp;
+    assert!(matches!(
+        fit(&demo, &qp),
+        Err(PolicyError::TooFewSamples {
+            samples: 50,
+            kernels: 60
+        })
+    ));
+    let mut square = FitOptions::with_kernels(50).unwrap();
+    square.solver = Solver::Qp;
+    assert!(
+        fit(&demo, &square).is_ok(),
+        "{:?}",
+        fit(&demo, &square).err()
+    );
     // Infeasible constraints: all weights in [1, 2] yet summing to 0.
     let mut opts = FitOptions::with_kernels(5).unwrap();
     opts.constraints = Constraints::none()
