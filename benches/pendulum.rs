@@ -12,13 +12,7 @@ fn rollout(c: &mut Criterion) {
     let task = Pendulum::new(PendulumConfig::default().check().unwrap()).unwrap();
     let theta = task.theta_1().clone();
     let plan = task.policy().plan(&theta).unwrap();
-    let mut rng = StreamId {
-        seed: 0,
-        series: 0,
-        iteration: 0,
-        slot: 0,
-    }
-    .rng(Purpose::Task);
+    let mut rng = StreamId::ORIGIN.rng(Purpose::Task);
     c.bench_function("pendulum rollout (3000 RK4 steps + cost + signals)", |b| {
         b.iter(|| task.run(black_box(&plan), &theta, &mut rng).unwrap())
     });

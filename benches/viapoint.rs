@@ -18,13 +18,7 @@ fn benches(c: &mut Criterion) {
     c.bench_function("via-point cost (plan + kinematics + cost)", |b| {
         b.iter(|| task.cost(black_box(&theta)).unwrap())
     });
-    let mut rng = StreamId {
-        seed: 0,
-        series: 0,
-        iteration: 0,
-        slot: 0,
-    }
-    .rng(Purpose::Task);
+    let mut rng = StreamId::ORIGIN.rng(Purpose::Task);
     c.bench_function("via-point trial (plan + run with ILC signals)", |b| {
         b.iter(|| {
             let plan = task.policy().plan(black_box(&theta)).unwrap();

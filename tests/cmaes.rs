@@ -147,13 +147,7 @@ fn a_restored_snapshot_continues_bit_for_bit() {
     // The objective is deterministic: any stream will do to execute the pending proposal.
     let outcome = {
         use direx_core::Task;
-        let mut rng = direx_core::StreamId {
-            seed: 0,
-            series: 0,
-            iteration: 0,
-            slot: 0,
-        }
-        .rng(direx_core::Purpose::Task);
+        let mut rng = direx_core::StreamId::ORIGIN.rng(direx_core::Purpose::Task);
         task().run(&pending.plan, &pending.theta, &mut rng).unwrap()
     };
     resumed.tell(pending.id, outcome).unwrap();

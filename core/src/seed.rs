@@ -50,6 +50,16 @@ fn mix(mut z: u64) -> u64 {
 }
 
 impl StreamId {
+    /// Seed 0, series 0, iteration 0, slot 0: the position of a one-off run outside any
+    /// learner (`direx eval`, tests, benchmarks). Learners count iterations from 1, so no
+    /// learner's stream is at this position.
+    pub const ORIGIN: StreamId = StreamId {
+        seed: 0,
+        series: 0,
+        iteration: 0,
+        slot: 0,
+    };
+
     /// The generator for this position and purpose.
     pub fn rng(self, purpose: Purpose) -> StreamRng {
         self.derive(&[self.series, self.iteration, self.slot, purpose.tag()])
@@ -159,14 +169,7 @@ mod tests {
             id.rng(Purpose::Explore).next_u64(),
             id.rng(Purpose::Task).next_u64(),
             id.rng_attempt(Purpose::Explore, 1).next_u64(),
-            StreamId {
-                seed: 0,
-                series: 0,
-                iteration: 0,
-                slot: 0,
-            }
-            .rng(Purpose::Explore)
-            .next_u64(),
+            StreamId::ORIGIN.rng(Purpose::Explore).next_u64(),
         ];
         assert_eq!(
             words,

@@ -130,17 +130,7 @@ fn first_n_best_trials_keep_theta_1() {
         let p = l.ask().unwrap();
         assert_eq!(p.iteration, i);
         let out = Target
-            .run(
-                &p.plan,
-                &p.theta,
-                &mut StreamId {
-                    seed: 0,
-                    series: 0,
-                    iteration: 0,
-                    slot: 0,
-                }
-                .rng(Purpose::Task),
-            )
+            .run(&p.plan, &p.theta, &mut StreamId::ORIGIN.rng(Purpose::Task))
             .unwrap();
         l.tell(p.id, out).unwrap();
         if i < 3 {
@@ -304,17 +294,7 @@ fn batches_record_in_slot_order_whatever_the_tell_order() {
         let pb: Vec<_> = (0..3).map(|_| b.ask().unwrap()).collect();
         let run = |p: &Proposal| {
             Target
-                .run(
-                    &p.plan,
-                    &p.theta,
-                    &mut StreamId {
-                        seed: 0,
-                        series: 0,
-                        iteration: 0,
-                        slot: 0,
-                    }
-                    .rng(Purpose::Task),
-                )
+                .run(&p.plan, &p.theta, &mut StreamId::ORIGIN.rng(Purpose::Task))
                 .unwrap()
         };
         for p in &pa {

@@ -237,13 +237,7 @@ fn the_motions_end_is_where_the_phase_crosses_and_a_plan_that_never_does_is_refu
     // A still cup never tilts: its peak is the first reading.
     assert_eq!((run.peak_step, run.peak_level), (0, 0.0));
     // The task's run is the score's outcome.
-    let mut rng = direx_core::StreamId {
-        seed: 0,
-        series: 0,
-        iteration: 0,
-        slot: 0,
-    }
-    .rng(direx_core::Purpose::Task);
+    let mut rng = direx_core::StreamId::ORIGIN.rng(direx_core::Purpose::Task);
     let moving = plan(250, |k| [if k == 30 { 200.0 } else { 0.0 }, 0.0, 0.0]);
     let outcome = direx_core::Task::run(&cup, &moving, &Params::zeros(10), &mut rng).unwrap();
     assert_eq!(outcome, cup.score(&moving).unwrap().outcome);

@@ -43,13 +43,7 @@ fn the_via_point_parts_add_up_to_the_total_and_the_via_term_sits_at_t_vp() {
     let v = ViaPoint::new(ViaPointConfig::default().check().unwrap()).unwrap();
     let theta = v.theta_1().clone();
     let plan = direx_core::Policy::plan(v.policy().as_ref(), &theta).unwrap();
-    let mut rng = direx_core::StreamId {
-        seed: 0,
-        series: 0,
-        iteration: 0,
-        slot: 0,
-    }
-    .rng(direx_core::Purpose::Task);
+    let mut rng = direx_core::StreamId::ORIGIN.rng(direx_core::Purpose::Task);
     let o = direx_core::Task::run(&v, &plan, &theta, &mut rng).unwrap();
     let parts = part(&o, "acceleration") + part(&o, "parameter") + part(&o, "via_point");
     assert!(

@@ -361,13 +361,7 @@ pub fn evaluate(experiment: &Instance, theta: &Params) -> Result<Outcome> {
     same_len("theta", policy.n_params(), theta.len())?;
     direx_core::validate::finite("theta", theta.as_slice())?;
     let plan = policy.plan(theta)?;
-    let mut rng = StreamId {
-        seed: 0,
-        series: 0,
-        iteration: 0,
-        slot: 0,
-    }
-    .rng(Purpose::Task);
+    let mut rng = StreamId::ORIGIN.rng(Purpose::Task);
     checked(experiment.task().run(&plan, theta, &mut rng)?)
 }
 

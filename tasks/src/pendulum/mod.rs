@@ -1076,13 +1076,7 @@ mod map_tests {
         nan[5] = f64::NAN;
         assert!(t.policy().plan(&nan).is_err());
         // The task runs only two-axis plans.
-        let mut rng = direx_core::StreamId {
-            seed: 0,
-            series: 0,
-            iteration: 0,
-            slot: 0,
-        }
-        .rng(direx_core::Purpose::Task);
+        let mut rng = direx_core::StreamId::ORIGIN.rng(direx_core::Purpose::Task);
         let run = t.run(&plan, &theta, &mut rng).unwrap();
         assert_eq!(run.total(), t.outcome(&command).unwrap().total());
         let mut three = plan.clone();

@@ -138,13 +138,7 @@ mod tests {
             .run(
                 &plan,
                 &theta,
-                &mut direx_core::StreamId {
-                    seed: 0,
-                    series: 0,
-                    iteration: 1,
-                    slot: 0,
-                }
-                .rng(direx_core::Purpose::Task),
+                &mut direx_core::StreamId::ORIGIN.rng(direx_core::Purpose::Task),
             )
             .unwrap();
         // Samples at t = 0.01 … 0.50: t_vp = 0.3 s is the 30th, index 29.

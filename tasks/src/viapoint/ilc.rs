@@ -379,13 +379,7 @@ mod tests {
     /// A recorded trial of `theta` on `task`, with the signals the ILC model reads.
     fn trial_of(task: &ViaPoint, theta: &Params) -> Trial {
         let plan = task.policy().plan(theta).unwrap();
-        let mut rng = direx_core::StreamId {
-            seed: 0,
-            series: 0,
-            iteration: 1,
-            slot: 0,
-        }
-        .rng(direx_core::Purpose::Task);
+        let mut rng = direx_core::StreamId::ORIGIN.rng(direx_core::Purpose::Task);
         let outcome = direx_core::Task::run(task, &plan, theta, &mut rng).unwrap();
         Trial {
             id: direx_core::ProposalId {
