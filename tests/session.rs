@@ -957,3 +957,23 @@ fn stored_blobs_of_the_wrong_size_are_refused_naming_them() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `run` goes on past a proposal another process told first, but stops at any other
+/// failure of a step (here the store refusing the state write), with that error.
+#[test]
+fn run_stops_at_a_failing_step_with_its_error() {
+    let dir = scratch("run-fails");
+    let mut s = Session::create(&dir, spec(LearnerKind::Pi2, 1)).unwrap();
+    s.run(2, |_| {}).unwrap();
+    let db = rusqlite::Connection::open(dir.join("session.db")).unwrap();
+    db.execute_batch(
+        "CREATE TRIGGER block BEFORE UPDATE ON state BEGIN SELECT RAISE(ABORT, 'blocked'); END;",
+    )
+    .unwrap();
+    let e = s.run(3, |_| {}).unwrap_err().to_string();
+    assert!(e.contains("blocked"), "{e}");
+    db.execute_batch("DROP TRIGGER block").unwrap();
+    s.run(1, |_| {}).unwrap();
+    assert_eq!(s.status().unwrap().trials, 3);
+    let _ = std::fs::remove_dir_all(&dir);
+}

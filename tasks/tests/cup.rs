@@ -5,6 +5,7 @@
 use direx_core::{
     Exploration, ExploreContext, Explorer, History, IlcModel, Params, Plan, ProposalId, Trial,
 };
+use direx_policies::quadratic_program;
 use direx_tasks::cup::{
     Cup, CupConfig, LEVEL, LevelIlc, Liquid, ModelIlc, XI, demonstration, path,
 };
@@ -442,6 +443,7 @@ fn the_model_ilc_step_is_the_ring_constrained_qp_on_the_models_differences() {
     // model in its fill; at speed level 0 no window comes near the ring, at 1.5 and more
     // the ring constrains the step.
     let mut branches = [0, 0];
+    let mut near = vec![];
     for (eta, fill, level) in [
         (1.0, 0.09, 0.0),
         (0.6, 0.06, 0.0),
@@ -527,14 +529,49 @@ fn the_model_ilc_step_is_the_ring_constrained_qp_on_the_models_differences() {
                 assert_eq!(accepts(&step), j == k as i32, "{label}, halving {j}");
             }
         } else {
-            // Near the ring the step is one the nonlinear model accepts, or, when no
-            // halving was accepted, the sixth halving. (That the step before its halvings
-            // is the QP's solution is checked in the module's unit tests.)
-            assert!(
-                accepts(&got) || len <= eta * c.ilc_trust / 64.0 + 1e-12,
-                "{label}: an unaccepted step of length {len}"
-            );
+            // Near the ring: the hard-constrained QP solved here on its own (the explorer
+            // solves an elastic form of it), cut to the trust length, scaled by η and
+            // halved to the first k ≤ 5 the nonlinear model accepts, else 2⁻⁶ of it.
+            let p: Vec<f64> = (0..100)
+                .map(|k| {
+                    if k / 10 == k % 10 {
+                        gnorm / c.ilc_trust
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            // Each window's row scaled to unit length (the same constraint); windows no
+            // weight moves constrain nothing.
+            let windows: Vec<(Vec<f64>, f64)> = (0..rows)
+                .filter_map(|n| {
+                    let norm = jac.row(n).norm();
+                    (norm > 0.0).then(|| {
+                        let row = jac.row(n).iter().map(|v| v / norm).collect();
+                        (row, (c.ilc_margin - measured[n]) / norm)
+                    })
+                })
+                .collect();
+            let mut qp = quadratic_program(&p, &g, &[], &windows).expect("a feasible QP");
+            let norm = qp.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let cut = eta * (c.ilc_trust / norm).min(1.0);
+            qp.iter_mut().for_each(|v| *v *= cut);
+            let k = (0..6)
+                .find(|&k| {
+                    let f = 0.5f64.powi(k);
+                    accepts(&Params::from_iterator(10, qp.iter().map(|v| f * v)))
+                })
+                .unwrap_or(6);
+            let f = 0.5f64.powi(k);
+            for (a, b) in got.iter().zip(&qp) {
+                assert!((a - f * b).abs() <= 1e-5, "{label}: {a} vs {}", f * b);
+            }
+            near.push(k);
         }
     }
     assert_eq!(branches, [2, 3], "far from the ring, near it");
+    assert!(
+        near.iter().any(|&k| k < 6),
+        "halvings near the ring: {near:?}"
+    );
 }
