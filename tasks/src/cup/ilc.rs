@@ -193,7 +193,8 @@ impl ModelIlc {
 /// multiplier is of the size of ‖ρΔ + g‖: about ‖g‖ for a step within a few trust lengths
 /// (‖g‖/ρ). The penalty is exact — Δ is the hard QP's solution — whenever every multiplier
 /// is below μ = 10⁴‖g‖, i.e. unless the QP's solution lies thousands of trust lengths away
-/// (the step is cut to one trust length afterwards in any case). Windows whose row is zero
+/// (the step is cut to one trust length afterwards in any case). The solver sees the
+/// objective divided by ‖g‖, so its tolerances are relative to the gradient's size. Windows whose row is zero
 /// (levels no speed weight moves) constrain nothing and are left out.
 fn trust_qp(
     j: &DMatrix<f64>,
@@ -209,13 +210,17 @@ fn trust_qp(
         .collect();
     let k = rows.len();
     let vars = m + k;
+    // The objective divided by ‖g‖ (the minimiser is the same), so that the solver's
+    // tolerances mean the same for a gradient of any size; μ is then 10⁴.
+    let unit = g.norm().max(1e-9);
     let mut p = vec![0.0; vars * vars];
     for i in 0..m {
-        p[i * vars + i] = rho;
+        p[i * vars + i] = rho / unit;
     }
-    let mu = 1e4 * g.norm().max(1e-9);
-    let mut q = vec![mu; vars];
-    q[..m].copy_from_slice(g.as_slice());
+    let mut q = vec![1e4; vars];
+    for i in 0..m {
+        q[i] = g[i] / unit;
+    }
     let mut inequalities = Vec::with_capacity(2 * k);
     for (slot, &(n, norm)) in rows.iter().enumerate() {
         let mut a = vec![0.0; vars];
@@ -321,14 +326,18 @@ mod tests {
             let margin = 0.95;
             let b = DVector::from_fn(k, |n, _| margin - measured[n]);
             let expected = enumerated(&j, &g, rho, &b);
-            let got = trust_qp(&j, &g, rho, &measured, margin).unwrap();
-            for i in 0..m {
-                assert!(
-                    (got[i] - expected[i]).abs() <= 1e-7,
-                    "case {case}, weight {i}: {} vs {}",
-                    got[i],
-                    expected[i]
-                );
+            // The solution does not change when g and ρ are scaled together: the penalty
+            // must stay exact for a gradient of any size.
+            for scale in [1e-6, 1.0, 1e6] {
+                let got = trust_qp(&j, &(&g * scale), rho * scale, &measured, margin).unwrap();
+                for i in 0..m {
+                    assert!(
+                        (got[i] - expected[i]).abs() <= 1e-6,
+                        "case {case}, scale {scale}, weight {i}: {} vs {}",
+                        got[i],
+                        expected[i]
+                    );
+                }
             }
             let free = -&g / rho;
             if (0..k).any(|n| (j.row(n) * &free)[0] > b[n]) {
