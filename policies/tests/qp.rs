@@ -20,7 +20,7 @@ fn a_point_is_projected_onto_a_half_space_and_a_hyperplane() {
     // aᵀc = −0.5: the point lies exactly on the boundary for b = −0.5, where the constraint
     // is weakly active (no strict complementarity) and an interior-point method's accuracy
     // drops to about 1e-6.
-    for (b, tol) in [(-2.0, 1e-8), (-0.5, 1e-5), (0.0, 1e-8), (3.0, 1e-8)] {
+    for (b, tol) in [(-2.0, 1e-11), (-0.5, 1e-5), (0.0, 1e-11), (3.0, 1e-11)] {
         let x = quadratic_program(&identity(3), &q, &[], &[(a.clone(), b)]).unwrap();
         let t = (ac - b).max(0.0) / aa;
         for i in 0..3 {
