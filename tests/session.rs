@@ -965,6 +965,8 @@ fn run_stops_at_a_failing_step_with_its_error() {
     let dir = scratch("run-fails");
     let mut s = Session::create(&dir, spec(LearnerKind::Pi2, 1)).unwrap();
     s.run(2, |_| {}).unwrap();
+    // A pending proposal, so that run's first step writes nothing before its tell.
+    let pending = s.ask().unwrap();
     let db = rusqlite::Connection::open(dir.join("session.db")).unwrap();
     db.execute_batch(
         "CREATE TRIGGER block BEFORE UPDATE ON state BEGIN SELECT RAISE(ABORT, 'blocked'); END;",
@@ -972,6 +974,11 @@ fn run_stops_at_a_failing_step_with_its_error() {
     .unwrap();
     let e = s.run(3, |_| {}).unwrap_err().to_string();
     assert!(e.contains("blocked"), "{e}");
+    assert_eq!(
+        s.pending().unwrap().unwrap().id,
+        pending.id,
+        "the tell wrote nothing"
+    );
     db.execute_batch("DROP TRIGGER block").unwrap();
     s.run(1, |_| {}).unwrap();
     assert_eq!(s.status().unwrap().trials, 3);
