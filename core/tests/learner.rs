@@ -760,4 +760,11 @@ fn while_the_explorer_directs_the_policy_is_the_best_trial_or_the_update() {
     let e = "literal".parse::<WhileDirected>().unwrap_err().to_string();
     assert!(e.contains("best, update"), "{e}");
     assert_eq!(WhileDirected::default(), WhileDirected::BestTrial);
+    for rule in [WhileDirected::BestTrial, WhileDirected::Update] {
+        assert_eq!(rule.to_string().parse::<WhileDirected>().unwrap(), rule);
+        assert_eq!(
+            serde_json::to_value(rule).unwrap(),
+            serde_json::json!(rule.name())
+        );
+    }
 }
