@@ -170,12 +170,8 @@ pub(crate) fn constrained_least_squares(
             kernels: cols,
         });
     }
-    let p: Vec<f64> = (0..cols * cols)
-        .map(|k| {
-            let (i, j) = (k / cols, k % cols);
-            gtg[i.min(j) * cols + i.max(j)] / scale
-        })
-        .collect();
+    // Only the upper triangle is read by the QP, which is all `gtg` holds.
+    let p: Vec<f64> = gtg.iter().map(|v| v / scale).collect();
     let unit = |i: usize, s: f64| -> Vec<f64> {
         let mut r = vec![0.0; cols];
         r[i] = s;
