@@ -30,8 +30,12 @@ fn ilc_phase_cuts_the_cost(e: &Instance, what: &str) {
     assert!(best <= 0.2 * c[0], "{what}: {} -> {best}", c[0]);
 }
 
-/// Both norm-optimal maps: the time-varying one (the default) and the LTI one.
-const MAPS: [PendulumIlcMap; 2] = [PendulumIlcMap::NormOptimalTv, PendulumIlcMap::NormOptimal];
+/// The model-based maps: trust-region, the time-varying norm-optimal and the LTI one.
+const MAPS: [PendulumIlcMap; 3] = [
+    PendulumIlcMap::TrustRegion,
+    PendulumIlcMap::NormOptimalTv,
+    PendulumIlcMap::NormOptimal,
+];
 
 #[test]
 fn norm_optimal_ilc_cuts_the_cost_by_80_percent_within_30_trials() {

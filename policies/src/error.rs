@@ -49,11 +49,19 @@ pub enum PolicyError {
         /// Kernels to fit.
         kernels: usize,
     },
-    /// The constrained fit has no solution, or the QP solver failed.
+    /// The constrained fit has no solution, or its QP solver failed.
     #[error("constrained fit of DOF {dof} failed: clarabel status {status}")]
     SolverFailed {
         /// Degree of freedom being fitted.
         dof: usize,
+        /// Clarabel's status, e.g. `PrimalInfeasible`.
+        status: String,
+    },
+    /// A convex program ([`quadratic_program`](crate::quadratic_program),
+    /// [`conic_program`](crate::conic_program)) has no solution (infeasible, unbounded) or
+    /// its solver failed.
+    #[error("the convex program has no solution: clarabel status {status}")]
+    ProgramFailed {
         /// Clarabel's status, e.g. `PrimalInfeasible`.
         status: String,
     },

@@ -37,7 +37,7 @@ pub use dmp::{Dmp, DmpState, Gains, Sampling};
 pub use error::PolicyError;
 pub use file::{DmpFile, SpeedFile};
 pub use fit::{Demo, FitOptions, PhaseModel, Solver, check_time, derivative, fit};
-pub use lsq::{Constraints, quadratic_program};
+pub use lsq::{Constraints, conic_program, quadratic_program};
 pub use policy::{DmpPolicy, SpeedPolicy};
 pub use speed::{DEFAULT_NU_MIN, SpeedProfile};
 pub use tabulated::PhaseEnd;

@@ -197,7 +197,7 @@ pub(crate) fn constrained_least_squares(
         let x =
             quadratic_program(&p, &q, &constraints.equalities, &inequalities).map_err(
                 |e| match e {
-                    PolicyError::SolverFailed { status, .. } => {
+                    PolicyError::ProgramFailed { status } => {
                         PolicyError::SolverFailed { dof: d, status }
                     }
                     other => other,
@@ -220,8 +220,8 @@ pub(crate) fn constrained_least_squares(
 /// row-major, symmetric positive semidefinite (only its upper triangle is read); n =
 /// `q.len()`. Zero coefficients are left out of the sparse matrices, so a sparse problem
 /// written densely costs only its scan. A problem without a solution (infeasible,
-/// unbounded) or a solver failure is [`PolicyError::SolverFailed`] naming clarabel's status
-/// (`dof` 0); a malformed input (a wrong length, a non-finite entry) is
+/// unbounded) or a solver failure is [`PolicyError::ProgramFailed`] naming clarabel's
+/// status; a malformed input (a wrong length, a non-finite entry) is
 /// [`PolicyError::InvalidConstraints`] naming it.
 pub fn quadratic_program(
     p: &[f64],
@@ -229,8 +229,33 @@ pub fn quadratic_program(
     equalities: &[(Vec<f64>, f64)],
     inequalities: &[(Vec<f64>, f64)],
 ) -> Result<Vec<f64>> {
+    conic_program(p, q, equalities, inequalities, &[], 1e-12)
+}
+
+/// Solves the convex second-order cone program
+///
+/// ```text
+/// min ½ xᵀP x + qᵀx   subject to   the equalities and inequalities of quadratic_program,
+///                                  ‖(bᵢ − aᵢᵀx)ᵢ≥₁‖ ≤ b₀ − a₀ᵀx for each cone's rows (aᵢ, bᵢ)
+/// ```
+///
+/// as [`quadratic_program`] does (which is this without cones, at `tolerance` 1e-12): each
+/// cone is given by its rows, the first the bound and the others the vector it bounds (at
+/// least two rows). `tolerance` is clarabel's absolute and relative duality gap and its
+/// feasibility tolerance; cones are harder on the interior-point method than linear rows,
+/// and about 1e-9 is what it reaches reliably on them.
+/// `p` may be empty for a linear objective. Sum-of-norms objectives (min Σ tₖ with
+/// ‖rₖ(x)‖ ≤ tₖ) and trust regions (‖x‖ ≤ ρ) are written this way.
+pub fn conic_program(
+    p: &[f64],
+    q: &[f64],
+    equalities: &[(Vec<f64>, f64)],
+    inequalities: &[(Vec<f64>, f64)],
+    cones: &[Vec<(Vec<f64>, f64)>],
+    tolerance: f64,
+) -> Result<Vec<f64>> {
     let n = q.len();
-    if p.len() != n * n {
+    if !p.is_empty() && p.len() != n * n {
         return Err(PolicyError::InvalidConstraints(format!(
             "the QP's matrix has {} entries for {n} variables",
             p.len()
@@ -241,7 +266,18 @@ pub fn quadratic_program(
             "the QP's objective has a non-finite coefficient".into(),
         ));
     }
-    for (kind, rows) in [("equality", equalities), ("inequality", inequalities)] {
+    if let Some(k) = cones.iter().position(|c| c.len() < 2) {
+        return Err(PolicyError::InvalidConstraints(format!(
+            "cone {k} has {} rows (a bound and at least one more)",
+            cones[k].len()
+        )));
+    }
+    let conic_rows: Vec<(Vec<f64>, f64)> = cones.iter().flatten().cloned().collect();
+    for (kind, rows) in [
+        ("equality", equalities),
+        ("inequality", inequalities),
+        ("cone row", &conic_rows[..]),
+    ] {
         for (k, (a, b)) in rows.iter().enumerate() {
             if a.len() != n {
                 return Err(PolicyError::InvalidConstraints(format!(
@@ -261,19 +297,25 @@ pub fn quadratic_program(
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
     for j in 0..n {
-        for i in 0..=j {
-            if p[i * n + j] != 0.0 {
-                rowval.push(i);
-                nzval.push(p[i * n + j]);
+        if !p.is_empty() {
+            for i in 0..=j {
+                if p[i * n + j] != 0.0 {
+                    rowval.push(i);
+                    nzval.push(p[i * n + j]);
+                }
             }
         }
         colptr.push(rowval.len());
     }
     let p_mat = CscMatrix::new(n, n, colptr, rowval, nzval);
     check_csc(&p_mat)?;
-    // Constraint rows: the equalities (zero cone), then the inequalities (non-negative cone
-    // of b − aᵀx).
-    let rows: Vec<&(Vec<f64>, f64)> = equalities.iter().chain(inequalities).collect();
+    // Constraint rows: the equalities (zero cone), the inequalities (non-negative cone of
+    // b − aᵀx), then each second-order cone's rows.
+    let rows: Vec<&(Vec<f64>, f64)> = equalities
+        .iter()
+        .chain(inequalities)
+        .chain(&conic_rows)
+        .collect();
     let mut colptr = vec![0usize];
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
@@ -289,32 +331,35 @@ pub fn quadratic_program(
     let a_mat = CscMatrix::new(rows.len(), n, colptr, rowval, nzval);
     check_csc(&a_mat)?;
     let b: Vec<f64> = rows.iter().map(|(_, b)| *b).collect();
-    let mut cones = Vec::new();
+    let mut kinds = Vec::new();
     if !equalities.is_empty() {
-        cones.push(SupportedConeT::ZeroConeT(equalities.len()));
+        kinds.push(SupportedConeT::ZeroConeT(equalities.len()));
     }
     if !inequalities.is_empty() {
-        cones.push(SupportedConeT::NonnegativeConeT(inequalities.len()));
+        kinds.push(SupportedConeT::NonnegativeConeT(inequalities.len()));
     }
+    kinds.extend(
+        cones
+            .iter()
+            .map(|c| SupportedConeT::SecondOrderConeT(c.len())),
+    );
     let settings = DefaultSettings {
         verbose: false,
-        tol_gap_abs: 1e-12,
-        tol_gap_rel: 1e-12,
-        tol_feas: 1e-12,
+        tol_gap_abs: tolerance,
+        tol_gap_rel: tolerance,
+        tol_feas: tolerance,
         max_iter: 400,
         ..DefaultSettings::default()
     };
-    let mut solver = DefaultSolver::new(&p_mat, q, &a_mat, &b, &cones, settings).map_err(|e| {
-        PolicyError::SolverFailed {
-            dof: 0,
+    let mut solver = DefaultSolver::new(&p_mat, q, &a_mat, &b, &kinds, settings).map_err(|e| {
+        PolicyError::ProgramFailed {
             status: format!("setup error: {e}"),
         }
     })?;
     solver.solve();
     let status = solver.solution.status;
     if status != SolverStatus::Solved {
-        return Err(PolicyError::SolverFailed {
-            dof: 0,
+        return Err(PolicyError::ProgramFailed {
             status: format!("{status:?}"),
         });
     }

@@ -1,7 +1,7 @@
 //! The dense QP helper: projections with known closed forms, infeasible problems and
 //! malformed input as clear errors.
 
-use direx_policies::{PolicyError, quadratic_program};
+use direx_policies::{PolicyError, conic_program, quadratic_program};
 
 fn identity(n: usize) -> Vec<f64> {
     (0..n * n)
@@ -52,7 +52,7 @@ fn infeasible_and_malformed_problems_are_errors_naming_the_problem() {
         &[(vec![1.0], 0.0), (vec![-1.0], -1.0)],
     );
     match infeasible {
-        Err(PolicyError::SolverFailed { status, .. }) => {
+        Err(PolicyError::ProgramFailed { status }) => {
             assert!(status.contains("Infeasible"), "{status}")
         }
         other => panic!("{other:?}"),
@@ -80,5 +80,91 @@ fn infeasible_and_malformed_problems_are_errors_naming_the_problem() {
     assert!(
         eq.to_string().contains("equality 0 has a non-finite"),
         "{eq}"
+    );
+}
+
+#[test]
+fn a_linear_objective_over_a_ball_ends_on_its_boundary_towards_the_objective() {
+    // min −cᵀx s.t. ‖x‖ ≤ r: x = r c/‖c‖. The cone's rows are (0, r) and (−eᵢ, 0).
+    let (c, r) = ([3.0, -4.0, 12.0], 0.5);
+    let q: Vec<f64> = c.iter().map(|v| -v).collect();
+    let mut ball = vec![(vec![0.0; 3], r)];
+    ball.extend((0..3).map(|i| {
+        let mut a = vec![0.0; 3];
+        a[i] = -1.0;
+        (a, 0.0)
+    }));
+    let x = conic_program(&[], &q, &[], &[], &[ball], 1e-10).unwrap();
+    for i in 0..3 {
+        assert!((x[i] - r * c[i] / 13.0).abs() < 1e-8, "{x:?}");
+    }
+}
+
+#[test]
+fn a_sum_of_norms_is_minimised_at_the_geometric_median() {
+    // min Σ ‖x − pⱼ‖ over the corners of an equilateral triangle: the centroid (the Fermat
+    // point), as min Σ tⱼ with ‖x − pⱼ‖ ≤ tⱼ in the variables (x₁, x₂, t₁, t₂, t₃).
+    let h = 3f64.sqrt() / 2.0;
+    let corners = [[0.0, 0.0], [1.0, 0.0], [0.5, h]];
+    let row = |i: usize, v: f64| {
+        let mut a = vec![0.0; 5];
+        a[i] = v;
+        a
+    };
+    let cones: Vec<Vec<(Vec<f64>, f64)>> = corners
+        .iter()
+        .enumerate()
+        .map(|(j, p)| {
+            vec![
+                (row(2 + j, -1.0), 0.0),
+                (row(0, 1.0), p[0]),
+                (row(1, 1.0), p[1]),
+            ]
+        })
+        .collect();
+    let q = [0.0, 0.0, 1.0, 1.0, 1.0];
+    let x = conic_program(&[], &q, &[], &[], &cones, 1e-10).unwrap();
+    assert!(
+        (x[0] - 0.5).abs() < 1e-7 && (x[1] - h / 3.0).abs() < 1e-7,
+        "{x:?}"
+    );
+    // Each distance is 1/√3; their sum is the program's value.
+    let value: f64 = x[2..].iter().sum();
+    assert!((value - 3f64.sqrt()).abs() < 1e-7, "{value}");
+}
+
+#[test]
+fn malformed_cones_are_errors_naming_them() {
+    let one_row = conic_program(&[], &[1.0], &[], &[], &[vec![(vec![0.0], 1.0)]], 1e-8);
+    match one_row {
+        Err(PolicyError::InvalidConstraints(m)) => assert!(m.contains("cone 0 has 1 rows"), "{m}"),
+        other => panic!("{other:?}"),
+    }
+    let short = conic_program(
+        &[],
+        &[1.0, 0.0],
+        &[],
+        &[],
+        &[vec![(vec![0.0, 0.0], 1.0), (vec![1.0], 0.0)]],
+        1e-8,
+    );
+    match short {
+        Err(PolicyError::InvalidConstraints(m)) => {
+            assert!(m.contains("cone row 1 has 1 coefficients"), "{m}")
+        }
+        other => panic!("{other:?}"),
+    }
+    // Unbounded: min x − t over |x| ≤ t falls without end along x = −t, t → ∞.
+    let unbounded = conic_program(
+        &[],
+        &[1.0, -1.0],
+        &[],
+        &[],
+        &[vec![(vec![0.0, -1.0], 0.0), (vec![-1.0, 0.0], 0.0)]],
+        1e-8,
+    );
+    assert!(
+        matches!(unbounded, Err(PolicyError::ProgramFailed { .. })),
+        "{unbounded:?}"
     );
 }

@@ -370,6 +370,19 @@ pub struct Reference {
     pub extra: Vec<CostPart>,
 }
 
+impl Reference {
+    /// Named figures as [`CostPart`]s, in the order given.
+    pub fn named(named: &[(&str, f64)]) -> Vec<CostPart> {
+        named
+            .iter()
+            .map(|(name, value)| CostPart {
+                name: (*name).into(),
+                value: *value,
+            })
+            .collect()
+    }
+}
+
 /// Why an experiment could not be set up or run, as the CLI reports it.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]

@@ -1,14 +1,15 @@
 //! The pendulum task on the experiment path: presets, the directed explorer, the eval
 //! input of raw command samples, and the figure of the paths (the paper's Fig. 4).
 
-use super::{Pendulum, PendulumConfig, PendulumIlcMap};
+use super::trust::TrustIlc;
+use super::{Pendulum, PendulumConfig, PendulumIlcMap, PendulumOptimumOptions};
 use crate::experiment::{
     Color, Experiment, ExperimentError, Learned, LearnerKind, LearnerSettings, Panel, Polyline,
-    Result, Scene, Setup, SignalNeed, TaskDef, ThetaBlock, trajectory_ilc,
+    Reference, Result, Scene, Setup, SignalNeed, TaskDef, ThetaBlock, trajectory_ilc,
 };
 use direx_core::validate::Valid;
 use direx_core::{Explorer, Outcome, Params};
-use direx_explorers::{EndRule, IlcConfig};
+use direx_explorers::{EndRule, IlcConfig, SwitchRule};
 use std::sync::Arc;
 
 impl TaskDef for Pendulum {
@@ -39,7 +40,7 @@ impl TaskDef for Pendulum {
         ),
         (
             "ilc_map",
-            "how ILC's correction becomes θ: norm-optimal-tv, norm-optimal, or paper",
+            "how ILC's correction becomes θ: norm-optimal-tv, trust-region, norm-optimal, or paper",
         ),
         (
             "ilc_lead",
@@ -61,6 +62,14 @@ impl TaskDef for Pendulum {
             "ilc_l1_epsilon",
             "the norm-optimal maps: weigh each sample by 1/(‖e‖ + ε), ε in m (null: all alike)",
         ),
+        (
+            "ilc_trust_radius",
+            "the trust-region map: the first radius on ‖Δθ‖, m",
+        ),
+        (
+            "ilc_patience",
+            "the trust-region map: directed trials in a row without a new best before random exploration",
+        ),
     ];
     type Config = PendulumConfig;
 
@@ -80,6 +89,7 @@ impl Experiment for Pendulum {
             PendulumIlcMap::NormOptimal => "pendulum task (LTI ILC)".into(),
             PendulumIlcMap::NormOptimalTv => "pendulum task".into(),
             PendulumIlcMap::Paper => "pendulum task (paper's ILC)".into(),
+            PendulumIlcMap::TrustRegion => "pendulum task (trust-region ILC)".into(),
         })
     }
 
@@ -90,12 +100,24 @@ impl Experiment for Pendulum {
         self: Arc<Self>,
         settings: &LearnerSettings,
     ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
+        if self.config().ilc_map == PendulumIlcMap::TrustRegion {
+            return Some(Ok(Box::new(TrustIlc::new(self.clone(), settings.eta))));
+        }
         let config = IlcConfig {
             shift: self.required_shift_for_map(),
             end: EndRule::Hold,
             ..IlcConfig::new(settings.kappa, settings.eta)
         };
         Some(trajectory_ilc(config, self.clone()))
+    }
+
+    /// The paper's rule, except for the trust-region map, whose rejected steps are part of
+    /// the method: it hands over after `ilc_patience` of them in a row.
+    fn switch_rule(&self) -> SwitchRule {
+        match self.config().ilc_map {
+            PendulumIlcMap::TrustRegion => SwitchRule::Patience(self.config().ilc_patience),
+            _ => SwitchRule::FirstNonDecrease,
+        }
     }
 
     fn default_run(&self) -> (usize, usize) {
@@ -152,6 +174,29 @@ impl Experiment for Pendulum {
 
     fn cost_parts(&self) -> &'static [&'static str] {
         &["square", "hold", "max_error"]
+    }
+
+    /// Sequential convex programming from θ₁ on the simulated plant
+    /// ([`Pendulum::reference_optimum`]).
+    fn optimum(&self) -> Option<direx_core::Result<Reference>> {
+        let theta_1 = self.theta_1();
+        Some(
+            self.reference_optimum(theta_1, &PendulumOptimumOptions::default())
+                .map(|o| Reference {
+                    total: o.total,
+                    parts: Reference::named(&[
+                        ("square", o.square),
+                        ("hold", o.hold),
+                        ("max_error", o.max_error),
+                    ]),
+                    extra: Reference::named(&[
+                        ("last_predicted_fall", o.last_predicted_fall),
+                        ("distance_from_theta_1", (&o.theta - theta_1).norm()),
+                    ]),
+                    theta: o.theta,
+                    iterations: o.iterations,
+                }),
+        )
     }
 
     /// The x weights, then the y weights, of the robot's Cartesian command.

@@ -149,6 +149,117 @@ pub(crate) fn jacobian_along(
     basis: &DMatrix<f64>,
     dt: f64,
 ) -> DMatrix<f64> {
+    propagate(l, s, basis, |step| {
+        let (a, b) = linearise(model, &s[step], [command[(step, 0)], command[(step, 1)]]);
+        discrete(&a, &b, dt)
+    })
+}
+
+/// The exact J of the simulator itself: the bob samples' derivative in the kernel weights
+/// of [`sim::simulate`](super::sim)'s run of `dynamics` (`steps_per_sample` RK4 steps of
+/// `h` per sample, the command interpolated linearly at the stage times), by forward
+/// sensitivities through every RK4 stage, each linearised at its own state and input
+/// ([`step_map`]). Exact up to the central differences of the linearisation (about 1e-9
+/// relative), where [`jacobian_along`] holds each sample interval's linearisation fixed.
+/// Also returns the states at the samples.
+pub(crate) fn simulator_jacobian(
+    dynamics: &Dynamics,
+    l: f64,
+    command: &[[f64; 2]],
+    basis: &DMatrix<f64>,
+    h: f64,
+    steps_per_sample: usize,
+) -> (DMatrix<f64>, Vec<State>) {
+    let n = command.len();
+    let per = steps_per_sample as f64;
+    let mut states = Vec::with_capacity(n);
+    let mut maps = Vec::with_capacity(n.saturating_sub(1));
+    let mut s: State = [0.0; 8];
+    s[0] = command[0][0];
+    s[1] = command[0][1];
+    for k in 0..n {
+        states.push(s);
+        if k + 1 == n {
+            break;
+        }
+        // X = ∂s/∂(s_k, c_k, c_{k+1}) over the interval, 8 × 12.
+        let mut x = SMatrix::<f64, 8, 12>::zeros();
+        x.fixed_view_mut::<8, 8>(0, 0).fill_with_identity();
+        let (a, b) = (command[k], command[k + 1]);
+        for j in 0..steps_per_sample {
+            let w = [
+                j as f64 / per,
+                (j as f64 + 0.5) / per,
+                (j as f64 + 1.0) / per,
+            ];
+            x = step_map(dynamics, &s, h, [a, b], w, &x);
+            let lerp = |w: f64| [a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1])];
+            s = dynamics.rk4(&s, h, [lerp(w[0]), lerp(w[1]), lerp(w[2])]);
+        }
+        maps.push((
+            x.fixed_view::<8, 8>(0, 0).into_owned(),
+            x.fixed_view::<8, 2>(0, 8).into_owned(),
+            x.fixed_view::<8, 2>(0, 10).into_owned(),
+        ));
+    }
+    let jac = propagate(l, &states, basis, |step| maps[step]);
+    (jac, states)
+}
+
+/// One RK4 step's forward sensitivity: X ← ∂(RK4 step)/∂s · X + ∂(RK4 step)/∂u · ∂u/∂(c_k,
+/// c_{k+1}), with each stage linearised at its own state and input. The stage inputs are
+/// the command interpolated between the sample commands `ends` at the fractions `w` (start,
+/// middle, end of the step), so ∂u/∂c_k = (1 − w) I and ∂u/∂c_{k+1} = w I.
+fn step_map(
+    dynamics: &Dynamics,
+    s: &State,
+    h: f64,
+    ends: [[f64; 2]; 2],
+    w: [f64; 3],
+    x: &SMatrix<f64, 8, 12>,
+) -> SMatrix<f64, 8, 12> {
+    type Mat8x12 = SMatrix<f64, 8, 12>;
+    let [a, b] = ends;
+    let lerp = |w: f64| [a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1])];
+    let du = |w: f64| {
+        let mut d = SMatrix::<f64, 2, 12>::zeros();
+        for axis in 0..2 {
+            d[(axis, 8 + axis)] = 1.0 - w;
+            d[(axis, 10 + axis)] = w;
+        }
+        d
+    };
+    let advance = |s: &State, k: &State, f: f64| -> State {
+        let mut o = *s;
+        for i in 0..8 {
+            o[i] += f * k[i];
+        }
+        o
+    };
+    let stage = |state: &State, u: [f64; 2], dx: &Mat8x12, du: &SMatrix<f64, 2, 12>| {
+        let (am, bm) = linearise(dynamics, state, u);
+        (dynamics.derivative(state, u), am * dx + bm * du)
+    };
+    let (um, d0, dm, d1) = (lerp(w[1]), du(w[0]), du(w[1]), du(w[2]));
+    let (k1, dk1) = stage(s, lerp(w[0]), x, &d0);
+    let s2 = advance(s, &k1, 0.5 * h);
+    let (k2, dk2) = stage(&s2, um, &(x + dk1 * (0.5 * h)), &dm);
+    let s3 = advance(s, &k2, 0.5 * h);
+    let (k3, dk3) = stage(&s3, um, &(x + dk2 * (0.5 * h)), &dm);
+    let s4 = advance(s, &k3, h);
+    let (_, dk4) = stage(&s4, lerp(w[2]), &(x + dk3 * h), &d1);
+    x + (dk1 + dk2 * 2.0 + dk3 * 2.0 + dk4) * (h / 6.0)
+}
+
+/// The bob samples' sensitivities to the kernel weights, carried from sample to sample by
+/// each interval's discrete map δs(k + 1) = Φ δs(k) + Γ₀ δc_k + Γ₁ δc_{k+1} (`maps(k)`),
+/// read through the bob's output map at the states `s`.
+fn propagate(
+    l: f64,
+    s: &[State],
+    basis: &DMatrix<f64>,
+    mut maps: impl FnMut(usize) -> (Mat8, Mat8x2, Mat8x2),
+) -> DMatrix<f64> {
     let n = s.len();
     let k = basis.ncols();
     let p = 2 * k;
@@ -166,8 +277,7 @@ pub(crate) fn jacobian_along(
         if step + 1 == n {
             break;
         }
-        let (a, b) = linearise(model, &s[step], [command[(step, 0)], command[(step, 1)]]);
-        let (phi, g0, g1) = discrete(&a, &b, dt);
+        let (phi, g0, g1) = maps(step);
         for (c, d) in ds.iter_mut().enumerate() {
             let (axis, j) = (c / k, c % k);
             let (u0, u1) = (basis[(step, j)], basis[(step + 1, j)]);

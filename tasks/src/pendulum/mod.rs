@@ -43,8 +43,11 @@
 mod experiment;
 mod ltv;
 mod model;
+mod optimum;
 pub mod sim;
+mod trust;
 
+pub use optimum::{PendulumOptimum, PendulumOptimumOptions};
 pub use sim::{Physical, Response};
 
 use crate::error::TaskError;
@@ -81,6 +84,12 @@ pub enum PendulumIlcMap {
     /// estimated from the measured paths ([`PendulumConfig::ilc_tv_states`]).
     #[default]
     NormOptimalTv,
+    /// The step that lowers the cost Σ‖e‖ itself as the nominal model predicts it, from the
+    /// best directed trial, within a trust region the trials size (`ilc_trust_radius` to
+    /// start; see the `trust` module): min Σₖ ‖eₖ − Jₖ Δθ‖ s.t. ‖Δθ‖ ≤ ρ with J the nominal
+    /// model's time-varying linearisation along the trial. Its fixed point is a stationary
+    /// point of the cost when the model is the plant.
+    TrustRegion,
 }
 
 /// Which states the time-varying ILC linearises the nominal model along.
@@ -132,19 +141,36 @@ pub struct PendulumConfig {
     /// for `norm-optimal`, 0.5 for `norm-optimal-tv` along the model's states and 0.1 along
     /// the measured ones (each tuned for its map, see the README).
     pub ilc_regularisation: Option<f64>,
-    /// The time-varying map: which states it linearises the model along.
-    pub ilc_tv_states: TvStates,
+    /// The time-varying and trust-region maps: which states they linearise the model along
+    /// (`null`: the map's own default, the model's states for `norm-optimal-tv` and the
+    /// measured ones for `trust-region`, each the better on the ±20 % plants, see the
+    /// README).
+    pub ilc_tv_states: Option<TvStates>,
     /// The norm-optimal map: weight each sample's squared error by 1/(‖e(k)‖ + ε) with this
     /// ε in metres, so that the step lowers Σ‖e‖ (the cost) rather than Σ‖e‖² (iteratively
     /// reweighted least squares); `null` weighs every sample alike.
     pub ilc_l1_epsilon: Option<f64>,
+    /// The trust-region map: the first radius on ‖Δθ‖, m.
+    pub ilc_trust_radius: f64,
+    /// The trust-region map: hand over to random exploration after this many directed
+    /// trials in a row that do not lower the best cost (each shrinks the region).
+    pub ilc_patience: usize,
 }
 
 impl PendulumConfig {
+    /// The states the time-varying and trust-region maps linearise along: `ilc_tv_states`,
+    /// or the map's default.
+    pub fn tv_states(&self) -> TvStates {
+        self.ilc_tv_states.unwrap_or(match self.ilc_map {
+            PendulumIlcMap::TrustRegion => TvStates::Measured,
+            _ => TvStates::Model,
+        })
+    }
+
     /// The norm-optimal maps' relative λ: `ilc_regularisation`, or the map's default.
     pub fn regularisation(&self) -> f64 {
         self.ilc_regularisation
-            .unwrap_or(match (self.ilc_map, self.ilc_tv_states) {
+            .unwrap_or(match (self.ilc_map, self.tv_states()) {
                 (PendulumIlcMap::NormOptimalTv, TvStates::Model) => 0.5,
                 (PendulumIlcMap::NormOptimalTv, TvStates::Measured) => 0.1,
                 _ => 1.0,
@@ -169,8 +195,10 @@ impl Default for PendulumConfig {
             ilc_lead: 1,
             ilc_q_cutoff: None,
             ilc_regularisation: None,
-            ilc_tv_states: TvStates::Model,
+            ilc_tv_states: None,
             ilc_l1_epsilon: Some(0.01),
+            ilc_trust_radius: 0.1,
+            ilc_patience: 3,
         }
     }
 }
@@ -246,6 +274,8 @@ impl Check for PendulumConfig {
         if let Some(eps) = self.ilc_l1_epsilon {
             positive("ilc_l1_epsilon", eps)?;
         }
+        positive("ilc_trust_radius", self.ilc_trust_radius)?;
+        at_least("ilc_patience", self.ilc_patience, 1)?;
         require(
             "ilc_lead",
             "< samples",
@@ -478,7 +508,9 @@ impl Pendulum {
     pub fn required_shift_for_map(&self) -> usize {
         match self.config.ilc_map {
             PendulumIlcMap::Paper => self.config.ilc_lead,
-            PendulumIlcMap::NormOptimal | PendulumIlcMap::NormOptimalTv => 0,
+            PendulumIlcMap::NormOptimal
+            | PendulumIlcMap::NormOptimalTv
+            | PendulumIlcMap::TrustRegion => 0,
         }
     }
 
@@ -639,53 +671,10 @@ impl Pendulum {
         bob: &DMatrix<f64>,
         command: &DMatrix<f64>,
     ) -> direx_core::Result<Params> {
-        let n = self.config.samples;
         let k = self.config.kernels;
-        for (name, m) in [
-            ("δ", delta),
-            ("e", e),
-            ("wrist", wrist),
-            ("bob", bob),
-            ("p_r", command),
-        ] {
-            if m.nrows() != n || m.ncols() != 2 {
-                return Err(TaskError::Shape {
-                    what: name,
-                    rows: m.nrows(),
-                    cols: m.ncols(),
-                    expected_rows: n,
-                    expected_cols: 2,
-                }
-                .into());
-            }
-        }
-        let (model, l, dt) = (
-            &self.model_dynamics,
-            self.config.model.l,
-            self.config.sample_dt,
-        );
-        let jac = match self.config.ilc_tv_states {
-            TvStates::Measured => ltv::jacobian(
-                model,
-                l,
-                wrist,
-                bob,
-                command,
-                self.policy.basis_matrix(),
-                dt,
-            ),
-            TvStates::Model => {
-                let rows: Vec<[f64; 2]> =
-                    (0..n).map(|r| [command[(r, 0)], command[(r, 1)]]).collect();
-                let states = sim::simulate_states(
-                    model,
-                    &rows,
-                    dt / self.config.steps_per_sample as f64,
-                    self.config.steps_per_sample,
-                );
-                ltv::jacobian_along(model, l, &states, command, self.policy.basis_matrix(), dt)
-            }
-        };
+        let n = self.config.samples;
+        Self::check_paths(&[("δ", delta), ("e", e)], n)?;
+        let jac = self.tv_jacobian(wrist, bob, command, false)?;
         let w = self.sample_weights(e);
         // √W J, in place: JᵀWJ is its Gram matrix, and JᵀW δ = (√W J)ᵀ √W δ.
         let mut jac = jac;
@@ -715,6 +704,60 @@ impl Pendulum {
         let next = theta + step;
         direx_core::validate::finite("norm-optimal θ", next.as_slice())?;
         Ok(next)
+    }
+}
+
+impl Pendulum {
+    /// Every path is samples × 2, or a [`TaskError::Shape`] naming the first that is not.
+    fn check_paths(paths: &[(&'static str, &DMatrix<f64>)], n: usize) -> direx_core::Result<()> {
+        for (name, m) in paths {
+            if m.nrows() != n || m.ncols() != 2 {
+                return Err(TaskError::Shape {
+                    what: name,
+                    rows: m.nrows(),
+                    cols: m.ncols(),
+                    expected_rows: n,
+                    expected_cols: 2,
+                }
+                .into());
+            }
+        }
+        Ok(())
+    }
+
+    /// The time-varying J = ∂p_p/∂θ (2n × 2K) of the nominal model along a trial: along
+    /// the states estimated from the measured paths, or along the model's own response to
+    /// the trial's command ([`PendulumConfig::ilc_tv_states`]). Along the model's response
+    /// `exact` differentiates the model's simulator itself, RK4 stage by stage
+    /// ([`ltv::simulator_jacobian`]); otherwise each sample interval's linearisation is
+    /// held fixed ([`ltv::jacobian_along`]).
+    fn tv_jacobian(
+        &self,
+        wrist: &DMatrix<f64>,
+        bob: &DMatrix<f64>,
+        command: &DMatrix<f64>,
+        exact: bool,
+    ) -> direx_core::Result<DMatrix<f64>> {
+        let n = self.config.samples;
+        Self::check_paths(&[("wrist", wrist), ("bob", bob), ("p_r", command)], n)?;
+        let (model, l, dt) = (
+            &self.model_dynamics,
+            self.config.model.l,
+            self.config.sample_dt,
+        );
+        let basis = self.policy.basis_matrix();
+        let rows: Vec<[f64; 2]> = (0..n).map(|r| [command[(r, 0)], command[(r, 1)]]).collect();
+        let h = dt / self.config.steps_per_sample as f64;
+        Ok(match self.config.tv_states() {
+            TvStates::Measured => ltv::jacobian(model, l, wrist, bob, command, basis, dt),
+            TvStates::Model if exact => {
+                ltv::simulator_jacobian(model, l, &rows, basis, h, self.config.steps_per_sample).0
+            }
+            TvStates::Model => {
+                let states = sim::simulate_states(model, &rows, h, self.config.steps_per_sample);
+                ltv::jacobian_along(model, l, &states, command, basis, dt)
+            }
+        })
     }
 }
 
@@ -768,7 +811,9 @@ impl IlcModel for Pendulum {
     fn control(&self, trial: &Trial) -> direx_core::Result<Signal> {
         let name = match self.config.ilc_map {
             PendulumIlcMap::Paper => COMMAND,
-            PendulumIlcMap::NormOptimal | PendulumIlcMap::NormOptimalTv => BOB,
+            PendulumIlcMap::NormOptimal
+            | PendulumIlcMap::NormOptimalTv
+            | PendulumIlcMap::TrustRegion => BOB,
         };
         trial
             .signal(name)
@@ -828,6 +873,7 @@ impl IlcModel for Pendulum {
                 );
                 self.norm_optimal_tv_step(&trial.theta, &delta, &error, &wrist, &bob, &command)
             }
+            PendulumIlcMap::TrustRegion => self.trust_region_step(trial),
         }
     }
 
@@ -1239,7 +1285,7 @@ mod map_tests {
         ] {
             let t = task_with(|c| {
                 c.ilc_map = map;
-                c.ilc_tv_states = states;
+                c.ilc_tv_states = Some(states);
             });
             assert_eq!(t.config().regularisation(), lambda, "{map:?} {states:?}");
             let trial = trial_of(&t, t.theta_1());

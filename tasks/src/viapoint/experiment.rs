@@ -7,7 +7,7 @@ use crate::experiment::{
     Reference, Scene, Setup, SignalNeed, TaskDef, ThetaBlock, trajectory_ilc,
 };
 use direx_core::validate::Valid;
-use direx_core::{CostPart, Explorer, Params, Policy};
+use direx_core::{Explorer, Params, Policy};
 use direx_explorers::IlcConfig;
 use std::sync::Arc;
 
@@ -201,12 +201,12 @@ impl Experiment for ViaPoint {
             self.reference_optimum(theta_1, &options)
                 .map(|o| Reference {
                     total: o.cost.total,
-                    parts: parts(&[
+                    parts: Reference::named(&[
                         ("acceleration", o.cost.acceleration),
                         ("parameter", o.cost.parameter),
                         ("via_point", o.cost.via_point),
                     ]),
-                    extra: parts(&[
+                    extra: Reference::named(&[
                         ("end_miss", o.end_miss),
                         ("end_speed", o.end_speed),
                         ("distance_from_theta_1", (&o.theta - theta_1).norm()),
@@ -229,16 +229,6 @@ impl Experiment for ViaPoint {
             panels,
         }))
     }
-}
-
-fn parts(named: &[(&str, f64)]) -> Vec<CostPart> {
-    named
-        .iter()
-        .map(|(name, value)| CostPart {
-            name: (*name).into(),
-            value: *value,
-        })
-        .collect()
 }
 
 impl ViaPoint {

@@ -1,0 +1,163 @@
+//! The pendulum's trust-region ILC ([`PendulumIlcMap::TrustRegion`](super::PendulumIlcMap)):
+//! each trial's measured error drives the next command, as in every ILC, and the step is
+//! the one that lowers the cost itself, Σₖ ‖eₖ‖, as the nominal model predicts it, within a
+//! region the trials themselves size.
+//!
+//! From the best directed trial so far (θ_b, its measured error e), with J the exact
+//! time-varying linearisation of the nominal model along the states estimated from θ_b's
+//! measured paths (the default), or the exact Jacobian of the model's simulator along its
+//! own response to θ_b's command (`ilc_tv_states = model`), the next trial is θ_b + η Δ with
+//!
+//! ```text
+//! Δ = argmin Σₖ ‖eₖ − Jₖ Δ‖   subject to ‖Δ‖ ≤ ρ
+//! ```
+//!
+//! (the second-order cone program of the reference optimum, [`super::optimum`]). Its fixed
+//! point is a θ where no step lowers the model's prediction of the measured cost: with a
+//! model equal to the plant, a stationary point of the cost itself. The radius ρ starts at
+//! `ilc_trust_radius` and follows each trial's outcome: doubled (up to 1) when the trial
+//! delivered at least ¾ of the fall the model predicted for it at the region's edge, and
+//! cut to a quarter of the step when the trial did not lower the best cost, which then
+//! stays the base; a trial that improved by less than predicted leaves ρ as it was (on the
+//! ±20 % plants, shrinking it then too stalled the learning, see the README). So on a plant
+//! the model predicts badly the region shrinks until the steps are small enough to be right.
+//! The radius is recomputed from the history's costs at every proposal (each step's
+//! prediction is a function of its base trial and radius, kept in a memo), so a
+//! learner rebuilt from a stored history proposes what the original would have.
+
+use super::Pendulum;
+use super::optimum::subproblem;
+use direx_core::{
+    Exploration, ExploreContext, Explored, Explorer, Params, ProposalId, StreamRng, Trial,
+};
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// The largest trust radius, ‖Δθ‖ in m: the region stops doubling there.
+const MAX_RADIUS: f64 = 1.0;
+
+/// A step of [`TrustIlc`] from a base trial at a radius.
+#[derive(Debug, Clone)]
+struct Step {
+    delta: Params,
+    /// The base's cost minus the subproblem's value: the fall the model predicts.
+    predicted: f64,
+}
+
+/// The trust-region ILC explorer of the pendulum (see the module documentation).
+pub(crate) struct TrustIlc {
+    task: Arc<Pendulum>,
+    eta: f64,
+    memo: HashMap<(ProposalId, u64), Step>,
+}
+
+impl TrustIlc {
+    /// The explorer for `task` with the learner's gain η on the step.
+    pub(crate) fn new(task: Arc<Pendulum>, eta: f64) -> Self {
+        Self {
+            task,
+            eta,
+            memo: HashMap::new(),
+        }
+    }
+
+    /// The step from `base` at `radius`, solved once.
+    fn step(&mut self, base: &Trial, radius: f64) -> direx_core::Result<&Step> {
+        let key = (base.id, radius.to_bits());
+        if !self.memo.contains_key(&key) {
+            let step = self.task.trust_step(base, radius)?;
+            self.memo.insert(key, step);
+        }
+        Ok(&self.memo[&key])
+    }
+}
+
+impl Pendulum {
+    /// [`TrustIlc`]'s step from the trial `base` within `radius`: Δ and the predicted fall.
+    fn trust_step(&self, base: &Trial, radius: f64) -> direx_core::Result<Step> {
+        let signal = |name: &'static str| {
+            base.signal(name)
+                .map(|s| s.values.clone())
+                .ok_or(direx_core::Error::MissingSignal { name, id: base.id })
+        };
+        let error = signal(direx_core::signal::ILC_ERROR)?;
+        let (wrist, bob, command) = (
+            signal(super::WRIST)?,
+            signal(super::BOB)?,
+            signal(super::COMMAND)?,
+        );
+        Self::check_paths(&[("e", &error)], self.config.samples)?;
+        let jac = self.tv_jacobian(&wrist, &bob, &command, true)?;
+        let (delta, value) = subproblem(&jac, &error, radius)?;
+        let now: f64 = error.row_iter().map(|r| r.norm()).sum();
+        Ok(Step {
+            delta,
+            predicted: now - value,
+        })
+    }
+
+    /// The trust-region map as a stateless ILC step (what [`IlcModel::to_params`](direx_core::IlcModel)
+    /// gives outside the pendulum's own learners): one step from `trial` within
+    /// `ilc_trust_radius`.
+    pub(crate) fn trust_region_step(&self, trial: &Trial) -> direx_core::Result<Params> {
+        let step = self.trust_step(trial, self.config.ilc_trust_radius)?;
+        let next = &trial.theta + &step.delta;
+        direx_core::validate::finite("trust-region θ", next.as_slice())?;
+        Ok(next)
+    }
+}
+
+impl Explorer for TrustIlc {
+    fn propose(
+        &mut self,
+        ctx: &ExploreContext<'_>,
+        _rng: &mut StreamRng,
+    ) -> direx_core::Result<Explored> {
+        let directed: Vec<&Trial> = ctx
+            .history
+            .trials()
+            .iter()
+            .filter(|t| {
+                t.exploration == Exploration::Directed
+                    && t.signal(direx_core::signal::ILC_ERROR).is_some()
+            })
+            .collect();
+        let Some((&first, later)) = directed.split_first() else {
+            return Ok(Explored {
+                theta: ctx.theta.clone(),
+                kind: Exploration::Directed,
+            });
+        };
+        let eta = self.eta;
+        let mut best = first;
+        let mut radius = self.task.config().ilc_trust_radius;
+        for &trial in later {
+            let step = self.step(best, radius)?;
+            let length = eta.abs() * step.delta.norm();
+            let ratio = if step.predicted > 0.0 {
+                (best.total - trial.total) / step.predicted
+            } else {
+                0.0
+            };
+            if ratio > 0.75 && length > 0.9 * radius {
+                radius = (2.0 * radius).min(MAX_RADIUS);
+            } else if trial.total >= best.total {
+                radius = 0.25 * length;
+            }
+            if trial.total < best.total {
+                best = trial;
+            }
+        }
+        let step = self.step(best, radius)?;
+        let theta = &best.theta + &step.delta * eta;
+        direx_core::validate::finite("trust-region θ", theta.as_slice())?;
+        Ok(Explored {
+            theta,
+            kind: Exploration::Directed,
+        })
+    }
+
+    fn directs(&self) -> bool {
+        true
+    }
+}
