@@ -71,30 +71,51 @@ fn norm_optimal_ilc_works_with_every_plant_parameter_20_percent_off_the_model() 
     }
 }
 
-#[test]
-fn the_time_varying_map_brings_ilc_pi2_to_5_5_within_300_trials() {
-    // Deterministic while ILC directs (it does for all 300 trials), so one series is the mean.
-    let e = experiment(PendulumConfig::default());
+/// One series of ILC+PI² (deterministic while ILC directs, so the series is the mean).
+fn ilc_pi2_policy(config: PendulumConfig, trials: usize) -> (Vec<f64>, Option<usize>) {
+    let e = experiment(config);
     let spec = RunSpec {
         learners: vec![LearnerKind::IlcPi2],
         series: 1,
-        iterations: 300,
+        iterations: trials,
         seed: 1,
         threads: 1,
         overrides: Overrides::default(),
         grid: Vec::new(),
     };
-    let r = run(&e, &spec, &()).unwrap();
-    let policy = &r.runs[0].mean;
+    let mut r = run(&e, &spec, &()).unwrap();
+    let run = r.runs.remove(0);
+    (run.mean, run.switch_iteration[0])
+}
+
+#[test]
+fn the_time_varying_map_brings_ilc_pi2_to_5_5_within_300_trials() {
+    let (policy, switch) = ilc_pi2_policy(
+        PendulumConfig {
+            ilc_map: PendulumIlcMap::NormOptimalTv,
+            ..PendulumConfig::default()
+        },
+        300,
+    );
     assert!(
         policy[299] <= 5.5,
         "policy cost at trial 300: {}",
         policy[299]
     );
-    assert_eq!(
-        r.runs[0].switch_iteration[0], None,
-        "ILC directs all 300 trials"
+    assert_eq!(switch, None, "ILC directs all 300 trials");
+}
+
+#[test]
+fn the_trust_region_map_brings_ilc_pi2_below_2_within_100_trials() {
+    // The default map; the time-varying norm-optimal map is at 5.58 here.
+    let (policy, switch) = ilc_pi2_policy(PendulumConfig::default(), 100);
+    assert!(
+        policy[99] <= 2.0,
+        "policy cost at trial 100: {}",
+        policy[99]
     );
+    assert!(policy.windows(2).all(|w| w[1] <= w[0]), "{policy:?}");
+    assert_eq!(switch, None, "ILC directs all 100 trials");
 }
 
 #[test]

@@ -40,7 +40,7 @@ impl TaskDef for Pendulum {
         ),
         (
             "ilc_map",
-            "how ILC's correction becomes θ: norm-optimal-tv, trust-region, norm-optimal, or paper",
+            "how ILC's correction becomes θ: trust-region, norm-optimal-tv, norm-optimal, or paper",
         ),
         (
             "ilc_lead",
@@ -61,6 +61,10 @@ impl TaskDef for Pendulum {
         (
             "ilc_l1_epsilon",
             "the norm-optimal maps: weigh each sample by 1/(‖e‖ + ε), ε in m (null: all alike)",
+        ),
+        (
+            "optimum_iterations",
+            "`direx optimum pendulum`: the most subproblems the reference optimum solves",
         ),
         (
             "ilc_trust_radius",
@@ -87,9 +91,9 @@ impl Experiment for Pendulum {
     fn title(&self) -> Option<String> {
         Some(match self.config().ilc_map {
             PendulumIlcMap::NormOptimal => "pendulum task (LTI ILC)".into(),
-            PendulumIlcMap::NormOptimalTv => "pendulum task".into(),
+            PendulumIlcMap::NormOptimalTv => "pendulum task (time-varying norm-optimal ILC)".into(),
             PendulumIlcMap::Paper => "pendulum task (paper's ILC)".into(),
-            PendulumIlcMap::TrustRegion => "pendulum task (trust-region ILC)".into(),
+            PendulumIlcMap::TrustRegion => "pendulum task".into(),
         })
     }
 
@@ -177,25 +181,31 @@ impl Experiment for Pendulum {
     }
 
     /// Sequential convex programming from θ₁ on the simulated plant
-    /// ([`Pendulum::reference_optimum`]).
+    /// ([`Pendulum::reference_optimum`]), at most `optimum_iterations` subproblems.
     fn optimum(&self) -> Option<direx_core::Result<Reference>> {
         let theta_1 = self.theta_1();
         Some(
-            self.reference_optimum(theta_1, &PendulumOptimumOptions::default())
-                .map(|o| Reference {
-                    total: o.total,
-                    parts: Reference::named(&[
-                        ("square", o.square),
-                        ("hold", o.hold),
-                        ("max_error", o.max_error),
-                    ]),
-                    extra: Reference::named(&[
-                        ("last_predicted_fall", o.last_predicted_fall),
-                        ("distance_from_theta_1", (&o.theta - theta_1).norm()),
-                    ]),
-                    theta: o.theta,
-                    iterations: o.iterations,
-                }),
+            self.reference_optimum(
+                theta_1,
+                &PendulumOptimumOptions {
+                    max_iterations: self.config().optimum_iterations,
+                    ..PendulumOptimumOptions::default()
+                },
+            )
+            .map(|o| Reference {
+                total: o.total,
+                parts: Reference::named(&[
+                    ("square", o.square),
+                    ("hold", o.hold),
+                    ("max_error", o.max_error),
+                ]),
+                extra: Reference::named(&[
+                    ("last_predicted_fall", o.last_predicted_fall),
+                    ("distance_from_theta_1", (&o.theta - theta_1).norm()),
+                ]),
+                theta: o.theta,
+                iterations: o.iterations,
+            }),
         )
     }
 

@@ -18,7 +18,12 @@ type Vec8 = SMatrix<f64, 8, 1>;
 
 /// The states (x, y, a, b, ẋ, ẏ, ȧ, ḃ) at the samples, estimated from the measured wrist
 /// and bob paths with rod length `l`.
-fn states(wrist: &DMatrix<f64>, bob: &DMatrix<f64>, l: f64, dt: f64) -> Vec<State> {
+pub(crate) fn estimated_states(
+    wrist: &DMatrix<f64>,
+    bob: &DMatrix<f64>,
+    l: f64,
+    dt: f64,
+) -> Vec<State> {
     let n = wrist.nrows();
     let pos: Vec<[f64; 4]> = (0..n)
         .map(|k| {
@@ -134,7 +139,14 @@ pub(crate) fn jacobian(
     basis: &DMatrix<f64>,
     dt: f64,
 ) -> DMatrix<f64> {
-    jacobian_along(model, l, &states(wrist, bob, l, dt), command, basis, dt)
+    jacobian_along(
+        model,
+        l,
+        &estimated_states(wrist, bob, l, dt),
+        command,
+        basis,
+        dt,
+    )
 }
 
 /// J as [`jacobian`] gives it, along the states `s` at the samples (measured, or the
@@ -170,6 +182,45 @@ pub(crate) fn simulator_jacobian(
     h: f64,
     steps_per_sample: usize,
 ) -> (DMatrix<f64>, Vec<State>) {
+    stagewise_jacobian(dynamics, l, command, basis, h, steps_per_sample, None)
+}
+
+/// J by the model's RK4 stages as [`simulator_jacobian`] computes it, but with every sample
+/// interval started from the state `measured` gives for it (estimated from the measured
+/// wrist and bob paths by [`estimated_states`]): the linearisation follows the plant's
+/// trajectory, stage by stage.
+pub(crate) fn measured_stagewise_jacobian(
+    dynamics: &Dynamics,
+    l: f64,
+    measured: &[State],
+    command: &[[f64; 2]],
+    basis: &DMatrix<f64>,
+    h: f64,
+    steps_per_sample: usize,
+) -> DMatrix<f64> {
+    stagewise_jacobian(
+        dynamics,
+        l,
+        command,
+        basis,
+        h,
+        steps_per_sample,
+        Some(measured),
+    )
+    .0
+}
+
+/// [`simulator_jacobian`] and [`measured_stagewise_jacobian`]: along the simulator's own
+/// states, or restarted at each sample from `along`.
+fn stagewise_jacobian(
+    dynamics: &Dynamics,
+    l: f64,
+    command: &[[f64; 2]],
+    basis: &DMatrix<f64>,
+    h: f64,
+    steps_per_sample: usize,
+    along: Option<&[State]>,
+) -> (DMatrix<f64>, Vec<State>) {
     let n = command.len();
     let per = steps_per_sample as f64;
     let mut states = Vec::with_capacity(n);
@@ -178,6 +229,9 @@ pub(crate) fn simulator_jacobian(
     s[0] = command[0][0];
     s[1] = command[0][1];
     for k in 0..n {
+        if let Some(along) = along {
+            s = along[k];
+        }
         states.push(s);
         if k + 1 == n {
             break;
@@ -308,7 +362,7 @@ mod tests {
     ) -> DMatrix<f64> {
         type Vec2 = SMatrix<f64, 2, 1>;
         let (n, k) = (wrist.nrows(), basis.ncols());
-        let s = states(wrist, bob, l, dt);
+        let s = estimated_states(wrist, bob, l, dt);
         let mut jac = DMatrix::zeros(2 * n, 2 * k);
         for c in 0..2 * k {
             let du = |row: usize| {
@@ -367,6 +421,57 @@ mod tests {
     }
 
     #[test]
+    fn the_simulator_jacobian_is_the_simulators_own_derivative() {
+        // Central differences of the simulated bob path in each kernel weight, through a
+        // swinging trial (a command far from rest), against the stagewise sensitivities.
+        let model = Dynamics::new(&Physical::default());
+        let (n, per, dt) = (80, 10, 0.01);
+        let h = dt / per as f64;
+        let t = |r: usize| r as f64 * dt;
+        let basis = DMatrix::from_fn(n, 4, |r, j| {
+            (-(t(r) - 0.2 * j as f64).powi(2) * 30.0).exp()
+                - (-(0.2 * j as f64).powi(2) * 30.0).exp()
+        });
+        let base: Vec<[f64; 2]> = (0..n)
+            .map(|r| [0.2 * (3.0 * t(r)).sin(), 0.1 * t(r) * t(r)])
+            .collect();
+        let command_of = |c: usize, d: f64| -> Vec<[f64; 2]> {
+            let (axis, j) = (c / 4, c % 4);
+            let mut cmd = base.clone();
+            for (r, row) in cmd.iter_mut().enumerate() {
+                row[axis] += d * basis[(r, j)];
+            }
+            cmd
+        };
+        let (jac, states) = simulator_jacobian(&model, 0.4, &base, &basis, h, per);
+        assert_eq!(
+            states,
+            super::super::sim::simulate_states(&model, &base, h, per)
+        );
+        let swing = states.iter().map(|s| s[2].abs()).fold(0.0, f64::max);
+        assert!(swing > 0.1, "the trial swings: {swing}");
+        for c in 0..8 {
+            let d = 1e-5;
+            let plus = super::super::sim::simulate(&model, &command_of(c, d), h, per).bob;
+            let minus = super::super::sim::simulate(&model, &command_of(c, -d), h, per).bob;
+            for r in 0..n {
+                for axis in 0..2 {
+                    let fd = (plus[r][axis] - minus[r][axis]) / (2.0 * d);
+                    let got = jac[(axis * n + r, c)];
+                    assert!(
+                        (got - fd).abs() <= 1e-6 * fd.abs().max(1e-3),
+                        "weight {c}, sample {r}, axis {axis}: {got} vs {fd}"
+                    );
+                }
+            }
+        }
+        // The sampled linearisation (each interval's A held fixed) is off by more.
+        let cmd = DMatrix::from_fn(n, 2, |r, a| base[r][a]);
+        let sampled = jacobian_along(&model, 0.4, &states, &cmd, &basis, dt);
+        assert!((&sampled - &jac).amax() > 1e-4 * jac.amax());
+    }
+
+    #[test]
     fn the_states_are_the_measured_angles_with_central_difference_rates() {
         // Wrist and angles quadratic in time: central differences are exact inside, one-sided
         // ones at the ends.
@@ -394,7 +499,7 @@ mod tests {
                 y + l * a.cos() * b.sin()
             }
         });
-        let s = states(&wrist, &bob, l, dt);
+        let s = estimated_states(&wrist, &bob, l, dt);
         for (k, state) in s.iter().enumerate() {
             for i in 0..4 {
                 assert!(
@@ -410,7 +515,7 @@ mod tests {
             }
         }
         // One sample has no rate to difference: at rest, not 0/0.
-        let one = states(
+        let one = estimated_states(
             &wrist.rows(0, 1).into_owned(),
             &bob.rows(0, 1).into_owned(),
             l,

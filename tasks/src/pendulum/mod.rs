@@ -34,10 +34,16 @@
 //! [`PendulumConfig::model`] (never the simulator itself, whose parameters may differ),
 //! lifted over the 300 samples and composed with the kernel basis. Each step moves θ by the
 //! least-squares change that the model predicts corrects η e, regularised by
-//! `ilc_regularisation`. The default, [`PendulumIlcMap::NormOptimalTv`], takes the same
-//! step with the model's equations (nominal parameters) linearised along the model's own
-//! response to the trial's command instead, which follows the swinging pendulum far better
-//! at the price of a model rollout and a Jacobian per step. The README reports all three, measured, and the robustness to a plant whose every
+//! `ilc_regularisation`. [`PendulumIlcMap::NormOptimalTv`] takes the same step with the
+//! model's equations (nominal parameters) linearised along the model's own response to the
+//! trial's command instead, which follows the swinging pendulum far better at the price of
+//! a model rollout and a Jacobian per step. The default, [`PendulumIlcMap::TrustRegion`],
+//! steps from the best directed trial to where the linearised model predicts the cost
+//! Σ‖e‖ itself is lowest within a trust region that the trials' outcomes size (the `trust`
+//! module), so its fixed point is a stationary point of the cost rather than of a weighted
+//! least-squares surrogate. [`Pendulum::reference_optimum`] is the same step run on the
+//! simulated plant itself to convergence: the yardstick. The README reports every map,
+//! measured, and the robustness to a plant whose every
 //! parameter is off by ±20 % from the model's.
 
 mod experiment;
@@ -78,17 +84,17 @@ pub enum PendulumIlcMap {
     /// Norm-optimal on the nominal linear model: Δθ minimises ‖η e − G Φ Δθ‖² + λ‖Δθ‖²,
     /// G the lifted nominal plant (command samples → bob samples), Φ the kernel basis.
     NormOptimal,
-    /// Norm-optimal on the nominal model linearised along the trial (the default): the
-    /// same step with the time-varying J = ∂p_p/∂θ of the model's equations (nominal
-    /// parameters) along the model's response to the trial's command, or along the states
-    /// estimated from the measured paths ([`PendulumConfig::ilc_tv_states`]).
-    #[default]
+    /// Norm-optimal on the nominal model linearised along the trial: the same step with the
+    /// time-varying J = ∂p_p/∂θ of the model's equations (nominal parameters) along the
+    /// model's response to the trial's command, or along the states estimated from the
+    /// measured paths ([`PendulumConfig::ilc_tv_states`]).
     NormOptimalTv,
     /// The step that lowers the cost Σ‖e‖ itself as the nominal model predicts it, from the
     /// best directed trial, within a trust region the trials size (`ilc_trust_radius` to
     /// start; see the `trust` module): min Σₖ ‖eₖ − Jₖ Δθ‖ s.t. ‖Δθ‖ ≤ ρ with J the nominal
     /// model's time-varying linearisation along the trial. Its fixed point is a stationary
-    /// point of the cost when the model is the plant.
+    /// point of the cost when the model is the plant. The default.
+    #[default]
     TrustRegion,
 }
 
@@ -150,6 +156,8 @@ pub struct PendulumConfig {
     /// ε in metres, so that the step lowers Σ‖e‖ (the cost) rather than Σ‖e‖² (iteratively
     /// reweighted least squares); `null` weighs every sample alike.
     pub ilc_l1_epsilon: Option<f64>,
+    /// `direx optimum pendulum`: the most subproblems the reference optimum solves.
+    pub optimum_iterations: usize,
     /// The trust-region map: the first radius on ‖Δθ‖, m.
     pub ilc_trust_radius: f64,
     /// The trust-region map: hand over to random exploration after this many directed
@@ -191,12 +199,13 @@ impl Default for PendulumConfig {
             steps_per_sample: 10,
             kernels: 40,
             kernel_width: 1.0,
-            ilc_map: PendulumIlcMap::NormOptimalTv,
+            ilc_map: PendulumIlcMap::TrustRegion,
             ilc_lead: 1,
             ilc_q_cutoff: None,
             ilc_regularisation: None,
             ilc_tv_states: None,
             ilc_l1_epsilon: Some(0.01),
+            optimum_iterations: 3000,
             ilc_trust_radius: 0.1,
             ilc_patience: 3,
         }
@@ -275,6 +284,7 @@ impl Check for PendulumConfig {
             positive("ilc_l1_epsilon", eps)?;
         }
         positive("ilc_trust_radius", self.ilc_trust_radius)?;
+        at_least("optimum_iterations", self.optimum_iterations, 1)?;
         at_least("ilc_patience", self.ilc_patience, 1)?;
         require(
             "ilc_lead",
@@ -749,6 +759,15 @@ impl Pendulum {
         let rows: Vec<[f64; 2]> = (0..n).map(|r| [command[(r, 0)], command[(r, 1)]]).collect();
         let h = dt / self.config.steps_per_sample as f64;
         Ok(match self.config.tv_states() {
+            TvStates::Measured if exact => ltv::measured_stagewise_jacobian(
+                model,
+                l,
+                &ltv::estimated_states(wrist, bob, l, dt),
+                &rows,
+                basis,
+                h,
+                self.config.steps_per_sample,
+            ),
             TvStates::Measured => ltv::jacobian(model, l, wrist, bob, command, basis, dt),
             TvStates::Model if exact => {
                 ltv::simulator_jacobian(model, l, &rows, basis, h, self.config.steps_per_sample).0
@@ -1281,6 +1300,7 @@ mod map_tests {
             (PendulumIlcMap::NormOptimal, TvStates::Measured, BOB, 1.0),
             (PendulumIlcMap::NormOptimalTv, TvStates::Model, BOB, 0.5),
             (PendulumIlcMap::NormOptimalTv, TvStates::Measured, BOB, 0.1),
+            (PendulumIlcMap::TrustRegion, TvStates::Measured, BOB, 1.0),
             (PendulumIlcMap::Paper, TvStates::Model, COMMAND, 1.0),
         ] {
             let t = task_with(|c| {
@@ -1354,6 +1374,16 @@ mod ltv_tests {
         assert!(
             lti_error > 5.0 * error,
             "LTI {lti_error} vs time-varying {error}"
+        );
+        // Linearised stage by stage from the measured states (the trust-region map's J), the
+        // prediction is closer still.
+        let stagewise = t
+            .tv_jacobian(&values(WRIST), &values(BOB), &values(COMMAND), true)
+            .unwrap();
+        let stagewise_error = (&stagewise * &step - &actual).norm() / actual.norm();
+        assert!(
+            stagewise_error < 0.5 * error,
+            "stagewise {stagewise_error} vs sampled {error}"
         );
     }
 }

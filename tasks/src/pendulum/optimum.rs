@@ -39,10 +39,10 @@ pub struct PendulumOptimumOptions {
 }
 
 impl Default for PendulumOptimumOptions {
-    /// 300 subproblems, tolerance 1e-9, first radius 0.01.
+    /// 3000 subproblems, tolerance 1e-9, first radius 0.01.
     fn default() -> Self {
         Self {
-            max_iterations: 300,
+            max_iterations: 3000,
             tolerance: 1e-9,
             initial_radius: 0.01,
         }
@@ -199,4 +199,95 @@ fn cone_program(
     let x = direx_policies::conic_program(&[], &q, &[], &[], &cones, 1e-8)?;
     let value = x[p..].iter().sum();
     Ok((Params::from_column_slice(&x[..p]), value))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pendulum::PendulumConfig;
+
+    fn small() -> Pendulum {
+        let config = PendulumConfig {
+            samples: 120,
+            kernels: 10,
+            ..PendulumConfig::default()
+        };
+        Pendulum::new(config.check().unwrap()).unwrap()
+    }
+
+    #[test]
+    fn the_optimum_is_scored_as_printed_and_far_below_theta_1() {
+        let task = small();
+        let options = PendulumOptimumOptions {
+            max_iterations: 40,
+            ..PendulumOptimumOptions::default()
+        };
+        let start = task.theta_1().clone();
+        let o = task.reference_optimum(&start, &options).unwrap();
+        let scored = task.outcome(&task.policy().command(&o.theta)).unwrap();
+        assert_eq!(o.total, scored.total());
+        assert_eq!(o.square + o.hold, o.total);
+        assert_eq!(Some(o.max_error), scored.part("max_error"));
+        let first = task
+            .outcome(&task.policy().command(&start))
+            .unwrap()
+            .total();
+        assert!(o.total < 0.5 * first, "{} from {first}", o.total);
+        // More iterations never end higher: steps are taken only when the cost falls.
+        let longer = task
+            .reference_optimum(
+                &start,
+                &PendulumOptimumOptions {
+                    max_iterations: 80,
+                    ..options
+                },
+            )
+            .unwrap();
+        assert!(longer.total <= o.total, "{} vs {}", longer.total, o.total);
+        assert!(o.iterations <= 40 && longer.iterations <= 80);
+    }
+
+    #[test]
+    fn the_subproblem_is_the_least_sum_of_norms_within_the_region() {
+        // J = I on 2 samples: min ‖e₁ − Δ₁‖ + ‖e₂ − Δ₂‖ over the samples' (x, y) steps;
+        // with the region large the step cancels the error, small, it moves along each.
+        let jac = DMatrix::<f64>::identity(4, 4);
+        let error = DMatrix::from_row_slice(2, 2, &[0.3, -0.4, 0.0, 0.5]);
+        let (delta, value) = subproblem(&jac, &error, 10.0).unwrap();
+        // Rows 0–1 are the x-samples, 2–3 the y-samples.
+        let want = [0.3, 0.0, -0.4, 0.5];
+        for i in 0..4 {
+            assert!((delta[i] - want[i]).abs() < 1e-6, "{delta}");
+        }
+        assert!(value.abs() < 1e-6, "{value}");
+        let (small, value) = subproblem(&jac, &error, 0.1).unwrap();
+        assert!((small.norm() - 0.1).abs() < 1e-7, "{small}");
+        // Both samples' errors are 0.5 long; moving d₁ along the first and d₂ along the
+        // second lowers the sum by d₁ + d₂ with d₁² + d₂² ≤ ρ²: at most ρ√2, split evenly.
+        assert!((value - (1.0 - 0.1 * 2f64.sqrt())).abs() < 1e-6, "{value}");
+        assert!((small[0] / 0.3 - small[3] / 0.5).abs() < 1e-5, "{small}");
+        let (zero, value) = subproblem(&jac, &error, 0.0).unwrap();
+        assert_eq!(zero, Params::zeros(4));
+        assert!((value - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_starts_and_settings_are_refused_by_name() {
+        let task = small();
+        let options = PendulumOptimumOptions::default();
+        let short = task
+            .reference_optimum(&Params::zeros(3), &options)
+            .unwrap_err();
+        assert!(short.to_string().contains("start θ"), "{short}");
+        let mut nan = task.theta_1().clone();
+        nan[4] = f64::NAN;
+        let err = task.reference_optimum(&nan, &options).unwrap_err();
+        assert!(err.to_string().contains("start θ"), "{err}");
+        let zero = PendulumOptimumOptions {
+            initial_radius: 0.0,
+            ..options
+        };
+        let err = task.reference_optimum(task.theta_1(), &zero).unwrap_err();
+        assert!(err.to_string().contains("initial_radius"), "{err}");
+    }
 }

@@ -3,10 +3,12 @@
 //! the one that lowers the cost itself, Σₖ ‖eₖ‖, as the nominal model predicts it, within a
 //! region the trials themselves size.
 //!
-//! From the best directed trial so far (θ_b, its measured error e), with J the exact
-//! time-varying linearisation of the nominal model along the states estimated from θ_b's
-//! measured paths (the default), or the exact Jacobian of the model's simulator along its
-//! own response to θ_b's command (`ilc_tv_states = model`), the next trial is θ_b + η Δ with
+//! From the best directed trial so far (θ_b, its measured error e), with J the nominal
+//! model's sensitivities along θ_b's trial, RK4 stage by stage, each stage linearised at its
+//! own state (every sample interval started from the state estimated from the measured
+//! wrist and bob paths, the default; or the exact Jacobian of the model's simulator along
+//! its own response to θ_b's command, with `ilc_tv_states = model`), the next trial is
+//! θ_b + η Δ with
 //!
 //! ```text
 //! Δ = argmin Σₖ ‖eₖ − Jₖ Δ‖   subject to ‖Δ‖ ≤ ρ
@@ -159,5 +161,100 @@ impl Explorer for TrustIlc {
 
     fn directs(&self) -> bool {
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pendulum::PendulumConfig;
+    use direx_core::{History, Policy, StreamId};
+
+    fn small() -> Arc<Pendulum> {
+        let config = PendulumConfig {
+            samples: 120,
+            kernels: 10,
+            ilc_map: super::super::PendulumIlcMap::TrustRegion,
+            ..PendulumConfig::default()
+        };
+        Arc::new(Pendulum::new(config.check().unwrap()).unwrap())
+    }
+
+    fn trial(task: &Pendulum, index: u64, theta: &Params) -> Trial {
+        let outcome = task.outcome(&task.policy().command(theta)).unwrap();
+        Trial {
+            id: ProposalId { series: 0, index },
+            iteration: index as usize + 1,
+            theta: theta.clone(),
+            base: theta.clone(),
+            exploration: Exploration::Directed,
+            total: outcome.total(),
+            outcome,
+        }
+    }
+
+    fn propose(explorer: &mut TrustIlc, task: &Pendulum, history: &History) -> Params {
+        let theta = task.theta_1().clone();
+        let ctx = ExploreContext {
+            theta: &theta,
+            history,
+            policy: task.policy().as_ref() as &dyn Policy,
+            iteration: history.len() + 1,
+            slot: 0,
+            sampling_factor: None,
+        };
+        let mut rng = StreamId::ORIGIN.rng(direx_core::Purpose::Explore);
+        let e = explorer.propose(&ctx, &mut rng).unwrap();
+        assert_eq!(e.kind, Exploration::Directed);
+        e.theta
+    }
+
+    #[test]
+    fn a_rejected_step_shrinks_the_region_around_the_best_trial() {
+        let task = small();
+        let radius = task.config().ilc_trust_radius;
+        let mut explorer = TrustIlc::new(task.clone(), 1.0);
+        let mut history = History::new();
+        let theta_1 = task.theta_1().clone();
+        assert_eq!(propose(&mut explorer, &task, &history), theta_1);
+        history.push(trial(&task, 0, &theta_1));
+        let first = propose(&mut explorer, &task, &history);
+        let length = (&first - &theta_1).norm();
+        assert!(length <= radius * (1.0 + 1e-6), "{length}");
+        // A trial far off (worse than θ₁) is rejected: the next step is again from θ₁,
+        // within a quarter of the first step's length.
+        let bad = &theta_1 + Params::from_fn(20, |i, _| (i as f64).sin());
+        history.push(trial(&task, 1, &bad));
+        assert!(history.trials()[1].total > history.trials()[0].total);
+        let second = propose(&mut explorer, &task, &history);
+        let shrunk = (&second - &theta_1).norm();
+        assert!(
+            shrunk <= 0.25 * length * (1.0 + 1e-6),
+            "{shrunk} vs {length}"
+        );
+        assert!(shrunk > 0.0);
+        // A learner rebuilt from the stored history proposes the same θ.
+        let mut rebuilt = TrustIlc::new(task.clone(), 1.0);
+        assert_eq!(propose(&mut rebuilt, &task, &history), second);
+        // An improving trial becomes the base.
+        history.push(trial(&task, 2, &second));
+        assert!(history.trials()[2].total < history.trials()[0].total);
+        let third = propose(&mut explorer, &task, &history);
+        assert!((&third - &second).norm() <= 0.25 * length * 2.0 * (1.0 + 1e-6));
+        assert_ne!(third, second);
+    }
+
+    #[test]
+    fn the_directed_trials_follow_the_cost_down_on_the_nominal_plant() {
+        let task = small();
+        let mut explorer = TrustIlc::new(task.clone(), 1.0);
+        let mut history = History::new();
+        for i in 0..12 {
+            let theta = propose(&mut explorer, &task, &history);
+            history.push(trial(&task, i, &theta));
+        }
+        let costs: Vec<f64> = history.trials().iter().map(|t| t.total).collect();
+        let best = costs.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!(best < 0.3 * costs[0], "{costs:?}");
     }
 }
