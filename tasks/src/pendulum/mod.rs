@@ -1223,7 +1223,10 @@ mod map_tests {
 
     #[test]
     fn the_time_varying_step_solves_its_normal_equations_along_the_models_states() {
-        let t = task_with(|c| c.ilc_regularisation = Some(0.2));
+        let t = task_with(|c| {
+            c.ilc_map = PendulumIlcMap::NormOptimalTv;
+            c.ilc_regularisation = Some(0.2);
+        });
         let theta = moved(&t);
         let trial = trial_of(&t, &theta);
         let e = trial.signal(signal::ILC_ERROR).unwrap().values.clone();
