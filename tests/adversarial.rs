@@ -95,12 +95,16 @@ fn settings_that_size_memory_or_work_name_the_setting_and_the_limit() {
         "tau / dt",
     );
     assert!(!s.join("session.db").exists());
-    // A rollout the plant cannot follow names the settings, not an internal proposal id.
+    // A rollout the plant cannot follow names the settings, not an internal proposal id
+    // (the time-varying map's unbounded step drives the command there; the trust-region
+    // map's bounded one does not).
     let out = dir.join("out");
     let (code, _, err) = direx_within(
         &[
             "run",
             "pendulum",
+            "--set",
+            "ilc_map=norm-optimal-tv",
             "--set",
             "sample_dt=1e-9",
             "--series",
