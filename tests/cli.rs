@@ -145,6 +145,39 @@ fn demo_learns() {
         .collect();
     assert_eq!(means.len(), 60);
     assert!(means[59] < 0.9 * means[0], "{} -> {}", means[0], means[59]);
+    // Trials to within a margin of a reference: the last trial's mean as the reference is
+    // reached within 0 % at the latest on the last trial, and within 1000 % from trial 1.
+    let reference = means[59].to_string();
+    let (code, table, err) = direx(&[
+        "within",
+        dir.to_str().unwrap(),
+        "--reference",
+        &reference,
+        "--percent",
+        "1000,0",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let row = table.lines().find(|l| l.starts_with("| rwr |")).unwrap();
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    let last_above = means.iter().rposition(|m| *m > means[59]);
+    let zero = last_above.map_or(1, |i| i + 2);
+    assert_eq!(cells[2], "1", "{table}");
+    assert_eq!(cells[3], zero.to_string(), "{table}");
+    assert!(cells[4].ends_with("(1.000×)"), "{table}");
+    for (args, what) in [
+        (vec!["--reference", "0"], "--reference"),
+        (vec!["--reference", "1", "--percent", "-1"], "--percent"),
+    ] {
+        let mut all = vec!["within", dir.to_str().unwrap()];
+        all.extend(args);
+        let (code, _, err) = direx(&all);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains(what) && err.lines().count() == 1, "{err}");
+    }
+    let missing = dir.join("nothing-here.json");
+    let (code, _, err) = direx(&["within", missing.to_str().unwrap(), "--reference", "1"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("nothing-here.json"), "{err}");
 }
 
 #[test]

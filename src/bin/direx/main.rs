@@ -52,6 +52,10 @@ enum Command {
     /// writes: `direx merge OUT_DIR PARTS…` (each part a shard's `--out` directory or its
     /// `partial.json`).
     Merge(MergeArgs),
+    /// Trials to within a fraction of a reference cost: for each learner of a run's
+    /// `results.json`, the first trial from which its mean policy cost stays at or below
+    /// (1 + p) × the reference (e.g. `direx optimum`'s total), as a Markdown table.
+    Within(WithinArgs),
     /// What a task is: θ₁ as a JSON array, what θ's entries are (blocks, meaning, units),
     /// the cost's parts, the signals a robot tell needs, and every configuration key with
     /// its value, default and description (`session describe DIR` for a session's).
@@ -203,6 +207,19 @@ struct MergeArgs {
     /// The parts: shard `--out` directories or their `partial.json` files.
     #[arg(required = true)]
     parts: Vec<PathBuf>,
+}
+
+#[derive(Args)]
+#[command(allow_negative_numbers = true)]
+struct WithinArgs {
+    /// A run's `results.json`, or the `--out` directory that holds it.
+    results: PathBuf,
+    /// The reference cost, > 0.
+    #[arg(long, value_name = "COST")]
+    reference: f64,
+    /// The margins in per cent, comma-separated.
+    #[arg(long, value_name = "P,…", value_delimiter = ',', default_values_t = [10.0, 5.0, 2.0, 1.0])]
+    percent: Vec<f64>,
 }
 
 #[derive(Args)]
@@ -743,6 +760,55 @@ fn merge_task(registry: &Registry, m: &MergeArgs) -> Result<(), String> {
     report(&out)
 }
 
+fn within_task(w: &WithinArgs) -> Result<(), String> {
+    if !(w.reference.is_finite() && w.reference > 0.0) {
+        return Err(format!(
+            "--reference must be a finite cost > 0, got {}",
+            w.reference
+        ));
+    }
+    if let Some(p) = w.percent.iter().find(|p| !(p.is_finite() && **p >= 0.0)) {
+        return Err(format!("--percent must be finite and >= 0, got {p}"));
+    }
+    let file = if w.results.is_dir() {
+        w.results.join("results.json")
+    } else {
+        w.results.clone()
+    };
+    let text = read_input(&file, MAX_PART_BYTES).map_err(|e| e.to_string())?;
+    let results: direx_tasks::experiment::Results = serde_json::from_str(&text)
+        .map_err(|e| format!("{}: not a run's results: {e}", file.display()))?;
+    let mut out = String::new();
+    let head: Vec<String> = w.percent.iter().map(|p| format!("{p} %")).collect();
+    outln!(
+        out,
+        "| learner | {} | trial {} (× reference) |",
+        head.join(" | "),
+        results.iterations
+    );
+    outln!(out, "|---|{}---|", "---|".repeat(w.percent.len()));
+    for r in &results.runs {
+        let cells: Vec<String> = w
+            .percent
+            .iter()
+            .map(|p| match r.trials_to_within(w.reference, p / 100.0) {
+                Some(t) => t.to_string(),
+                None => "–".into(),
+            })
+            .collect();
+        let last = r.mean.last().copied().unwrap_or(f64::NAN);
+        outln!(
+            out,
+            "| {} | {} | {:.4} ({:.3}×) |",
+            r.learner,
+            cells.join(" | "),
+            last,
+            last / w.reference
+        );
+    }
+    report(&out)
+}
+
 fn eval_task(registry: &Registry, a: &EvalArgs) -> Result<(), String> {
     let experiment = experiment(registry, &a.config, &[("k_u", a.config.ku)])?;
     let stdin = std::io::stdin();
@@ -953,6 +1019,7 @@ fn main() -> ExitCode {
         Command::Optimum(a) => optimum_task(&registry, a),
         Command::Sweep(s) => sweep_task(&registry, s),
         Command::Merge(m) => merge_task(&registry, m),
+        Command::Within(w) => within_task(w),
         Command::Session(s) => session_cli::session(&registry, s),
     };
     match result {

@@ -96,6 +96,23 @@ pub struct Results {
     pub wall_s: f64,
 }
 
+impl RunRecord {
+    /// The first trial (1-based) from which the mean policy cost stays at or below
+    /// (1 + `fraction`) × `reference`, or `None` when it never gets there for good. "Stays"
+    /// because a mean that dips below and comes back (a random phase's spread) has not
+    /// arrived: trials to within 10 %, 5 %, 2 % and 1 % of a task's yardstick.
+    pub fn trials_to_within(&self, reference: f64, fraction: f64) -> Option<usize> {
+        let bound = (1.0 + fraction) * reference;
+        let above = self.mean.iter().rposition(|&c| !(c <= bound));
+        match above {
+            None if self.mean.is_empty() => None,
+            None => Some(1),
+            Some(last) if last + 1 == self.mean.len() => None,
+            Some(last) => Some(last + 2),
+        }
+    }
+}
+
 /// One learner with one set of settings: a row of a run, or one point of a sweep's grid
 /// for one learner.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -406,4 +423,38 @@ pub fn score_line(experiment: &Instance, line: &str) -> Result<serde_json::Value
         }
     }
     Ok(serde_json::Value::Object(reply))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(mean: Vec<f64>) -> RunRecord {
+        RunRecord {
+            learner: "test".into(),
+            settings: LearnerSettings::default(),
+            costs: Vec::new(),
+            policy_costs: Vec::new(),
+            policy_parts: BTreeMap::new(),
+            std: vec![0.0; mean.len()],
+            mean,
+            switch_iteration: Vec::new(),
+            final_theta: Vec::new(),
+            directed_theta: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn trials_to_within_count_from_where_the_mean_stays_below_the_bound() {
+        let r = record(vec![10.0, 5.0, 1.45, 3.0, 1.5, 1.4]);
+        // 10 %: bound 1.54; trial 3 dips below but trial 4 is above again.
+        assert_eq!(r.trials_to_within(1.4, 0.1), Some(5));
+        assert_eq!(r.trials_to_within(1.4, 0.01), Some(6));
+        assert_eq!(r.trials_to_within(1.4, 0.0), Some(6));
+        assert_eq!(r.trials_to_within(1.3, 0.05), None);
+        assert_eq!(r.trials_to_within(0.1, 1000.0), Some(1));
+        assert_eq!(record(Vec::new()).trials_to_within(1.0, 0.1), None);
+        // A non-finite mean is never within.
+        assert_eq!(record(vec![1.0, f64::NAN]).trials_to_within(1.0, 0.1), None);
+    }
 }
