@@ -103,7 +103,7 @@ impl RunRecord {
     /// arrived: trials to within 10 %, 5 %, 2 % and 1 % of a task's yardstick.
     pub fn trials_to_within(&self, reference: f64, fraction: f64) -> Option<usize> {
         let bound = (1.0 + fraction) * reference;
-        let above = self.mean.iter().rposition(|&c| !(c <= bound));
+        let above = self.mean.iter().rposition(|&c| c.is_nan() || c > bound);
         match above {
             None if self.mean.is_empty() => None,
             None => Some(1),
