@@ -45,6 +45,8 @@ pub struct ViaPointConfig {
     pub ik_iterations: usize,
     /// How ILC's corrected tip path becomes θ; see [`IlcMap`].
     pub ilc_map: IlcMap,
+    /// The norm-optimal map's objective; see [`IlcObjective`].
+    pub ilc_objective: IlcObjective,
     /// For the reference optimum only: the weight of the requirement to end at rest at the
     /// goal ([`Finish`](super::Finish)); `None` (the default) leaves the cost as the paper
     /// defines it.
@@ -84,6 +86,25 @@ pub enum IlcMap {
     NormOptimal,
 }
 
+/// What the norm-optimal ILC step ([`IlcMap::NormOptimal`]) minimises subject to the
+/// linearised tip at t_vp moving by the correction δ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IlcObjective {
+    /// The part of eq. (19) that depends on the plan alone, at the next θ: the acceleration
+    /// term Σ_i (w_i/Σw) K_a ‖A θ_i + q̈⁰_i‖² (q̈⁰ the rollout at θ = 0) and the parameter
+    /// term, both known exactly to the learner. Only the via-point term needs the robot, and
+    /// the step drives it by δ; so at the fixed point (δ = 0: the tip on the via-point)
+    /// θ minimises the plan's cost among the θ that put the tip there, the optimum of the
+    /// whole cost up to the via-point penalty's finite weight. The default.
+    #[default]
+    PlanCost,
+    /// The acceleration the change alone would add, ΔθᵀRΔθ, plus the parameter term at the
+    /// next θ (the step before [`IlcObjective::PlanCost`]): its fixed point is the path
+    /// through the via-point nearest θ₁ in that metric, not the cheapest one.
+    Change,
+}
+
 impl Default for ViaPointConfig {
     fn default() -> Self {
         Self {
@@ -102,6 +123,7 @@ impl Default for ViaPointConfig {
             ik_damping: 0.05,
             ik_iterations: 1,
             ilc_map: IlcMap::NormOptimal,
+            ilc_objective: IlcObjective::PlanCost,
             optimum_finish: None,
         }
     }

@@ -1,7 +1,7 @@
 //! The via-point task on the experiment path: its presets, its directed explorer, its
 //! reference optimum and its figure.
 
-use super::{Finish, IlcMap, OptimumOptions, ViaPoint, ViaPointConfig};
+use super::{Finish, IlcMap, IlcObjective, OptimumOptions, ViaPoint, ViaPointConfig};
 use crate::experiment::{
     Color, Experiment, Learned, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
     Reference, Scene, Setup, SignalNeed, TaskDef, ThetaBlock, trajectory_ilc,
@@ -47,6 +47,10 @@ impl TaskDef for ViaPoint {
         (
             "ilc_map",
             "how ILC's corrected tip path becomes θ: norm-optimal, or refit (the paper's)",
+        ),
+        (
+            "ilc_objective",
+            "the norm-optimal map's objective: plan-cost (the whole cost, via-point as its penalty) or change (the change's acceleration, via-point as a constraint)",
         ),
         (
             "optimum_finish",
@@ -95,7 +99,9 @@ impl Experiment for ViaPoint {
     ///   σ ∈ {2, 5, 10, 20, 40, 80}, N_b ∈ {3, 5, 8, 10}, h ∈ {3, 10, 30} (seed 1):
     ///   `direx sweep viapoint [--ku 0] --learner pi2 --grid sigma=2,5,10,20,40,80
     ///   --grid n_best=3,5,8,10 --grid h=3,10,30` reproduces it.
-    /// - ILC+PI² with the norm-optimal map keeps the paper's gains κ = 1, η = 0.4 and was
+    /// - ILC+PI² with the norm-optimal map and the whole plan cost as its objective (the
+    ///   default) takes the full step, η = 1, κ = 1; the rest as below.
+    /// - ILC+PI² with the norm-optimal map's change objective keeps the paper's gains κ = 1, η = 0.4 and was
     ///   swept on seeds 1–3 over σ ∈ {0.5, 2, 5, 10, 20}, N_b ∈ {3, 5} and η ∈ {0.2, 0.3,
     ///   0.4} (K_u > 0) or {0.4, 0.7, 1} (K_u = 0); N_b = 3, σ = 2 was best or near best for
     ///   both K_u (`direx sweep viapoint --learner ilc-pi2 --grid sigma=0.5,2,5,10,20 --grid
@@ -116,6 +122,7 @@ impl Experiment for ViaPoint {
         let base = LearnerSettings::default();
         let parameter_cost = self.config().k_u > 0.0;
         let refit = self.config().ilc_map == IlcMap::Refit;
+        let plan_cost = !refit && self.config().ilc_objective == IlcObjective::PlanCost;
         match kind {
             LearnerKind::IlcPi2 if refit && parameter_cost => LearnerSettings {
                 n_best: 3,
@@ -126,6 +133,9 @@ impl Experiment for ViaPoint {
             LearnerKind::IlcPi2 => LearnerSettings {
                 n_best: 3,
                 sigma: 2.0,
+                // The whole-cost step's fixed point is the optimum at η = 1 only (with
+                // η < 1 it weighs the via-point term by η).
+                eta: if plan_cost { 1.0 } else { base.eta },
                 ..base
             },
             LearnerKind::Pi2 if parameter_cost => LearnerSettings { n_best: 5, ..base },

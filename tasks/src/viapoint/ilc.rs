@@ -2,21 +2,25 @@
 //! norm-optimal step or by the paper's IK and refit ([`IlcMap`]).
 
 use super::affine::Affine;
-use super::{IlcMap, JOINT_PATH, ViaPoint, ViaPointConfig};
+use super::{IlcMap, IlcObjective, JOINT_PATH, ViaPoint, ViaPointConfig};
 use crate::error::TaskError;
 use direx_core::{IlcModel, Params, Signal, Trial};
 use direx_policies::PhaseModel;
 use nalgebra::{DMatrix, DVector, Vector2};
 
 /// The constant parts of [`IlcMap::NormOptimal`]: with p the position response at t_vp
-/// and M_i = R_i + S_i joint i's block, `direction[i]` = M_i⁻¹ p, `gain[i]` = pᵀ M_i⁻¹ p
-/// and `forget[i]` = M_i⁻¹ S_i.
+/// and M_i = R_i + S_i joint i's block, `direction[i]` = M_i⁻¹ p, `gain[i]` = pᵀ M_i⁻¹ p,
+/// and the target z_i = `forget[i]` θ_i + `offset[i]` that the step pulls θ_i towards
+/// away from the correction: with [`IlcObjective::Change`] `forget[i]` = M_i⁻¹ S_i and no
+/// offset; with [`IlcObjective::PlanCost`] the identity and `offset[i]` = M_i⁻¹ b_i, b_i =
+/// (w_i/Σw) K_a Aᵀ q̈⁰_i the acceleration term's linear part.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct NormOptimalParts {
     direction: Vec<DVector<f64>>,
     gain: Vec<f64>,
     response: DVector<f64>,
     forget: Vec<DMatrix<f64>>,
+    offset: Vec<DVector<f64>>,
 }
 
 impl NormOptimalParts {
@@ -34,7 +38,8 @@ impl NormOptimalParts {
         let mut direction = Vec::with_capacity(joint_weights.len());
         let mut gain = Vec::with_capacity(joint_weights.len());
         let mut forget = Vec::with_capacity(joint_weights.len());
-        for w in joint_weights {
+        let mut offset = Vec::with_capacity(joint_weights.len());
+        for (i, w) in joint_weights.iter().enumerate() {
             let mut m = a.transpose() * a * config.k_a;
             for j in 0..k {
                 m[(j, j)] += config.k_u * n;
@@ -46,13 +51,24 @@ impl NormOptimalParts {
             let d = chol.solve(&p);
             gain.push(p.dot(&d));
             direction.push(d);
-            forget.push(chol.inverse() * (config.k_u * n * w / wsum));
+            match config.ilc_objective {
+                IlcObjective::Change => {
+                    forget.push(chol.inverse() * (config.k_u * n * w / wsum));
+                    offset.push(DVector::zeros(k));
+                }
+                IlcObjective::PlanCost => {
+                    forget.push(DMatrix::identity(k, k));
+                    let b = a.transpose() * affine.zero.2.column(i) * (config.k_a * w / wsum);
+                    offset.push(chol.solve(&b));
+                }
+            }
         }
         Ok(Self {
             direction,
             gain,
             response: p,
             forget,
+            offset,
         })
     }
 }
@@ -100,17 +116,23 @@ impl ViaPoint {
             s += ji * ji.transpose() * *g;
         }
         let k = c.kernels;
-        // z = (R + S)⁻¹ S θ, and δ + G z.
+        // z: (R + S)⁻¹ S θ, or θ + (R + S)⁻¹ b; and δ + G z.
         let z: Vec<DVector<f64>> = parts
             .forget
             .iter()
+            .zip(&parts.offset)
             .enumerate()
-            .map(|(i, f)| f * theta.rows(i * k, k))
+            .map(|(i, (f, o))| f * theta.rows(i * k, k) + o)
             .collect();
         let mut delta = delta;
         for (i, zi) in z.iter().enumerate() {
             let pz = parts.response.dot(zi);
             delta += Vector2::new(jac[(0, i)], jac[(1, i)]) * pz;
+        }
+        if c.ilc_objective == IlcObjective::PlanCost && c.k_vp > 0.0 {
+            // The via-point term as the cost's own penalty K_vp ‖δ − G Δθ‖² instead of the
+            // constraint G Δθ = δ: (G M⁻¹ Gᵀ + I/K_vp) λ = δ + G z.
+            s += nalgebra::Matrix2::identity() / c.k_vp;
         }
         let lambda = s
             .cholesky()

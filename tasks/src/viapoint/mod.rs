@@ -56,7 +56,7 @@ mod experiment;
 mod ilc;
 pub mod optimum;
 
-pub use config::{IlcMap, ViaPointConfig};
+pub use config::{IlcMap, IlcObjective, ViaPointConfig};
 pub use cost::ViaPointCost;
 pub use optimum::{Finish, Optimum, OptimumOptions};
 
