@@ -114,8 +114,9 @@ fn h_changes_the_updates_but_not_the_trials_before_them() {
 
 #[test]
 fn eta_changes_the_first_ilc_step() {
+    // The change objective keeps the paper's η = 0.4 (the whole-cost step's preset is 1).
     let ilc = |name: &str, extra: &[&str]| {
-        let mut args = vec!["--learner", "ilc-pi2"];
+        let mut args = vec!["--learner", "ilc-pi2", "--set", "ilc_objective=change"];
         args.extend_from_slice(&SHORT);
         args.extend_from_slice(extra);
         run(name, &args)
@@ -289,8 +290,16 @@ fn demo_derivative_columns_are_used_when_given() {
 
 #[test]
 fn while_directed_picks_the_policy_during_the_ilc_phase() {
+    // The change objective, whose directed phase lasts past N_b trials within 8.
     let ilc = |name: &str, extra: &[&str]| {
-        let mut args = vec!["--learner", "ilc-pi2", "--n-best", "3"];
+        let mut args = vec![
+            "--learner",
+            "ilc-pi2",
+            "--n-best",
+            "3",
+            "--set",
+            "ilc_objective=change",
+        ];
         args.extend_from_slice(&SHORT);
         args.extend_from_slice(extra);
         run(name, &args)

@@ -2,7 +2,7 @@
 //! qualitative result, and the `run` / `eval` commands.
 
 use direx_tasks::experiment::{Instance, LearnerKind, Overrides, Results, RunSpec};
-use direx_tasks::{IlcMap, OptimumOptions, ViaPoint, ViaPointConfig};
+use direx_tasks::{IlcMap, IlcObjective, OptimumOptions, ViaPoint, ViaPointConfig};
 mod common;
 use common::direx;
 
@@ -11,6 +11,15 @@ fn config(k_u: f64, ilc_map: IlcMap) -> ViaPointConfig {
         k_u,
         ilc_map,
         ..Default::default()
+    }
+}
+
+/// The norm-optimal step's earlier objective, whose directed phase the geometric-descent
+/// tests describe.
+fn change(k_u: f64) -> ViaPointConfig {
+    ViaPointConfig {
+        ilc_objective: IlcObjective::Change,
+        ..config(k_u, IlcMap::NormOptimal)
     }
 }
 
@@ -33,7 +42,17 @@ fn run_with(
     learners: &[LearnerKind],
     ilc_map: IlcMap,
 ) -> Results {
-    let experiment = Instance::build::<ViaPoint>(config(k_u, ilc_map).check().unwrap()).unwrap();
+    run_config(threads, config(k_u, ilc_map), series, iterations, learners)
+}
+
+fn run_config(
+    threads: usize,
+    config: ViaPointConfig,
+    series: usize,
+    iterations: usize,
+    learners: &[LearnerKind],
+) -> Results {
+    let experiment = Instance::build::<ViaPoint>(config.check().unwrap()).unwrap();
     let spec = RunSpec {
         learners: learners.to_vec(),
         series,
@@ -72,7 +91,14 @@ fn parallel_runs_are_bit_identical_to_serial() {
 
 #[test]
 fn ilc_directed_exploration_beats_pi2_alone_without_parameter_cost() {
-    let records = run(2, 0.0, 4, 30).runs;
+    let records = run_config(
+        2,
+        change(0.0),
+        4,
+        30,
+        &[LearnerKind::IlcPi2, LearnerKind::Pi2],
+    )
+    .runs;
     let (ilc, pi2) = (&records[0], &records[1]);
     assert_eq!(ilc.learner, "ilc-pi2");
     // ILC lowers the cost steeply in its first trials; at trials 10, 20 and 30 the mean
@@ -109,22 +135,39 @@ fn ilc_directed_exploration_beats_pi2_alone_without_parameter_cost() {
 
 #[test]
 fn ilc_pi2_gets_near_the_reference_optimum() {
-    // Within 10 % of the best known cost by trial 50 with K_u = 0.5, within 2× by trial
-    // 100 with K_u = 0 (mean policy cost; the best known cost is recomputed here by the
-    // model-based reference optimiser).
+    // The default whole-cost step: within 1 % of the best known cost by trial 30 with
+    // K_u = 0.5, within 5 % by trial 30 and 1 % by trial 100 with K_u = 0 (mean policy
+    // cost; the best known cost is recomputed here by the model-based reference optimiser).
+    // The change objective stalls 18 % above it with K_u = 0.
     let ilc = [LearnerKind::IlcPi2];
-    let r = &run_with(2, 0.5, 3, 50, &ilc, IlcMap::NormOptimal).runs[0];
+    let r = &run_with(2, 0.5, 3, 30, &ilc, IlcMap::NormOptimal).runs[0];
     let best = best_known(0.5);
     assert!(
-        r.mean[49] <= 1.1 * best,
+        r.mean[29] <= 1.01 * best,
         "K_u = 0.5: {} vs {best}",
-        r.mean[49]
+        r.mean[29]
     );
     let r = &run_with(2, 0.0, 3, 100, &ilc, IlcMap::NormOptimal).runs[0];
     let best = best_known(0.0);
     assert!(
-        r.mean[99] <= 2.0 * best,
+        r.mean[29] <= 1.05 * best,
         "K_u = 0: {} vs {best}",
+        r.mean[29]
+    );
+    assert!(
+        r.mean[99] <= 1.01 * best,
+        "K_u = 0: {} vs {best}",
+        r.mean[99]
+    );
+    let r = &run_config(2, change(0.0), 3, 100, &ilc).runs[0];
+    assert!(
+        r.mean[99] >= 1.1 * best,
+        "change objective: {} vs {best}",
+        r.mean[99]
+    );
+    assert!(
+        r.mean[99] <= 2.0 * best,
+        "change objective: {} vs {best}",
         r.mean[99]
     );
 }

@@ -35,7 +35,8 @@ pub mod viapoint;
 pub use arm::PlanarArm;
 pub use error::TaskError;
 pub use viapoint::{
-    Finish, IlcMap, JOINT_PATH, Optimum, OptimumOptions, ViaPoint, ViaPointConfig, ViaPointCost,
+    Finish, IlcMap, IlcObjective, JOINT_PATH, Optimum, OptimumOptions, ViaPoint, ViaPointConfig,
+    ViaPointCost,
 };
 
 use experiment::Registry;

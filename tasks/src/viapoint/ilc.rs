@@ -325,10 +325,13 @@ mod tests {
         step
     }
 
+    /// The change objective's task: its step meets G Δθ = δ exactly (the whole-cost
+    /// step's is tested by its fixed point below).
     fn task_with(k_u: f64) -> ViaPoint {
         ViaPoint::new(
             ViaPointConfig {
                 k_u,
+                ilc_objective: IlcObjective::Change,
                 ..Default::default()
             }
             .check()
@@ -414,6 +417,59 @@ mod tests {
             exploration: direx_core::Exploration::Directed,
             total: outcome.total(),
             outcome,
+        }
+    }
+
+    /// The ILC step with gain η from a trial of `theta`: u = x + η e (the error's weight
+    /// is 1 at t_vp, the only sample the norm-optimal map reads).
+    fn step(task: &ViaPoint, theta: &Params, eta: f64) -> Params {
+        let trial = trial_of(task, theta);
+        let x = trial.signal(direx_core::signal::ILC_CONTROL).unwrap();
+        let e = trial.signal(direx_core::signal::ILC_ERROR).unwrap();
+        let u = Signal::new(x.stamps.clone(), &x.values + &e.values * eta);
+        task.to_params(&u, &trial).unwrap()
+    }
+
+    #[test]
+    fn the_whole_cost_steps_fixed_point_is_the_optimum_and_the_change_steps_is_not() {
+        for k_u in [0.0, 0.5] {
+            let task = |objective| {
+                ViaPoint::new(
+                    ViaPointConfig {
+                        k_u,
+                        ilc_objective: objective,
+                        ..Default::default()
+                    }
+                    .check()
+                    .unwrap(),
+                )
+                .unwrap()
+            };
+            let (whole, change) = (task(IlcObjective::PlanCost), task(IlcObjective::Change));
+            let optimum = whole
+                .reference_optimum(whole.theta_1(), &crate::viapoint::OptimumOptions::default())
+                .unwrap();
+            let theta = &optimum.theta;
+            let scale = theta.norm();
+            let still = (step(&whole, theta, 1.0) - theta).norm();
+            assert!(
+                still <= 1e-6 * scale,
+                "K_u {k_u}: the step moves {still} of {scale}"
+            );
+            // Iterated from θ₁ (at each objective's preset gain), the whole-cost step goes
+            // to the optimum; the change step stops at another path through the via-point.
+            let (mut a, mut b) = (whole.theta_1().clone(), change.theta_1().clone());
+            for _ in 0..25 {
+                a = step(&whole, &a, 1.0);
+                b = step(&change, &b, 0.4);
+            }
+            let best = optimum.cost.total;
+            let (ca, cb) = (
+                whole.cost(&a).unwrap().total,
+                change.cost(&b).unwrap().total,
+            );
+            assert!(ca <= best * (1.0 + 1e-6), "K_u {k_u}: {ca} vs {best}");
+            assert!(cb >= 1.005 * best, "K_u {k_u}: {cb} vs {best}");
         }
     }
 
