@@ -17,9 +17,12 @@
 //!   `acceleration`, `parameter`, `via_point`.
 //! - ILC, eq. (21): e(t) = (x_vp − x(t)) exp(−(t − 0.3)²/σ) on the end-effector path,
 //!   corrected by eq. (15); [`ViaPointConfig::ilc_map`] says how the corrected path becomes
-//!   θ. [`IlcMap::NormOptimal`] (the default) takes the smallest step in θ, measured by the
-//!   acceleration it adds and the parameter cost it leaves, that moves the tip at t_vp by
-//!   the correction. [`IlcMap::Refit`] is the paper's: the corrected path goes to joint
+//!   θ. [`IlcMap::NormOptimal`] (the default) takes the step in θ that minimises the plan's
+//!   own cost terms (acceleration and parameters, known exactly) plus the via-point term
+//!   with the measured correction through the linearised tip ([`IlcObjective::PlanCost`]),
+//!   or, with [`IlcObjective::Change`], the smallest step measured by the acceleration it
+//!   adds and the parameter cost it leaves that moves the tip at t_vp by the correction.
+//!   [`IlcMap::Refit`] is the paper's: the corrected path goes to joint
 //!   space by damped Jacobian pseudo-inverse IK from the last joint path, then the weights
 //!   are refitted with τ and g kept.
 //!
