@@ -1,10 +1,10 @@
 //! The cup task on the experiment path: the speed ILC, presets, and the figure of the speed
 //! along the path (the paper's Fig. 8).
 
-use super::{Cup, CupConfig, CupIlc, LevelIlc, ModelIlc};
+use super::{Cup, CupConfig, CupIlc, CupOptimumOptions, LevelIlc, ModelIlc};
 use crate::experiment::{
     Color, Experiment, Learned, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
-    Scene, Setup, SignalNeed, TaskDef, ThetaBlock,
+    Reference, Scene, Setup, SignalNeed, TaskDef, ThetaBlock,
 };
 use direx_core::validate::Valid;
 use direx_core::{Explorer, IlcModel, Params};
@@ -194,6 +194,25 @@ impl Experiment for Cup {
 
     fn cost_parts(&self) -> &'static [&'static str] {
         &["duration", "spill_windows", "peak_level"]
+    }
+
+    /// Sequential quadratic programming from θ₁ on the simulated plant
+    /// ([`Cup::reference_optimum`]).
+    fn optimum(&self) -> Option<direx_core::Result<Reference>> {
+        Some(
+            self.reference_optimum(self.theta_1(), &CupOptimumOptions::default())
+                .map(|o| Reference {
+                    total: o.total,
+                    parts: Reference::named(&[
+                        ("duration", o.duration),
+                        ("spill_windows", 0.0),
+                        ("peak_level", o.peak_level),
+                    ]),
+                    extra: Vec::new(),
+                    theta: o.theta,
+                    iterations: o.iterations,
+                }),
+        )
     }
 
     /// The speed profile's weights.

@@ -196,7 +196,7 @@ impl ModelIlc {
 /// (the step is cut to one trust length afterwards in any case). The solver sees the
 /// objective divided by ‖g‖, so its tolerances are relative to the gradient's size. Windows whose row is zero
 /// (levels no speed weight moves) constrain nothing and are left out.
-fn trust_qp(
+pub(super) fn trust_qp(
     j: &DMatrix<f64>,
     g: &DVector<f64>,
     rho: f64,

@@ -44,9 +44,11 @@
 
 mod experiment;
 mod ilc;
+mod optimum;
 mod sim;
 
 pub use ilc::{LevelIlc, ModelIlc};
+pub use optimum::{CupOptimum, CupOptimumOptions};
 
 use crate::error::{TaskError, policy};
 use direx_core::validate::{Check, Valid, at_least, positive, require};
