@@ -12,8 +12,8 @@
 //! min gᵀΔv + ½ρ‖Δv‖²   subject to   η_n + J_n Δv ≤ m · ring for every window n
 //! ```
 //!
-//! with ρ = ‖g‖/r for a trust length r), here with the plant's own levels and m just below
-//! 1. A step is taken when the simulated motion is shorter and spills in no window; r then
+//! with ρ = ‖g‖/r for a trust length r), here with the plant's own levels and m = 0.999.
+//! A step is taken when the simulated motion is shorter and spills in no window; r then
 //! grows by half, and halves otherwise. It stops when r falls below 1e-6 or after the
 //! iteration limit. It uses the simulated liquid itself, which no learner on a real robot
 //! has, and finds a local optimum from its start (θ₁, the demonstrated speed, by default).
