@@ -130,30 +130,19 @@ impl ModelIlc {
             .map(|l| l / c.ring)
             .collect();
         let theta = &last.theta;
-        let m = theta.len();
         let h = 1e-3;
         let model = |t: &Params| -> direx_core::Result<(Vec<f64>, f64)> {
             let plan = policy.rollout(t)?;
             let duration = policy.duration(&plan).unwrap_or(f64::INFINITY);
             Ok((self.cup.model_window_levels(&plan), duration))
         };
-        let (base, t0) = model(theta)?;
-        let mut columns = Vec::with_capacity(m);
-        let mut g = DVector::zeros(m);
-        for i in 0..m {
-            let mut t = theta.clone();
-            t[i] += h;
-            let (levels, duration) = model(&t)?;
-            g[i] = c.duration_weight * (duration - t0) / h;
-            columns.push(levels);
-        }
-        let rows = columns
-            .iter()
-            .map(Vec::len)
-            .chain([base.len(), measured.len()])
-            .min()
-            .unwrap_or(0);
-        let j = DMatrix::from_fn(rows, m, |n, i| (columns[i][n] - base[n]) / (h * c.ring));
+        let Sensitivities {
+            j,
+            g,
+            base,
+            duration: t0,
+        } = sensitivities(&self.cup, theta, h, measured.len(), model)?;
+        let rows = j.nrows();
         let rho = g.norm().max(1e-9) / c.ilc_trust;
         let mut delta = DVector::from_vec(trust_qp(&j, &g, rho, &measured, c.ilc_margin)?);
         let norm = delta.norm();
@@ -180,6 +169,55 @@ impl ModelIlc {
         }
         Ok(theta + delta)
     }
+}
+
+/// Window levels and the duration at θ, and their forward-difference sensitivities.
+pub(super) struct Sensitivities {
+    /// ∂(window peak / ring)/∂θ, windows × θ's length.
+    pub(super) j: DMatrix<f64>,
+    /// The duration cost's gradient, duration_weight × ∂duration/∂θ.
+    pub(super) g: DVector<f64>,
+    /// The window peaks at θ, m.
+    pub(super) base: Vec<f64>,
+    /// The duration at θ, s.
+    pub(super) duration: f64,
+}
+
+/// [`Sensitivities`] of `probe` (window peaks in m and the duration in s of a θ) by forward
+/// differences of step `h`; J has as many rows as the fewest windows any probe had, and at
+/// most `cap`.
+pub(super) fn sensitivities(
+    cup: &Cup,
+    theta: &Params,
+    h: f64,
+    cap: usize,
+    probe: impl Fn(&Params) -> direx_core::Result<(Vec<f64>, f64)>,
+) -> direx_core::Result<Sensitivities> {
+    let c = cup.config();
+    let m = theta.len();
+    let (base, duration) = probe(theta)?;
+    let mut columns = Vec::with_capacity(m);
+    let mut g = DVector::zeros(m);
+    for i in 0..m {
+        let mut t = theta.clone();
+        t[i] += h;
+        let (levels, d) = probe(&t)?;
+        g[i] = c.duration_weight * (d - duration) / h;
+        columns.push(levels);
+    }
+    let rows = columns
+        .iter()
+        .map(Vec::len)
+        .chain([base.len(), cap])
+        .min()
+        .unwrap_or(0);
+    let j = DMatrix::from_fn(rows, m, |n, i| (columns[i][n] - base[n]) / (h * c.ring));
+    Ok(Sensitivities {
+        j,
+        g,
+        base,
+        duration,
+    })
 }
 
 /// The step Δ of [`ModelIlc`]: min gᵀΔ + ½ρ‖Δ‖² subject to measured_n + J_n Δ ≤ margin,

@@ -21,7 +21,7 @@
 use super::{Cup, window_peaks};
 use crate::error::{TaskError, policy};
 use direx_core::Params;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
 /// Settings of [`Cup::reference_optimum`].
@@ -93,24 +93,8 @@ impl Cup {
         let h = 1e-4;
         while iterations < options.max_iterations && trust > 1e-6 {
             iterations += 1;
-            let (base, d0) = probe(&theta)?;
-            let m = theta.len();
-            let mut columns = Vec::with_capacity(m);
-            let mut g = DVector::zeros(m);
-            for i in 0..m {
-                let mut t = theta.clone();
-                t[i] += h;
-                let (levels, d) = probe(&t)?;
-                g[i] = c.duration_weight * (d - d0) / h;
-                columns.push(levels);
-            }
-            let rows = columns
-                .iter()
-                .map(Vec::len)
-                .chain([base.len()])
-                .min()
-                .unwrap_or(0);
-            let j = DMatrix::from_fn(rows, m, |n, i| (columns[i][n] - base[n]) / (h * c.ring));
+            let super::ilc::Sensitivities { j, g, base, .. } =
+                super::ilc::sensitivities(self, &theta, h, usize::MAX, probe)?;
             let measured: Vec<f64> = base.iter().map(|l| l / c.ring).collect();
             let rho = g.norm().max(1e-9) / trust;
             let mut delta = DVector::from_vec(super::ilc::trust_qp(
