@@ -9,7 +9,7 @@
 //! sample interval (one RK4 step, the command change interpolated linearly) for every kernel
 //! weight at once; the bob's output map C_k gives J = ∂p_p/∂θ, samples × 2 by θ.
 
-use super::sim::{Dynamics, State};
+use super::sim::{Dynamics, State, stage_state};
 use nalgebra::{DMatrix, SMatrix};
 
 type Mat8 = SMatrix<f64, 8, 8>;
@@ -283,24 +283,17 @@ fn step_map(
         }
         d
     };
-    let advance = |s: &State, k: &State, f: f64| -> State {
-        let mut o = *s;
-        for i in 0..8 {
-            o[i] += f * k[i];
-        }
-        o
-    };
     let stage = |state: &State, u: [f64; 2], dx: &Mat8x12, du: &SMatrix<f64, 2, 12>| {
         let (am, bm) = linearise(dynamics, state, u);
         (dynamics.derivative(state, u), am * dx + bm * du)
     };
     let (um, d0, dm, d1) = (lerp(w[1]), du(w[0]), du(w[1]), du(w[2]));
     let (k1, dk1) = stage(s, lerp(w[0]), x, &d0);
-    let s2 = advance(s, &k1, 0.5 * h);
+    let s2 = stage_state(s, &k1, 0.5 * h);
     let (k2, dk2) = stage(&s2, um, &(x + dk1 * (0.5 * h)), &dm);
-    let s3 = advance(s, &k2, 0.5 * h);
+    let s3 = stage_state(s, &k2, 0.5 * h);
     let (k3, dk3) = stage(&s3, um, &(x + dk2 * (0.5 * h)), &dm);
-    let s4 = advance(s, &k3, h);
+    let s4 = stage_state(s, &k3, h);
     let (_, dk4) = stage(&s4, lerp(w[2]), &(x + dk3 * h), &d1);
     x + (dk1 + dk2 * 2.0 + dk3 * 2.0 + dk4) * (h / 6.0)
 }

@@ -780,6 +780,14 @@ impl Pendulum {
     }
 }
 
+/// The values of the trial's signal `name`, or the error naming the missing signal.
+fn signal_values(trial: &Trial, name: &'static str) -> direx_core::Result<DMatrix<f64>> {
+    trial
+        .signal(name)
+        .map(|s| s.values.clone())
+        .ok_or(direx_core::Error::MissingSignal { name, id: trial.id })
+}
+
 /// AᵀA (the time-varying step's JᵀWJ for A = √W J): the lower triangle by faer's
 /// triangular product on A's own storage (a dense product of this shape is several times
 /// slower in nalgebra), mirrored.
@@ -878,17 +886,11 @@ impl IlcModel for Pendulum {
                 self.norm_optimal_step(&trial.theta, &delta, &error.values)
             }
             PendulumIlcMap::NormOptimalTv => {
-                let signal_of = |name: &'static str| {
-                    trial
-                        .signal(name)
-                        .map(|s| s.values.clone())
-                        .ok_or(direx_core::Error::MissingSignal { name, id: trial.id })
-                };
                 let (error, wrist, bob, command) = (
-                    signal_of(signal::ILC_ERROR)?,
-                    signal_of(WRIST)?,
-                    signal_of(BOB)?,
-                    signal_of(COMMAND)?,
+                    signal_values(trial, signal::ILC_ERROR)?,
+                    signal_values(trial, WRIST)?,
+                    signal_values(trial, BOB)?,
+                    signal_values(trial, COMMAND)?,
                 );
                 self.norm_optimal_tv_step(&trial.theta, &delta, &error, &wrist, &bob, &command)
             }

@@ -180,7 +180,7 @@ impl Trig {
 
 /// s + f k.
 #[inline(always)]
-fn stage_state(s: &State, k: &State, f: f64) -> State {
+pub(crate) fn stage_state(s: &State, k: &State, f: f64) -> State {
     let mut o = *s;
     for i in 0..8 {
         o[i] += f * k[i];

@@ -27,8 +27,8 @@
 //! prediction is a function of its base trial and radius, kept in a memo), so a
 //! learner rebuilt from a stored history proposes what the original would have.
 
-use super::Pendulum;
 use super::optimum::subproblem;
+use super::{Pendulum, signal_values};
 use direx_core::{
     Exploration, ExploreContext, Explored, Explorer, Params, ProposalId, StreamRng, Trial,
 };
@@ -77,16 +77,11 @@ impl TrustIlc {
 impl Pendulum {
     /// [`TrustIlc`]'s step from the trial `base` within `radius`: Δ and the predicted fall.
     fn trust_step(&self, base: &Trial, radius: f64) -> direx_core::Result<Step> {
-        let signal = |name: &'static str| {
-            base.signal(name)
-                .map(|s| s.values.clone())
-                .ok_or(direx_core::Error::MissingSignal { name, id: base.id })
-        };
-        let error = signal(direx_core::signal::ILC_ERROR)?;
+        let error = signal_values(base, direx_core::signal::ILC_ERROR)?;
         let (wrist, bob, command) = (
-            signal(super::WRIST)?,
-            signal(super::BOB)?,
-            signal(super::COMMAND)?,
+            signal_values(base, super::WRIST)?,
+            signal_values(base, super::BOB)?,
+            signal_values(base, super::COMMAND)?,
         );
         Self::check_paths(&[("e", &error)], self.config.samples)?;
         let jac = self.tv_jacobian(&wrist, &bob, &command, true)?;
