@@ -1,9 +1,13 @@
 //! DMP fit, rollout and single-step costs (targets: rollout 10×5 × 1000 steps ≤ 50 µs,
-//! one 10×50 step ≤ 1 µs, fit 10×50 ≤ 2 ms on a 2-core machine).
+//! one 10×50 step ≤ 1 µs, fit 10×50 ≤ 2 ms on a 2-core machine), and the cached plan
+//! rollout beside a plain C loop of the same arithmetic at `-O3` and `-O3 -march=native`
+//! (target: the plan ≤ 25 µs and at least 1.8× as fast as the faster C build, in one run),
+//! and on every instruction set this CPU offers.
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use direx_bench_c::{Build, Rollout};
 use direx_core::Policy;
-use direx_policies::{Demo, DmpPolicy, FitOptions, Sampling, fit};
+use direx_policies::{Demo, Dmp, DmpPolicy, FitOptions, Isa, Sampling, fit};
 use nalgebra::DMatrix;
 use std::hint::black_box;
 
@@ -36,6 +40,14 @@ fn benches(c: &mut Criterion) {
             &format!("policy plan (cached phase) {dof}x{kernels} x 1000 steps"),
             |b| b.iter(|| policy.plan(black_box(&theta)).unwrap()),
         );
+        if (dof, kernels) == (10, 5) {
+            c_loops(c, &dmp, &sampling, &policy.plan(&theta).unwrap());
+            for isa in Isa::available() {
+                c.bench_function(&format!("rollout {dof}x{kernels} on {isa:?}"), |b| {
+                    b.iter(|| dmp.rollout_on(black_box(&sampling), isa).unwrap())
+                });
+            }
+        }
         if (dof, kernels) == (10, 50) {
             let mut state = dmp.initial_state();
             c.bench_function("single step 10x50", |b| {
@@ -47,6 +59,61 @@ fn benches(c: &mut Criterion) {
                 })
             });
         }
+    }
+}
+
+/// The C loop at both optimisation levels on the cached plan's inputs. The `-O3` build must
+/// reproduce `plan` bit for bit (the same arithmetic); the native build may fuse
+/// multiply-adds, so only its distance is printed.
+fn c_loops(c: &mut Criterion, dmp: &Dmp, sampling: &Sampling, plan: &direx_core::Plan) {
+    let (dof, k) = (dmp.dof(), dmp.n_kernels());
+    let gains = dmp.gains();
+    let inv_tau = 1.0 / dmp.tau();
+    let steps = plan.len();
+    // The cached phase: the same recurrence as the policy's (x₀ = 1, ẋ = −α_x x/τ).
+    let mut gs = vec![0.0; steps * k];
+    let mut x = 1.0f64;
+    for g in gs.chunks_exact_mut(k) {
+        dmp.kernels().forcing_into(x, g);
+        x += -(gains.alpha_x * x) * inv_tau * sampling.dt;
+    }
+    let weights = dmp.theta();
+    let job = Rollout {
+        weights: weights.as_slice(),
+        start: dmp.start(),
+        goal: dmp.goal(),
+        gs: &gs,
+        k,
+        inv_tau,
+        dt: sampling.dt,
+        alpha_z: gains.alpha_z,
+        beta_z: gains.beta_z,
+    };
+    let n = steps * dof;
+    let (mut pos, mut vel, mut acc) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    for build in [Build::O3, Build::Native] {
+        direx_bench_c::run(build, &job, &mut pos, &mut vel, &mut acc);
+        let gap = [
+            (&pos, &plan.position),
+            (&vel, &plan.velocity),
+            (&acc, &plan.acceleration),
+        ]
+        .iter()
+        .flat_map(|(c, r)| c.iter().zip(r.as_slice()).map(|(a, b)| (a - b).abs()))
+        .fold(0.0f64, f64::max);
+        if build == Build::O3 {
+            assert!(
+                gap == 0.0,
+                "the -O3 C loop differs from the rollout by {gap}"
+            );
+        }
+        eprintln!("C loop {build:?}: largest difference from the rollout {gap:e}");
+        c.bench_function(&format!("C loop {build:?} {dof}x{k} x 1000 steps"), |b| {
+            b.iter(|| {
+                direx_bench_c::run(build, black_box(&job), &mut pos, &mut vel, &mut acc);
+                black_box(&pos);
+            })
+        });
     }
 }
 

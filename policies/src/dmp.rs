@@ -28,6 +28,7 @@
 
 use crate::basis::Kernels;
 use crate::error::{PolicyError, Result, finite, positive, same};
+use crate::simd::Isa;
 use crate::speed::SpeedProfile;
 use direx_core::Plan;
 use nalgebra::{DMatrix, DVector};
@@ -331,7 +332,20 @@ impl Dmp {
 
     /// Integrates the DMP (see the module docs) and returns the sampled trajectory.
     pub fn rollout(&self, sampling: &Sampling) -> Result<Plan> {
-        self.integrate(&self.weights, sampling, None)
+        self.integrate(&self.weights, sampling, None, Isa::best())
+    }
+
+    /// [`rollout`](Self::rollout) on a chosen instruction set (the same bits on every one;
+    /// see [`crate::simd`]), or an error if this CPU or build cannot run it.
+    pub fn rollout_on(&self, sampling: &Sampling, isa: Isa) -> Result<Plan> {
+        if !isa.is_available() {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+                name: "isa",
+                requirement: "an instruction set this CPU and build can run (Isa::available)",
+                value: f64::NAN,
+            }));
+        }
+        self.integrate(&self.weights, sampling, None, isa)
     }
 
     /// The integrator behind [`rollout`](Self::rollout) and the cached policy path: weights
@@ -341,6 +355,7 @@ impl Dmp {
         weights: &[f64],
         sampling: &Sampling,
         cache: Option<&PhaseCache>,
+        isa: Isa,
     ) -> Result<Plan> {
         let n_steps = sampling.steps(self.tau)?;
         if let Some(s) = &self.speed {
@@ -486,13 +501,13 @@ impl Dmp {
         macro_rules! dispatch {
             ($plain:literal) => {
                 match dof {
-                    1..=2 => job.run::<2, $plain>(&mut out),
-                    3..=4 => job.run::<4, $plain>(&mut out),
-                    5..=6 => job.run::<6, $plain>(&mut out),
-                    7..=8 => job.run::<8, $plain>(&mut out),
-                    9..=10 => job.run::<10, $plain>(&mut out),
-                    11..=12 => job.run::<12, $plain>(&mut out),
-                    _ => job.run::<8, $plain>(&mut out),
+                    1..=2 => job.run_on::<2, $plain>(isa, &mut out),
+                    3..=4 => job.run_on::<4, $plain>(isa, &mut out),
+                    5..=6 => job.run_on::<6, $plain>(isa, &mut out),
+                    7..=8 => job.run_on::<8, $plain>(isa, &mut out),
+                    9..=10 => job.run_on::<10, $plain>(isa, &mut out),
+                    11..=12 => job.run_on::<12, $plain>(isa, &mut out),
+                    _ => job.run_on::<8, $plain>(isa, &mut out),
                 }
             };
         }
@@ -506,7 +521,7 @@ impl Dmp {
             out.record_time(n as f64 * dt, xs[n]);
         }
         let plan = out.finish();
-        check_plan(&plan)?;
+        check_plan(&plan, isa)?;
         Ok(plan)
     }
 }
@@ -537,6 +552,34 @@ struct Transform<'a> {
 }
 
 impl Transform<'_> {
+    /// [`run`](Self::run) compiled for `isa`, which the caller has checked is available.
+    #[inline(always)]
+    fn run_on<const L: usize, const PLAIN: bool>(&self, isa: Isa, out: &mut Recorder) {
+        match isa {
+            #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+            // SAFETY: `isa` is available (checked by `Isa::is_available`), so the CPU has
+            // the instructions the function is compiled for.
+            Isa::Avx512 => unsafe { self.run_avx512::<L, PLAIN>(out) },
+            #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+            // SAFETY: as above.
+            Isa::Avx2 => unsafe { self.run_avx2::<L, PLAIN>(out) },
+            _ => self.run::<L, PLAIN>(out),
+        }
+    }
+
+    #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+    #[target_feature(enable = "avx2")]
+    fn run_avx2<const L: usize, const PLAIN: bool>(&self, out: &mut Recorder) {
+        self.run::<L, PLAIN>(out)
+    }
+
+    #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+    #[target_feature(enable = "avx512f")]
+    fn run_avx512<const L: usize, const PLAIN: bool>(&self, out: &mut Recorder) {
+        self.run::<L, PLAIN>(out)
+    }
+
+    #[inline(always)]
     fn run<const L: usize, const PLAIN: bool>(&self, out: &mut Recorder) {
         let Self {
             weights,
@@ -786,13 +829,17 @@ impl Recorder {
 
 /// A rollout with a NaN or infinite sample is an error naming the first one (e.g. a DMP
 /// with huge weights or goals overflows).
-pub(crate) fn check_plan(plan: &Plan) -> Result<()> {
+pub(crate) fn check_plan(plan: &Plan, isa: Isa) -> Result<()> {
     for (what, m) in [
         ("position", &plan.position),
         ("velocity", &plan.velocity),
         ("acceleration", &plan.acceleration),
     ] {
-        // Row-major search, so that the earliest sample is named.
+        // A contiguous pass first (the common case: all finite); only a plan that fails it
+        // is searched row-major, so that the earliest sample is named.
+        if crate::simd::all_finite(isa, m.as_slice()) {
+            continue;
+        }
         for r in 0..m.nrows() {
             if let Some(d) = (0..m.ncols()).find(|&d| !m[(r, d)].is_finite()) {
                 return Err(PolicyError::NonFiniteRollout {

@@ -29,6 +29,7 @@ pub mod fit;
 pub mod limits;
 mod lsq;
 pub mod policy;
+pub mod simd;
 pub mod speed;
 pub mod tabulated;
 
@@ -39,5 +40,6 @@ pub use file::{DmpFile, SpeedFile};
 pub use fit::{Demo, FitOptions, PhaseModel, Solver, check_time, derivative, fit};
 pub use lsq::{Constraints, conic_program, quadratic_program};
 pub use policy::{DmpPolicy, SpeedPolicy};
+pub use simd::Isa;
 pub use speed::{DEFAULT_NU_MIN, SpeedProfile};
 pub use tabulated::PhaseEnd;

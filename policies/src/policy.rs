@@ -51,9 +51,12 @@ impl Policy for DmpPolicy {
     fn plan(&self, theta: &Params) -> direx_core::Result<Plan> {
         direx_core::validate::same_len("theta", self.n_params(), theta.len())?;
         direx_core::validate::finite("theta", theta.as_slice())?;
-        Ok(self
-            .dmp
-            .integrate(theta.as_slice(), &self.sampling, Some(&self.cache))?)
+        Ok(self.dmp.integrate(
+            theta.as_slice(),
+            &self.sampling,
+            Some(&self.cache),
+            crate::simd::Isa::best(),
+        )?)
     }
 
     fn basis(&self) -> Option<&dyn LinearBasis> {

@@ -449,6 +449,44 @@ fn every_lane_width_matches_stepping_bit_for_bit() {
     }
 }
 
+/// Every instruction set the CPU offers gives the baseline's bits, with and without a
+/// speed profile, for every lane width; a set the CPU lacks is an error, not a crash.
+#[test]
+fn every_instruction_set_gives_the_baseline_bits() {
+    let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let available = Isa::available();
+    assert_eq!(available[0], Isa::Baseline);
+    assert!(available.contains(&Isa::best()));
+    for dof in [1usize, 3, 5, 8, 10, 12, 13, 21] {
+        let start: Vec<f64> = (0..dof).map(|d| 0.1 * d as f64).collect();
+        let goal: Vec<f64> = (0..dof).map(|d| 1.0 - 0.07 * d as f64).collect();
+        let bump: Vec<f64> = (0..dof).map(|d| 0.3 * (d as f64).cos()).collect();
+        let plain = fit_n(&smooth_demo(&start, &goal, &bump, 0.3), 6);
+        let m = Kernels::spaced(3, plain.gains().alpha_x).unwrap();
+        let speed = SpeedProfile::new(m, vec![0.4, -0.3, 0.2]).unwrap();
+        for dmp in [plain.clone(), plain.with_speed(speed)] {
+            let s = Sampling::every_step(0.001);
+            let base = dmp.rollout_on(&s, Isa::Baseline).unwrap();
+            for &isa in &available {
+                let plan = dmp.rollout_on(&s, isa).unwrap();
+                assert_eq!(bits(&base.position), bits(&plan.position), "{isa:?} {dof}");
+                assert_eq!(bits(&base.velocity), bits(&plan.velocity), "{isa:?} {dof}");
+                assert_eq!(bits(&base.acceleration), bits(&plan.acceleration));
+                assert_eq!(base.time, plan.time);
+            }
+        }
+    }
+    for isa in [Isa::Avx2, Isa::Avx512] {
+        if !isa.is_available() {
+            let dmp = fit_n(&smooth_demo(&[0.0], &[1.0], &[0.2], 0.3), 6);
+            let err = dmp
+                .rollout_on(&Sampling::every_step(0.001), isa)
+                .unwrap_err();
+            assert!(err.to_string().contains("isa"), "{err}");
+        }
+    }
+}
+
 /// PI² asks for the activations at the phase stamps of the plans; the policy copies them
 /// from its phase cache there, and must give exactly what evaluating the kernels gives,
 /// on the grid and off it.
