@@ -357,114 +357,22 @@ impl Dmp {
         cache: Option<&PhaseCache>,
         isa: Isa,
     ) -> Result<Plan> {
-        let n_steps = sampling.steps(self.tau)?;
-        if let Some(s) = &self.speed {
-            s.check_kernels()?;
-        }
+        let (n_steps, max_steps, x_end) = self.schedule(sampling, self.dof())?;
         let dof = self.dof();
         let k = self.n_kernels();
         let Gains {
-            alpha_z,
-            beta_z,
-            alpha_x,
+            alpha_z, beta_z, ..
         } = self.gains;
         let inv_tau = 1.0 / self.tau;
         let dt = sampling.dt;
-        // The longest run: ν never falls below ν_min, so at most n_steps/ν_min steps.
-        let max_steps = match &self.speed {
-            Some(s) => {
-                let m = (n_steps as f64 / s.nu_min()).ceil() + 16.0;
-                if m > crate::limits::MAX_STEPS as f64 {
-                    return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
-                        name: "nu_min",
-                        requirement: "large enough that duration / (nu_min dt) is at most 1e7 Euler steps (limits::MAX_STEPS)",
-                        value: s.nu_min(),
-                    }));
-                }
-                m as usize
-            }
-            None => n_steps,
-        };
-        if !crate::limits::table_fits(max_steps + 1, k) {
-            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
-                name: "dt",
-                requirement: "such that steps × kernels is at most 5e7 (limits::MAX_TABLE_VALUES)",
-                value: dt,
-            }));
-        }
-        let rows_max = max_steps / sampling.every + 1;
-        if !crate::limits::table_fits(rows_max, dof) {
-            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
-                name: "dt",
-                requirement: "such that recorded samples × DOF is at most 5e7 (limits::MAX_TABLE_VALUES); record fewer steps with a larger `every`",
-                value: dt,
-            }));
-        }
-        let nu_max = self.speed.as_ref().map_or(1.0, SpeedProfile::nu_bound);
-        check_euler(nu_max * dt * inv_tau, self.gains)?;
-        // The plain DMP's phase at the end of its run: a speed-profile run stops there.
-        let x_end = if self.speed.is_some() {
-            let mut x = 1.0f64;
-            for _ in 0..n_steps {
-                x += phase_rate(1.0, alpha_x, x, inv_tau) * dt;
-            }
-            x
-        } else {
-            f64::NAN
-        };
         // Pass 1: phase x_n, speed ν_n, ν̇_n and forcing regressors g_n of every step. None
         // depends on y or z, so they are computed ahead of the transformation systems.
-        let (mut own_x, mut own_g, mut nus, mut nu_dots) = (vec![], vec![], vec![], vec![]);
-        if cache.is_none() {
-            // Reserved up front (growing by doubling copies them ~log₂(steps) times): the
-            // plain run's exact length; a speed-profile run's length at ν ≡ 1, as a start.
-            let cap = n_steps + 1;
-            own_x.reserve_exact(cap);
-            own_g.reserve_exact(cap * k);
-            if self.speed.is_some() {
-                nus.reserve_exact(cap);
-                nu_dots.reserve_exact(cap);
-            }
-        }
-        let (xs, gs): (&[f64], &[f64]) = match cache {
-            Some(c) => (&c.x, &c.g),
+        let own;
+        let (xs, gs, nus, nu_dots): (&[f64], &[f64], &[f64], &[f64]) = match cache {
+            Some(c) => (&c.x, &c.g, &[], &[]),
             None => {
-                let m = self.speed.as_ref().map_or(0, |s| s.kernels().len());
-                let (mut spsi, mut sdpsi) = (vec![0.0; m], vec![0.0; m]);
-                let mut g = vec![0.0; k];
-                let mut x = 1.0f64;
-                let mut n = 0usize;
-                loop {
-                    if x <= 0.0 {
-                        return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
-                            name: "dt",
-                            requirement: "small enough that nu * alpha_x * dt / tau < 1",
-                            value: dt,
-                        }));
-                    }
-                    let (nu, nu_dot) = match &self.speed {
-                        Some(s) => {
-                            let (nu, slope) = s.nu_and_slope(x, &mut spsi, &mut sdpsi);
-                            (nu, slope * phase_rate(nu, alpha_x, x, inv_tau))
-                        }
-                        None => (1.0, 0.0),
-                    };
-                    own_x.push(x);
-                    nus.push(nu);
-                    nu_dots.push(nu_dot);
-                    self.kernels.forcing_into(x, &mut g);
-                    own_g.extend_from_slice(&g);
-                    let last = match &self.speed {
-                        None => n == n_steps,
-                        Some(_) => x <= x_end || n == max_steps,
-                    };
-                    if last {
-                        break;
-                    }
-                    x += phase_rate(nu, alpha_x, x, inv_tau) * dt;
-                    n += 1;
-                }
-                (&own_x, &own_g)
+                own = self.phase_pass(dt, n_steps, max_steps, x_end)?;
+                (&own.x, &own.g, &own.nu, &own.nu_dot)
             }
         };
         let steps = xs.len();
@@ -523,6 +431,132 @@ impl Dmp {
         let plan = out.finish();
         check_plan(&plan, isa)?;
         Ok(plan)
+    }
+    /// Checks a run's settings and sizes before anything is allocated and returns its
+    /// length: Euler steps at ν ≡ 1, the most steps a speed profile may take, and the
+    /// phase at which a speed-profile run stops (NaN without one). `dof` is the number of
+    /// columns each recorded table will have.
+    pub(crate) fn schedule(&self, sampling: &Sampling, dof: usize) -> Result<(usize, usize, f64)> {
+        let n_steps = sampling.steps(self.tau)?;
+        if let Some(s) = &self.speed {
+            s.check_kernels()?;
+        }
+        let k = self.n_kernels();
+        let alpha_x = self.gains.alpha_x;
+        let inv_tau = 1.0 / self.tau;
+        let dt = sampling.dt;
+        // The longest run: ν never falls below ν_min, so at most n_steps/ν_min steps.
+        let max_steps = match &self.speed {
+            Some(s) => {
+                let m = (n_steps as f64 / s.nu_min()).ceil() + 16.0;
+                if m > crate::limits::MAX_STEPS as f64 {
+                    return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+                        name: "nu_min",
+                        requirement: "large enough that duration / (nu_min dt) is at most 1e7 Euler steps (limits::MAX_STEPS)",
+                        value: s.nu_min(),
+                    }));
+                }
+                m as usize
+            }
+            None => n_steps,
+        };
+        if !crate::limits::table_fits(max_steps + 1, k) {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+                name: "dt",
+                requirement: "such that steps × kernels is at most 5e7 (limits::MAX_TABLE_VALUES)",
+                value: dt,
+            }));
+        }
+        let rows_max = max_steps / sampling.every + 1;
+        if !crate::limits::table_fits(rows_max, dof) {
+            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+                name: "dt",
+                requirement: "such that recorded samples × DOF is at most 5e7 (limits::MAX_TABLE_VALUES); record fewer steps with a larger `every`",
+                value: dt,
+            }));
+        }
+        let nu_max = self.speed.as_ref().map_or(1.0, SpeedProfile::nu_bound);
+        check_euler(nu_max * dt * inv_tau, self.gains)?;
+        // The plain DMP's phase at the end of its run: a speed-profile run stops there.
+        let x_end = if self.speed.is_some() {
+            let mut x = 1.0f64;
+            for _ in 0..n_steps {
+                x += phase_rate(1.0, alpha_x, x, inv_tau) * dt;
+            }
+            x
+        } else {
+            f64::NAN
+        };
+        Ok((n_steps, max_steps, x_end))
+    }
+
+    /// The θ-independent pass of a rollout: phase x_n, speed ν_n, ν̇_n and forcing
+    /// regressors g_n of every Euler step (ν and ν̇ empty without a speed profile), for a run
+    /// of `n_steps` at ν ≡ 1, at most `max_steps`, that stops (with a speed profile) at the
+    /// first phase at or below `x_end`.
+    pub(crate) fn phase_pass(
+        &self,
+        dt: f64,
+        n_steps: usize,
+        max_steps: usize,
+        x_end: f64,
+    ) -> Result<PhasePass> {
+        let k = self.n_kernels();
+        let alpha_x = self.gains.alpha_x;
+        let inv_tau = 1.0 / self.tau;
+        let (mut own_x, mut own_g, mut nus, mut nu_dots) = (vec![], vec![], vec![], vec![]);
+        // Reserved up front (growing by doubling copies them ~log₂(steps) times): the
+        // plain run's exact length; a speed-profile run's length at ν ≡ 1, as a start.
+        let cap = n_steps + 1;
+        own_x.reserve_exact(cap);
+        own_g.reserve_exact(cap * k);
+        if self.speed.is_some() {
+            nus.reserve_exact(cap);
+            nu_dots.reserve_exact(cap);
+        }
+        let m = self.speed.as_ref().map_or(0, |s| s.kernels().len());
+        let (mut spsi, mut sdpsi) = (vec![0.0; m], vec![0.0; m]);
+        let mut g = vec![0.0; k];
+        let mut x = 1.0f64;
+        let mut n = 0usize;
+        loop {
+            if x <= 0.0 {
+                return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+                    name: "dt",
+                    requirement: "small enough that nu * alpha_x * dt / tau < 1",
+                    value: dt,
+                }));
+            }
+            let (nu, nu_dot) = match &self.speed {
+                Some(s) => {
+                    let (nu, slope) = s.nu_and_slope(x, &mut spsi, &mut sdpsi);
+                    (nu, slope * phase_rate(nu, alpha_x, x, inv_tau))
+                }
+                None => (1.0, 0.0),
+            };
+            own_x.push(x);
+            if self.speed.is_some() {
+                nus.push(nu);
+                nu_dots.push(nu_dot);
+            }
+            self.kernels.forcing_into(x, &mut g);
+            own_g.extend_from_slice(&g);
+            let last = match &self.speed {
+                None => n == n_steps,
+                Some(_) => x <= x_end || n == max_steps,
+            };
+            if last {
+                break;
+            }
+            x += phase_rate(nu, alpha_x, x, inv_tau) * dt;
+            n += 1;
+        }
+        Ok(PhasePass {
+            x: own_x,
+            g: own_g,
+            nu: nus,
+            nu_dot: nu_dots,
+        })
     }
 }
 
@@ -852,6 +886,14 @@ pub(crate) fn check_plan(plan: &Plan, isa: Isa) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The phase-dependent parts of a rollout (see [`Dmp::phase_pass`]).
+pub(crate) struct PhasePass {
+    pub(crate) x: Vec<f64>,
+    pub(crate) g: Vec<f64>,
+    pub(crate) nu: Vec<f64>,
+    pub(crate) nu_dot: Vec<f64>,
 }
 
 /// θ-independent parts of a plain-DMP rollout at fixed timing: the phase x_n at every
