@@ -369,7 +369,7 @@ impl Dmp {
         // depends on y or z, so they are computed ahead of the transformation systems.
         let own;
         let (xs, gs, nus, nu_dots): (&[f64], &[f64], &[f64], &[f64]) = match cache {
-            Some(c) => (&c.x, &c.g, &[], &[]),
+            Some(c) => (&c.x, &c.g, &c.nu, &c.nu_dot),
             None => {
                 own = self.phase_pass(dt, n_steps, max_steps, x_end)?;
                 (&own.x, &own.g, &own.nu, &own.nu_dot)
@@ -393,8 +393,8 @@ impl Dmp {
             start: &self.start,
             goal: &self.goal,
             gs: &gs[..steps * k],
-            nus: &nus,
-            nu_dots: &nu_dots,
+            nus,
+            nu_dots,
             k,
             every,
             first_due,
@@ -500,7 +500,7 @@ impl Dmp {
         n_steps: usize,
         max_steps: usize,
         x_end: f64,
-    ) -> Result<PhasePass> {
+    ) -> Result<PhaseCache> {
         let k = self.n_kernels();
         let alpha_x = self.gains.alpha_x;
         let inv_tau = 1.0 / self.tau;
@@ -551,7 +551,7 @@ impl Dmp {
             x += phase_rate(nu, alpha_x, x, inv_tau) * dt;
             n += 1;
         }
-        Ok(PhasePass {
+        Ok(PhaseCache {
             x: own_x,
             g: own_g,
             nu: nus,
@@ -888,43 +888,23 @@ pub(crate) fn check_plan(plan: &Plan, isa: Isa) -> Result<()> {
     Ok(())
 }
 
-/// The phase-dependent parts of a rollout (see [`Dmp::phase_pass`]).
-pub(crate) struct PhasePass {
+/// θ-independent parts of a rollout at fixed timing: the phase x_n at every Euler step,
+/// the forcing regressors x_n Ψ̄(x_n), row-major steps × K, and with a speed profile ν_n
+/// and ν̇_n (empty for the plain DMP, ν ≡ 1).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct PhaseCache {
     pub(crate) x: Vec<f64>,
     pub(crate) g: Vec<f64>,
     pub(crate) nu: Vec<f64>,
     pub(crate) nu_dot: Vec<f64>,
 }
 
-/// θ-independent parts of a plain-DMP rollout at fixed timing: the phase x_n at every
-/// Euler step and the forcing regressors x_n Ψ̄(x_n), row-major (steps + 1) × K.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct PhaseCache {
-    pub(crate) x: Vec<f64>,
-    pub(crate) g: Vec<f64>,
-}
-
 impl PhaseCache {
-    /// The cache for `dmp` (its τ, α_x and kernels) at `sampling`; the same recurrence as
-    /// [`Dmp::integrate`] at ν ≡ 1, so cached and uncached rollouts agree bit for bit.
+    /// The cache for `dmp` (its τ, α_x, kernels and speed profile) at `sampling`: the phase
+    /// pass of [`Dmp::integrate`] itself, with its checks, so cached and uncached rollouts
+    /// agree bit for bit.
     pub(crate) fn new(dmp: &Dmp, sampling: &Sampling) -> Result<Self> {
-        let n_steps = sampling.steps(dmp.tau)?;
-        let k = dmp.n_kernels();
-        if !crate::limits::table_fits(n_steps + 1, k) {
-            return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
-                name: "dt",
-                requirement: "such that steps × kernels is at most 5e7 (limits::MAX_TABLE_VALUES)",
-                value: sampling.dt,
-            }));
-        }
-        let mut x = Vec::with_capacity(n_steps + 1);
-        let mut g = vec![0.0; (n_steps + 1) * k];
-        let mut xn = 1.0f64;
-        for n in 0..=n_steps {
-            x.push(xn);
-            dmp.kernels.forcing_into(xn, &mut g[n * k..(n + 1) * k]);
-            xn += phase_rate(1.0, dmp.gains.alpha_x, xn, 1.0 / dmp.tau) * sampling.dt;
-        }
-        Ok(Self { x, g })
+        let (n_steps, max_steps, x_end) = dmp.schedule(sampling, dmp.dof())?;
+        dmp.phase_pass(sampling.dt, n_steps, max_steps, x_end)
     }
 }

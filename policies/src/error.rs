@@ -30,6 +30,17 @@ pub enum PolicyError {
         /// Its DOF.
         dof: usize,
     },
+    /// An orientation is not a unit quaternion (its norm is off 1 by more than the
+    /// tolerance [`crate::pose::UNIT_TOLERANCE`], or it is not finite).
+    #[error("{what}[{index}] is not a unit quaternion (norm {})", direx_core::validate::Num(*norm))]
+    NotUnitQuaternion {
+        /// Which orientation or sequence.
+        what: &'static str,
+        /// Its index (sample).
+        index: usize,
+        /// Its norm.
+        norm: f64,
+    },
     /// The demonstration spans no time (τ = t_T − t_1 = 0).
     #[error("the demonstration has zero duration")]
     ZeroDuration,

@@ -282,22 +282,49 @@ pub(crate) fn weights_for(
         }));
     }
     let Gains {
-        alpha_z,
-        beta_z,
-        alpha_x,
+        alpha_z, beta_z, ..
     } = dmp.gains;
     let tau = dmp.tau;
-    let mut g = vec![0.0; n * k];
     let mut f = vec![0.0; n * d];
     for i in 0..n {
-        let x = options.phase.at(t[i], tau, alpha_x)?;
-        dmp.kernels.forcing_into(x, &mut g[i * k..(i + 1) * k]);
         for j in 0..d {
             f[i * d + j] = tau * tau * ydd[(i, j)] + alpha_z * tau * yd[(i, j)]
                 - alpha_z * beta_z * (dmp.goal[j] - y[(i, j)]);
         }
     }
-    finite("fit targets", &f)?;
+    solve_forcing(dmp, t, &f, d, options)
+}
+
+/// The weights whose forcing term f(x(t_k)) (eq. 4) best fits the targets `f` (row-major
+/// samples × `d`) in least squares, on `dmp`'s τ, α_x and kernels, by `options`' phase
+/// model and solver path.
+pub(crate) fn solve_forcing(
+    dmp: &Dmp,
+    t: &[f64],
+    f: &[f64],
+    d: usize,
+    options: &FitOptions,
+) -> Result<Vec<f64>> {
+    let (n, k) = (t.len(), dmp.n_kernels());
+    if n < k {
+        return Err(PolicyError::TooFewSamples {
+            samples: n,
+            kernels: k,
+        });
+    }
+    if !crate::limits::table_fits(n, k) || !crate::limits::table_fits(n, d) {
+        return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
+            name: "samples × kernels",
+            requirement: "at most 5e7 (limits::MAX_TABLE_VALUES); fit fewer kernels or subsample the demonstration",
+            value: n as f64 * k as f64,
+        }));
+    }
+    let mut g = vec![0.0; n * k];
+    for i in 0..n {
+        let x = options.phase.at(t[i], dmp.tau, dmp.gains.alpha_x)?;
+        dmp.kernels.forcing_into(x, &mut g[i * k..(i + 1) * k]);
+    }
+    finite("fit targets", f)?;
     let direct = match options.solver {
         Solver::Auto => options.constraints.is_empty(),
         Solver::Direct => {
@@ -311,9 +338,9 @@ pub(crate) fn weights_for(
         Solver::Qp => false,
     };
     if direct {
-        least_squares(&g, n, k, &f, d)
+        least_squares(&g, n, k, f, d)
     } else {
-        constrained_least_squares(&g, n, k, &f, d, &options.constraints)
+        constrained_least_squares(&g, n, k, f, d, &options.constraints)
     }
 }
 
