@@ -8,7 +8,8 @@
 use direx_core::Plan;
 use direx_core::validate::Num;
 use direx_policies::limits::{MAX_FILE_BYTES, echo};
-use direx_policies::{Demo, PolicyError};
+use direx_policies::pose::POSE_COLUMNS;
+use direx_policies::{Demo, PolicyError, PoseDemo, Quat};
 use nalgebra::DMatrix;
 use std::fmt;
 use std::io::{Read, Write};
@@ -62,6 +63,136 @@ impl InputError {
 pub fn read_demo_csv(path: &Path) -> Result<Demo, InputError> {
     let text = read_input(path, MAX_FILE_BYTES)?;
     parse_demo_csv(&text, &path.display().to_string())
+}
+
+/// The first columns of a pose demonstration.
+pub const POSE_HEADER: [&str; 8] = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"];
+
+/// The optional velocity columns of a pose demonstration.
+pub const POSE_VELOCITY: [&str; 6] = ["vx", "vy", "vz", "wx", "wy", "wz"];
+
+/// The optional acceleration columns of a pose demonstration.
+pub const POSE_ACCELERATION: [&str; 6] = ["ax", "ay", "az", "dwx", "dwy", "dwz"];
+
+/// A demonstration of either kind.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AnyDemo {
+    /// Per-DOF positions (`t,y1..yD…`).
+    Joint(Demo),
+    /// Cartesian poses (`t,x,y,z,qw,qx,qy,qz…`).
+    Pose(PoseDemo),
+}
+
+/// Reads a demonstration CSV of either kind, told apart by its header.
+pub fn read_any_demo_csv(path: &Path) -> Result<AnyDemo, InputError> {
+    let text = read_input(path, MAX_FILE_BYTES)?;
+    let file = path.display().to_string();
+    if is_pose_csv(&text) {
+        parse_pose_csv(&text, &file).map(AnyDemo::Pose)
+    } else {
+        parse_demo_csv(&text, &file).map(AnyDemo::Joint)
+    }
+}
+
+/// Whether the CSV text's first line starts with the pose header.
+pub fn is_pose_csv(text: &str) -> bool {
+    let first = text.lines().next().unwrap_or("");
+    let fields: Vec<&str> = first.split(',').map(str::trim).collect();
+    fields.len() >= POSE_HEADER.len() && fields[..POSE_HEADER.len()] == POSE_HEADER
+}
+
+/// Parses a pose demonstration CSV (see the module docs); `file` names it in errors.
+pub fn parse_pose_csv(text: &str, file: &str) -> Result<PoseDemo, InputError> {
+    let table = parse_numbers_csv(text, file)?;
+    let header = table.header.unwrap_or_default();
+    let mut expected: Vec<&str> = POSE_HEADER.to_vec();
+    let derivatives = match header.len() {
+        8 => 0,
+        14 => 1,
+        20 => 2,
+        n => {
+            return Err(InputError::new(
+                file,
+                Some(1),
+                None,
+                format!(
+                    "{n} columns; a pose demonstration has 8, 14 or 20 (t,x,y,z,qw,qx,qy,qz[,vx,vy,vz,wx,wy,wz[,ax,ay,az,dwx,dwy,dwz]])"
+                ),
+            ));
+        }
+    };
+    if derivatives >= 1 {
+        expected.extend(POSE_VELOCITY);
+    }
+    if derivatives == 2 {
+        expected.extend(POSE_ACCELERATION);
+    }
+    if let Some(c) = (0..expected.len()).find(|&c| header[c] != expected[c]) {
+        return Err(InputError::new(
+            file,
+            Some(1),
+            Some(&header[c]),
+            format!("expected column `{}` here", expected[c]),
+        ));
+    }
+    let rows = &table.rows;
+    if rows.len() < 2 {
+        return Err(InputError::new(
+            file,
+            None,
+            None,
+            format!("{} data rows; a demonstration needs at least 2", rows.len()),
+        ));
+    }
+    let n = rows.len();
+    let t: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+    let block = |first: usize, cols: usize| DMatrix::from_fn(n, cols, |k, j| rows[k][first + j]);
+    let q: Vec<Quat> = rows.iter().map(|r| [r[4], r[5], r[6], r[7]]).collect();
+    let to_input = |e: PolicyError| InputError::new(file, None, None, e.to_string());
+    if derivatives == 0 {
+        return PoseDemo::from_poses(t, block(1, 3), &q).map_err(to_input);
+    }
+    let position = block(1, 3);
+    let (v, w) = (block(8, 3), block(11, 3));
+    let (a, wd) = if derivatives == 2 {
+        (block(14, 3), block(17, 3))
+    } else {
+        check_rows(file, &t)?;
+        (
+            direx_policies::derivative(&t, &v),
+            direx_policies::derivative(&t, &w),
+        )
+    };
+    let demo = Demo::new(t, position, v, a).map_err(to_input)?;
+    PoseDemo::new(demo, &q, w, wd).map_err(to_input)
+}
+
+/// Sample times that strictly increase, or the error naming the first that does not.
+fn check_rows(file: &str, t: &[f64]) -> Result<(), InputError> {
+    direx_policies::check_time(t).map_err(|e| InputError::new(file, None, Some("t"), e.to_string()))
+}
+
+/// Writes a pose plan (7 columns, see [`direx_policies::pose`]) as CSV
+/// `t,x,y,z,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz,ax,ay,az,dwx,dwy,dwz`: position, orientation,
+/// velocity, angular velocity, acceleration and angular acceleration.
+pub fn write_pose_plan_csv(plan: &Plan, mut out: impl Write) -> std::io::Result<()> {
+    let (_, omega, omega_dot) = direx_policies::pose::angular(plan)
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))?;
+    let mut header: Vec<&str> = vec!["t"];
+    header.extend(POSE_COLUMNS);
+    header.extend(POSE_VELOCITY);
+    header.extend(POSE_ACCELERATION);
+    writeln!(out, "{}", header.join(","))?;
+    for k in 0..plan.len() {
+        let mut row = vec![plan.time[k].to_string()];
+        row.extend((0..7).map(|j| plan.position[(k, j)].to_string()));
+        row.extend((0..3).map(|j| plan.velocity[(k, j)].to_string()));
+        row.extend((0..3).map(|j| omega[(k, j)].to_string()));
+        row.extend((0..3).map(|j| plan.acceleration[(k, j)].to_string()));
+        row.extend((0..3).map(|j| omega_dot[(k, j)].to_string()));
+        writeln!(out, "{}", row.join(","))?;
+    }
+    Ok(())
 }
 
 /// Reads the UTF-8 text input `path` (`-` is standard input) of at most `cap` bytes,

@@ -363,3 +363,115 @@ fn the_trial_log_has_one_line_per_trial() {
         ]
     );
 }
+
+/// A pose demonstration (t,x,y,z,qw,qx,qy,qz, some rows with the sign flipped) fits a pose
+/// DMP whose rollout writes position, quaternion, velocity and angular velocity columns
+/// and ends at the demonstrated pose; a non-unit quaternion is a one-line error.
+#[test]
+fn a_pose_demonstration_fits_and_rolls_out_a_pose_dmp() {
+    let demo = scratch("pose.csv");
+    let mut text = String::from("t,x,y,z,qw,qx,qy,qz\n");
+    for k in 0..=250 {
+        let t = k as f64 * 0.004;
+        let m = 10.0 * t.powi(3) - 15.0 * t.powi(4) + 6.0 * t.powi(5);
+        let (c, s) = ((0.5 * m).cos(), (0.5 * m).sin());
+        let sign = if k % 4 == 3 { -1.0 } else { 1.0 };
+        let q = [c, 0.6 * s, 0.0, 0.8 * s].map(|v| sign * v);
+        text.push_str(&format!(
+            "{t},{},{},{},{},{},{},{}\n",
+            0.4 * m,
+            0.1 - 0.3 * m,
+            0.2,
+            q[0],
+            q[1],
+            q[2],
+            q[3]
+        ));
+    }
+    std::fs::write(&demo, text).unwrap();
+    let json = scratch("pose.json");
+    let (code, _, err) = direx(&[
+        "dmp",
+        "fit",
+        "--demo",
+        demo.to_str().unwrap(),
+        "--basis",
+        "20",
+        "--out",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, out, err) = direx(&[
+        "dmp",
+        "rollout",
+        "--dmp",
+        json.to_str().unwrap(),
+        "--dt",
+        "0.004",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let mut lines = out.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "t,x,y,z,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz,ax,ay,az,dwx,dwy,dwz"
+    );
+    let last: Vec<f64> = out
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(last.len(), 20);
+    let goal = [
+        0.4,
+        -0.2,
+        0.2,
+        0.5f64.cos(),
+        0.6 * 0.5f64.sin(),
+        0.0,
+        0.8 * 0.5f64.sin(),
+    ];
+    for (j, g) in goal.iter().enumerate() {
+        assert!(
+            (last[1 + j] - g).abs() < 2e-3,
+            "column {j}: {} vs {g}",
+            last[1 + j]
+        );
+    }
+    // The angular velocity has died out at the end, about the demonstrated axis on the way.
+    assert!(
+        last[11..14].iter().all(|w| w.abs() < 0.05),
+        "{:?}",
+        &last[11..14]
+    );
+    let bad = scratch("pose-bad.csv");
+    std::fs::write(
+        &bad,
+        "t,x,y,z,qw,qx,qy,qz\n0,0,0,0,1,0,0,0\n0.1,0,0,0,0.5,0,0,0\n",
+    )
+    .unwrap();
+    let (code, _, err) = direx(&[
+        "dmp",
+        "fit",
+        "--demo",
+        bad.to_str().unwrap(),
+        "--basis",
+        "2",
+    ]);
+    assert_eq!(code, 2);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("not a unit quaternion"), "{err}");
+    let (code, _, err) = direx(&[
+        "dmp",
+        "fit",
+        "--demo",
+        demo.to_str()
+            .unwrap()
+            .replace("pose.csv", "nope.csv")
+            .as_str(),
+        "--basis",
+        "2",
+    ]);
+    assert_eq!(code, 2, "{err}");
+}

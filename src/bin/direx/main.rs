@@ -2,11 +2,14 @@
 //! `eval`, `optimum`), and fitting and rolling out DMPs.
 
 use clap::{Args, Parser, Subcommand};
-use direx::io::{InputError, Staged, read_demo_csv, read_input, write_atomic, write_plan_csv};
+use direx::io::{
+    AnyDemo, InputError, Staged, read_any_demo_csv, read_input, write_atomic, write_plan_csv,
+    write_pose_plan_csv,
+};
 use direx_core::validate::Num;
 use direx_core::{Observer, TrialEvent};
 use direx_policies::limits::MAX_FILE_BYTES;
-use direx_policies::{Dmp, FitOptions, Sampling, fit};
+use direx_policies::{Dmp, FitOptions, PoseDmp, Sampling, fit, fit_pose};
 use direx_tasks::experiment::{
     Instance, Learned, LearnerKind, Overrides, Partial, Registry, RunDescription, RunSpec, Shard,
     SweepSpec, SweepTable, TrialLog, expand_grid, merge, parse_grid, resolve_config,
@@ -242,16 +245,19 @@ struct OptimumArgs {
 
 #[derive(Subcommand)]
 enum DmpCommand {
-    /// Fit a DMP (eqs. 2–6) to a demonstration CSV by least squares (eq. 8).
+    /// Fit a DMP (eqs. 2–6) to a demonstration CSV by least squares (eq. 8); a pose
+    /// demonstration (header t,x,y,z,qw,qx,qy,qz) gives a pose DMP (position and
+    /// quaternion orientation on one phase).
     Fit(FitArgs),
-    /// Integrate a DMP JSON file and write its trajectory as CSV.
+    /// Integrate a DMP or pose DMP JSON file and write its trajectory as CSV.
     Rollout(RolloutArgs),
 }
 
 #[derive(Args)]
 #[command(allow_negative_numbers = true)]
 struct FitArgs {
-    /// Demonstration CSV with header t,y1..yD[,yd1..ydD[,ydd1..yddD]].
+    /// Demonstration CSV with header t,y1..yD[,yd1..ydD[,ydd1..yddD]], or a pose
+    /// demonstration t,x,y,z,qw,qx,qy,qz[,vx,vy,vz,wx,wy,wz[,ax,ay,az,dwx,dwy,dwz]].
     #[arg(long)]
     demo: PathBuf,
     /// Number of kernels per DOF.
@@ -265,7 +271,8 @@ struct FitArgs {
 #[derive(Args)]
 #[command(allow_negative_numbers = true)]
 struct RolloutArgs {
-    /// DMP JSON file (as written by `direx dmp fit`).
+    /// DMP or pose DMP JSON file (as written by `direx dmp fit`); a pose DMP writes
+    /// t, position, quaternion, velocity, angular velocity and their derivatives.
     #[arg(long)]
     dmp: PathBuf,
     /// Euler integration step in seconds; every step is written.
@@ -324,21 +331,38 @@ fn report(text: &str) -> Result<(), String> {
 }
 
 fn dmp_fit(a: &FitArgs) -> Result<(), String> {
-    let demo = read_demo_csv(&a.demo).map_err(|e: InputError| e.to_string())?;
+    let demo = read_any_demo_csv(&a.demo).map_err(|e: InputError| e.to_string())?;
     let options =
         FitOptions::with_kernels(a.basis).map_err(|e| format!("--basis {}: {e}", a.basis))?;
-    let dmp = fit(&demo, &options).map_err(|e| format!("{}: {e}", a.demo.display()))?;
-    emit(a.out.as_deref(), |w| writeln!(w, "{}", dmp.to_json()))
+    let fitted = |e: direx_policies::PolicyError| format!("{}: {e}", a.demo.display());
+    let json = match demo {
+        AnyDemo::Joint(d) => fit(&d, &options).map_err(fitted)?.to_json(),
+        AnyDemo::Pose(d) => fit_pose(&d, &options).map_err(fitted)?.to_json(),
+    };
+    emit(a.out.as_deref(), |w| writeln!(w, "{json}"))
 }
 
 fn dmp_rollout(a: &RolloutArgs) -> Result<(), String> {
     let name = a.dmp.display();
     let text = read_text(&a.dmp)?;
+    let sampling = Sampling::every_step(a.dt);
+    let at = |e: direx_policies::PolicyError| format!("{name} at --dt {}: {e}", Num(a.dt));
+    if is_pose_json(&text) {
+        let dmp = PoseDmp::from_json(&text).map_err(|e| format!("{name}: {e}"))?;
+        let plan = dmp.rollout(&sampling).map_err(at)?;
+        return emit(a.out.as_deref(), |w| write_pose_plan_csv(&plan, w));
+    }
     let dmp = Dmp::from_json(&text).map_err(|e| format!("{name}: {e}"))?;
-    let plan = dmp
-        .rollout(&Sampling::every_step(a.dt))
-        .map_err(|e| format!("{name} at --dt {}: {e}", Num(a.dt)))?;
+    let plan = dmp.rollout(&sampling).map_err(at)?;
     emit(a.out.as_deref(), |w| write_plan_csv(&plan, w))
+}
+
+/// Whether a DMP JSON text is a pose DMP's (an object with an `orientation` field).
+fn is_pose_json(text: &str) -> bool {
+    serde_json::from_str::<serde_json::Value>(text)
+        .ok()
+        .and_then(|v| v.get("orientation").cloned())
+        .is_some()
 }
 
 fn list_tasks(registry: &Registry) -> Result<(), String> {
