@@ -11,6 +11,7 @@
 
 use crate::session::{Session, SessionError};
 use direx_core::{Exploration, Outcome, Plan, Signal, signal};
+use direx_policies::quat::{self, Quat};
 use nalgebra::DMatrix;
 
 /// How one stand-in robot's joints respond to a commanded position u(t).
@@ -153,6 +154,84 @@ pub fn tracking_error(reference: &DMatrix<f64>, measured: &DMatrix<f64>) -> DMat
     reference - measured
 }
 
+/// A stand-in arm tracking a pose plan (7 columns: x, y, z, q_w, q_x, q_y, q_z): its
+/// position follows the command through a first-order lag of time constant `tau`, off
+/// by `offset`; its orientation follows the command through the same lag on the sphere
+/// (q̇ = ½ ω ⊗ q with ω = 2 log(q_target ⊗ q̄)/`tau`), turned by the fixed rotation `tilt`
+/// (a rotation vector in rad: a tool mounted askew). It starts at rest where the first
+/// command puts it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseStandIn {
+    /// The time constant T, s.
+    pub tau: f64,
+    /// A position offset, m.
+    pub offset: [f64; 3],
+    /// An orientation offset, as a rotation vector applied to every command, rad.
+    pub tilt: [f64; 3],
+}
+
+impl PoseStandIn {
+    /// The measured poses (7 columns, as the plan's) at the sample times `t` when the arm
+    /// is commanded the poses `u` (samples × 7).
+    pub fn execute(&self, t: &[f64], u: &DMatrix<f64>) -> DMatrix<f64> {
+        let n = u.nrows();
+        let mut y = DMatrix::zeros(n, 7);
+        if n == 0 {
+            return y;
+        }
+        let position = StandIn::Lag {
+            tau: self.tau,
+            gain: vec![1.0; 3],
+            offset: self.offset.to_vec(),
+        }
+        .execute(t, &u.columns(0, 3).into_owned());
+        y.columns_mut(0, 3).copy_from(&position);
+        let q_at = |k: usize| [u[(k, 3)], u[(k, 4)], u[(k, 5)], u[(k, 6)]];
+        // The command between samples: the rotation from one sample to the next, in part.
+        let command = |time: f64| -> Quat {
+            let k = t
+                .partition_point(|&s| s <= time)
+                .saturating_sub(1)
+                .min(n - 1);
+            let target = if k + 1 < n && time > t[k] {
+                let w = ((time - t[k]) / (t[k + 1] - t[k])).min(1.0);
+                let r = quat::difference(&q_at(k + 1), &q_at(k));
+                quat::rotate(&[w * r[0], w * r[1], w * r[2]], &q_at(k))
+            } else {
+                q_at(k)
+            };
+            quat::rotate(&self.tilt, &target)
+        };
+        let mut q = command(t[0]);
+        let mut step = 0u64;
+        for (k, &sample) in t.iter().enumerate() {
+            while t[0] + (step as f64 + 0.5) * STEP < sample {
+                step += 1;
+                let e = quat::difference(&command(t[0] + step as f64 * STEP), &q);
+                let a = STEP / self.tau;
+                q = quat::rotate(&[a * e[0], a * e[1], a * e[2]], &q);
+            }
+            for i in 0..4 {
+                y[(k, 3 + i)] = q[i];
+            }
+        }
+        y
+    }
+}
+
+/// The signed pose error, sample by sample: reference − measured position (3 columns),
+/// then the rotation vector 2 log(q_reference ⊗ q̄_measured) (3 columns, rad).
+pub fn pose_tracking_error(reference: &DMatrix<f64>, measured: &DMatrix<f64>) -> DMatrix<f64> {
+    let q = |m: &DMatrix<f64>, k: usize| [m[(k, 3)], m[(k, 4)], m[(k, 5)], m[(k, 6)]];
+    DMatrix::from_fn(reference.nrows(), 6, |k, c| {
+        if c < 3 {
+            reference[(k, c)] - measured[(k, c)]
+        } else {
+            quat::difference(&q(reference, k), &q(measured, k))[c - 3]
+        }
+    })
+}
+
 /// One trial of [`drive`]: how it was explored and how well the robot tracked.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrialReport {
@@ -179,12 +258,37 @@ pub fn drive(
     reference: &Plan,
     trials: usize,
 ) -> Result<Vec<TrialReport>, SessionError> {
+    drive_with(session, trials, |plan| {
+        let measured = robot.execute(&plan.time, &plan.position);
+        tracking_error(&reference.position, &measured)
+    })
+}
+
+/// [`drive`] for a pose session on a [`PoseStandIn`]: e is [`pose_tracking_error`]
+/// against `reference` (θ₁'s pose plan), six columns.
+pub fn drive_pose(
+    session: &mut Session,
+    robot: &PoseStandIn,
+    reference: &Plan,
+    trials: usize,
+) -> Result<Vec<TrialReport>, SessionError> {
+    drive_with(session, trials, |plan| {
+        let measured = robot.execute(&plan.time, &plan.position);
+        pose_tracking_error(&reference.position, &measured)
+    })
+}
+
+/// The loop of [`drive`]: ask, measure the error of the plan with `error`, tell.
+fn drive_with(
+    session: &mut Session,
+    trials: usize,
+    error: impl Fn(&Plan) -> DMatrix<f64>,
+) -> Result<Vec<TrialReport>, SessionError> {
     let mut reports = Vec::with_capacity(trials);
     for trial in 1..=trials {
         let proposal = session.ask()?;
         let plan = &proposal.plan;
-        let measured = robot.execute(&plan.time, &plan.position);
-        let e = tracking_error(&reference.position, &measured);
+        let e = error(plan);
         let costs: Vec<f64> = e.row_iter().map(|r| r.norm_squared()).collect();
         let cost = costs.iter().sum();
         let rms = (e.norm_squared() / e.len().max(1) as f64).sqrt();

@@ -429,6 +429,57 @@ impl PoseDmp {
     }
 }
 
+impl PoseDmp {
+    /// θ reproducing the poses (`position` samples × 3, orientations `q`) at times `t`
+    /// from this DMP's start, with τ, goals, starts and kernels kept: the map from an
+    /// ILC-corrected pose trajectory back to θ. Derivatives come from [`derivative`] (ω
+    /// from the accumulated rotation vector, as in [`PoseDemo::from_poses`]).
+    pub fn refit(
+        &self,
+        t: &[f64],
+        position: &DMatrix<f64>,
+        q: &[Quat],
+        phase: crate::PhaseModel,
+    ) -> Result<DVector<f64>> {
+        let mut theta = self.position.refit(t, position, phase)?.as_slice().to_vec();
+        let q = continuous(q, t.len())?;
+        let omega = angular_velocity(t, &q);
+        let omega_dot = derivative(t, &omega);
+        let options = FitOptions {
+            gains: self.position.gains(),
+            kernels: self.position.kernels().clone(),
+            constraints: crate::Constraints::none(),
+            solver: crate::Solver::Direct,
+            phase,
+        };
+        let f = orientation_targets(&self.position, self.q_goal, &q, &omega, &omega_dot);
+        theta.extend(solve_forcing(&self.position, t, &f, 3, &options)?);
+        Ok(DVector::from_vec(theta))
+    }
+}
+
+/// The orientation part's regression targets f_k = τ² ω̇_k + α_z τ ω_k − α_z β_z 2 log(g ⊗ q̄_k)
+/// (row-major samples × 3), on `position`'s τ and gains.
+fn orientation_targets(
+    position: &Dmp,
+    goal: Quat,
+    q: &[Quat],
+    omega: &DMatrix<f64>,
+    omega_dot: &DMatrix<f64>,
+) -> Vec<f64> {
+    let tau = position.tau();
+    let gains = position.gains();
+    let mut f = vec![0.0; q.len() * 3];
+    for (i, qi) in q.iter().enumerate() {
+        let e = quat::difference(&goal, qi);
+        for j in 0..3 {
+            f[i * 3 + j] = tau * tau * omega_dot[(i, j)] + gains.alpha_z * tau * omega[(i, j)]
+                - gains.alpha_z * gains.beta_z * e[j];
+        }
+    }
+    f
+}
+
 /// Fits a pose DMP to `demo`: the position part by [`fit`] (eq. 8), the orientation part
 /// by the same least squares on the targets
 /// f_k = τ² ω̇_k + α_z τ ω_k − α_z β_z 2 log(g ⊗ q̄_k), with g the last orientation and
@@ -439,18 +490,7 @@ pub fn fit_pose(demo: &PoseDemo, options: &FitOptions) -> Result<PoseDmp> {
     let t: Vec<f64> = demo.time().iter().map(|t| t - t0).collect();
     let q = demo.orientation();
     let (q0, g) = (q[0], q[q.len() - 1]);
-    let tau = position.tau();
-    let gains = position.gains();
-    let n = t.len();
-    let mut f = vec![0.0; n * 3];
-    for i in 0..n {
-        let e = quat::difference(&g, &q[i]);
-        for j in 0..3 {
-            f[i * 3 + j] = tau * tau * demo.omega_dot()[(i, j)]
-                + gains.alpha_z * tau * demo.omega()[(i, j)]
-                - gains.alpha_z * gains.beta_z * e[j];
-        }
-    }
+    let f = orientation_targets(&position, g, q, demo.omega(), demo.omega_dot());
     let w = solve_forcing(&position, &t, &f, 3, options)?;
     let weights = DMatrix::from_row_slice(3, position.n_kernels(), &w);
     PoseDmp::new(position, q0, g, weights)

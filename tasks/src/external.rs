@@ -31,7 +31,10 @@ use direx_core::{
 };
 use direx_explorers::{EndRule, Gaussian, IlcConfig, SpeedIlc, SpeedIlcConfig, SwitchRule};
 use direx_policies::file::DmpFile;
-use direx_policies::{Dmp, DmpPolicy, Kernels, PhaseModel, Sampling, SpeedPolicy};
+use direx_policies::quat::{self, Quat};
+use direx_policies::{
+    Dmp, DmpPolicy, Kernels, PhaseModel, PoseDmp, PoseDmpFile, PosePolicy, Sampling, SpeedPolicy,
+};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -43,6 +46,12 @@ pub struct ExternalConfig {
     /// The DMP (e.g. from `direx dmp fit`); its weights are θ₁ when learning the shape.
     /// Required: `session new --dmp FILE` or `--demo FILE` sets it.
     pub dmp: Option<DmpFile>,
+    /// A pose DMP (`direx dmp fit` of a pose demonstration) in place of `dmp`: position
+    /// and orientation learned together, θ = the position weights then the orientation
+    /// weights; `ilc.error` then has six columns, the position error and the rotation
+    /// vector 2 log(q_desired ⊗ q̄_measured). `--demo` and `--dmp` with a pose file set it.
+    #[serde(default)]
+    pub pose: Option<PoseDmpFile>,
     /// Euler step of the rollout, s.
     pub dt: f64,
     /// Every how many Euler steps a plan sample is recorded.
@@ -188,6 +197,7 @@ impl Default for ExternalConfig {
     fn default() -> Self {
         Self {
             dmp: None,
+            pose: None,
             dt: 0.001,
             every: 10,
             speed: None,
@@ -218,15 +228,26 @@ impl ExternalConfig {
 
 /// An external configuration without a DMP.
 const NO_POLICY: TaskError = TaskError::Rule(
-    "an external session needs a policy: --dmp FILE or --demo FILE (the `dmp` key)",
+    "an external session needs a policy: --dmp FILE or --demo FILE (the `dmp` or `pose` key)",
 );
 
 impl Check for ExternalConfig {
     type Error = TaskError;
 
     fn validate(&self) -> Result<(), TaskError> {
-        if self.dmp.is_none() {
-            return Err(NO_POLICY);
+        match (&self.dmp, &self.pose) {
+            (None, None) => return Err(NO_POLICY),
+            (Some(_), Some(_)) => {
+                return Err(TaskError::Rule(
+                    "an external session takes one policy: `dmp` or `pose`, not both",
+                ));
+            }
+            (None, Some(_)) if self.speed.is_some() => {
+                return Err(TaskError::Rule(
+                    "speed learning takes a DMP (`dmp`), not a pose DMP (`pose`)",
+                ));
+            }
+            _ => {}
         }
         positive("dt", self.dt)?;
         at_least("every", self.every, 1)?;
@@ -282,6 +303,76 @@ impl IlcModel for ShapeModel {
     }
 }
 
+/// The trajectory ILC's view of a pose policy. u has six columns: the commanded position
+/// and the commanded orientation as the rotation vector from the reference orientation,
+/// 2 log(q_u ⊗ q̄_r) (the chart at the reference path). In that chart the error's rotation
+/// vector 2 log(q_r ⊗ q̄_measured) is exactly r − y, so eq. (15)'s step u + η e is a step
+/// on the manifold, its command exp(u/2) ⊗ q_r a unit quaternion, and its fixed point the
+/// measured orientation on the reference. The corrected poses map back to θ by the
+/// pose DMP's least-squares refit.
+struct PoseModel {
+    policy: Arc<PosePolicy>,
+    /// The reference orientations, one per plan sample.
+    orientation: Vec<Quat>,
+    /// The reference in the chart: positions, then zero rotation vectors.
+    reference: Signal,
+}
+
+impl PoseModel {
+    fn new(policy: Arc<PosePolicy>, theta_1: &Params) -> direx_core::Result<Self> {
+        let plan = policy.plan(theta_1)?;
+        let orientation = (0..plan.len()).map(|k| pose_row(&plan, k)).collect();
+        let values = nalgebra::DMatrix::from_fn(plan.len(), 6, |k, c| {
+            if c < 3 { plan.position[(k, c)] } else { 0.0 }
+        });
+        Ok(Self {
+            policy,
+            orientation,
+            reference: Signal::new(plan.time, values),
+        })
+    }
+}
+
+/// The orientation of sample `k` of a pose plan.
+fn pose_row(plan: &Plan, k: usize) -> Quat {
+    let p = &plan.position;
+    [p[(k, 3)], p[(k, 4)], p[(k, 5)], p[(k, 6)]]
+}
+
+impl IlcModel for PoseModel {
+    fn control(&self, trial: &Trial) -> direx_core::Result<Signal> {
+        let plan = self.policy.plan(&trial.theta)?;
+        let values = nalgebra::DMatrix::from_fn(plan.len(), 6, |k, c| {
+            if c < 3 {
+                plan.position[(k, c)]
+            } else {
+                quat::difference(&pose_row(&plan, k), &self.orientation[k])[c - 3]
+            }
+        });
+        Ok(Signal::new(plan.time, values))
+    }
+
+    fn to_params(&self, u: &Signal, _trial: &Trial) -> direx_core::Result<Params> {
+        let n = u.values.nrows();
+        direx_core::validate::same_len("ILC signal samples", self.orientation.len(), n)?;
+        let position = u.values.columns(0, 3).into_owned();
+        let q: Vec<Quat> = (0..n)
+            .map(|k| {
+                let r = [u.values[(k, 3)], u.values[(k, 4)], u.values[(k, 5)]];
+                quat::rotate(&r, &self.orientation[k])
+            })
+            .collect();
+        let phase = PhaseModel::Euler {
+            dt: self.policy.sampling().dt,
+        };
+        Ok(self.policy.dmp().refit(&u.stamps, &position, &q, phase)?)
+    }
+
+    fn reference(&self) -> Option<Signal> {
+        Some(self.reference.clone())
+    }
+}
+
 /// An external session's random phase: the Gaussian's draw θ_i + ε, ε ~ N(0, σ² I),
 /// turned into c + s ε.
 ///
@@ -297,7 +388,7 @@ struct RobotRandom {
     sigma: f64,
     ratio: Option<f64>,
     around_best: bool,
-    policy: Arc<DmpPolicy>,
+    policy: Arc<dyn Policy>,
     theta_1: Params,
     plan_per_sigma: std::sync::OnceLock<direx_core::Result<f64>>,
 }
@@ -385,8 +476,10 @@ pub struct External {
     config: ExternalConfig,
     policy: Arc<dyn Policy>,
     shape: Option<Arc<DmpPolicy>>,
+    pose: Option<Arc<PosePolicy>>,
     speed: Option<Arc<SpeedPolicy>>,
     theta_1: Params,
+    /// The DMP, or a pose DMP's position part.
     dmp: Dmp,
 }
 
@@ -397,6 +490,10 @@ impl TaskDef for External {
         (
             "dmp",
             "the DMP (`direx dmp fit` JSON); --dmp FILE or --demo FILE sets it",
+        ),
+        (
+            "pose",
+            "a pose DMP in place of `dmp` (position and quaternion orientation); --dmp or --demo with a pose file sets it",
         ),
         ("dt", "Euler step of the rollout, s"),
         ("every", "record a plan sample every this many Euler steps"),
@@ -441,12 +538,25 @@ impl TaskDef for External {
 
     fn from_config(config: Valid<ExternalConfig>) -> direx_core::Result<Self> {
         let config = config.into_inner();
-        let file = config.dmp.clone().ok_or(NO_POLICY)?;
-        let dmp = Dmp::try_from(file)?;
         let sampling = Sampling {
             every: config.every,
             ..Sampling::every_step(config.dt)
         };
+        if let Some(file) = config.pose.clone() {
+            let pose = PoseDmp::try_from(file)?;
+            let policy = Arc::new(PosePolicy::new(pose.clone(), sampling)?);
+            return Ok(Self {
+                theta_1: pose.theta(),
+                policy: policy.clone(),
+                shape: None,
+                pose: Some(policy),
+                speed: None,
+                config,
+                dmp: pose.position().clone(),
+            });
+        }
+        let file = config.dmp.clone().ok_or(NO_POLICY)?;
+        let dmp = Dmp::try_from(file)?;
         match config.speed {
             None => {
                 let policy = Arc::new(DmpPolicy::new(dmp.clone(), sampling)?);
@@ -454,6 +564,7 @@ impl TaskDef for External {
                     theta_1: dmp.theta(),
                     policy: policy.clone(),
                     shape: Some(policy),
+                    pose: None,
                     speed: None,
                     config,
                     dmp,
@@ -471,6 +582,7 @@ impl TaskDef for External {
                     theta_1: Params::zeros(m),
                     policy: policy.clone(),
                     shape: None,
+                    pose: None,
                     speed: Some(policy),
                     config,
                     dmp,
@@ -501,16 +613,25 @@ impl Experiment for External {
         self: Arc<Self>,
         settings: &LearnerSettings,
     ) -> Option<direx_core::Result<Box<dyn Explorer>>> {
-        if let Some(policy) = &self.shape {
-            let reference = match policy.plan(&self.theta_1) {
-                Ok(plan) => Signal::new(plan.time, plan.position),
+        let model: Option<direx_core::Result<Arc<dyn IlcModel>>> = match (&self.shape, &self.pose) {
+            (Some(policy), _) => Some(policy.plan(&self.theta_1).map(|plan| {
+                Arc::new(ShapeModel {
+                    policy: policy.clone(),
+                    reference: Signal::new(plan.time, plan.position),
+                }) as Arc<dyn IlcModel>
+            })),
+            (None, Some(policy)) => Some(
+                PoseModel::new(policy.clone(), &self.theta_1)
+                    .map(|m| Arc::new(m) as Arc<dyn IlcModel>),
+            ),
+            (None, None) => None,
+        };
+        if let Some(model) = model {
+            let model = match model {
+                Ok(m) => m,
                 Err(e) => return Some(Err(e)),
             };
-            let samples = reference.len();
-            let model: Arc<dyn IlcModel> = Arc::new(ShapeModel {
-                policy: policy.clone(),
-                reference,
-            });
+            let samples = model.reference().map_or(0, |r| r.len());
             let period = self.config.dt * self.config.every as f64;
             let lead = match self.config.ilc_lead.resolve(period) {
                 Ok(lead) => lead,
@@ -586,14 +707,19 @@ impl Experiment for External {
     /// the best trial's error and centred on the best trial.
     fn random_explorer(&self, gaussian: Gaussian, settings: &LearnerSettings) -> Box<dyn Explorer> {
         let around_best = self.config.explore_around == "best";
-        match &self.shape {
+        let shape: Option<Arc<dyn Policy>> = match (&self.shape, &self.pose) {
+            (Some(p), _) => Some(p.clone()),
+            (None, Some(p)) => Some(p.clone()),
+            (None, None) => None,
+        };
+        match shape {
             Some(policy) if around_best || self.config.explore_ratio.is_some() => {
                 Box::new(RobotRandom {
                     inner: gaussian,
                     sigma: settings.sigma,
                     ratio: self.config.explore_ratio,
                     around_best,
-                    policy: policy.clone(),
+                    policy,
                     theta_1: self.theta_1.clone(),
                     plan_per_sigma: std::sync::OnceLock::new(),
                 })
@@ -609,6 +735,25 @@ impl Experiment for External {
     /// Shape: DOF-major forcing-term weights; speed: the speed profile's weights.
     fn layout(&self) -> Vec<ThetaBlock> {
         let k = self.dmp.kernels().len();
+        if self.pose.is_some() {
+            let position = ["x", "y", "z"].map(|a| {
+                ThetaBlock::new(
+                    a,
+                    k,
+                    format!("forcing-term weights w of position {a}, kernels 1–{k} (eq. 2)"),
+                    "the DMP's position units",
+                )
+            });
+            let orientation = ["x", "y", "z"].map(|a| {
+                ThetaBlock::new(
+                    format!("rotation {a}"),
+                    k,
+                    format!("orientation forcing-term weights about {a}, kernels 1–{k} (Ude et al. 2014, eq. 16)"),
+                    "rad",
+                )
+            });
+            return position.into_iter().chain(orientation).collect();
+        }
         match self.config.speed {
             None => (1..=self.dmp.dof())
                 .map(|d| {
@@ -631,6 +776,13 @@ impl Experiment for External {
 
     fn signals(&self) -> Vec<SignalNeed> {
         let dof = self.dmp.dof();
+        if self.pose.is_some() {
+            return vec![SignalNeed {
+                name: direx_core::signal::ILC_ERROR.into(),
+                columns: 6,
+                meaning: "the signed error at each plan sample: desired − measured position (3 columns), then the rotation vector 2 log(q_desired ⊗ q̄_measured) (3 columns, rad)".into(),
+            }];
+        }
         match self.config.speed {
             None => vec![SignalNeed {
                 name: direx_core::signal::ILC_ERROR.into(),
@@ -653,6 +805,10 @@ impl Experiment for External {
     /// `ilc.error` measures the robot against. Speed learning measures a task deviation
     /// instead and has none.
     fn reference(&self) -> Option<Plan> {
-        self.shape.as_ref()?.plan(&self.theta_1).ok()
+        match (&self.shape, &self.pose) {
+            (Some(p), _) => p.plan(&self.theta_1).ok(),
+            (None, Some(p)) => p.plan(&self.theta_1).ok(),
+            (None, None) => None,
+        }
     }
 }

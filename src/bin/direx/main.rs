@@ -358,7 +358,7 @@ fn dmp_rollout(a: &RolloutArgs) -> Result<(), String> {
 }
 
 /// Whether a DMP JSON text is a pose DMP's (an object with an `orientation` field).
-fn is_pose_json(text: &str) -> bool {
+pub(crate) fn is_pose_json(text: &str) -> bool {
     serde_json::from_str::<serde_json::Value>(text)
         .ok()
         .and_then(|v| v.get("orientation").cloned())

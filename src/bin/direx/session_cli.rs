@@ -1,12 +1,15 @@
 //! `direx session …`: a robot loop over a session directory (see `direx::session`).
 
-use super::{ConfigArgs, OverrideArgs, read_text, report};
+use super::{ConfigArgs, OverrideArgs, is_pose_json, read_text, report};
 use clap::{Args, Subcommand};
-use direx::io::{NumberTable, Staged, parse_numbers_csv, read_demo_csv, write_plan_csv};
+use direx::io::{
+    AnyDemo, NumberTable, Staged, parse_numbers_csv, read_any_demo_csv, write_plan_csv,
+    write_pose_plan_csv,
+};
 use direx::session::{Session, SessionSpec};
 use direx_core::validate::Num;
 use direx_core::{Outcome, Proposal, Signal, signal};
-use direx_policies::{DmpFile, FitOptions, fit};
+use direx_policies::{DmpFile, FitOptions, PoseDmp, PoseDmpFile, fit, fit_pose};
 use direx_tasks::experiment::{ExperimentError, LearnerKind, Registry, Results, RunRecord};
 use nalgebra::DMatrix;
 use std::path::{Path, PathBuf};
@@ -218,28 +221,38 @@ fn new(registry: &Registry, a: &NewArgs) -> Result<(), String> {
     // The policy flags are aliases of task settings, applied before `--set`: `dmp` (from
     // --dmp or --demo), `speed`, `dt` and `every`. A task without such a key refuses them
     // by name, as it refuses an unknown --set.
-    let dmp: Option<DmpFile> = match (&a.dmp, &a.demo) {
+    let (dmp, pose): (Option<DmpFile>, Option<PoseDmpFile>) = match (&a.dmp, &a.demo) {
         (Some(path), _) => {
             let text = read_text(path)?;
-            let dmp = direx_policies::Dmp::from_json(&text)
-                .map_err(|e| format!("{}: {e}", path.display()))?;
-            Some(dmp.into())
+            let named = |e: direx_policies::PolicyError| format!("{}: {e}", path.display());
+            if is_pose_json(&text) {
+                (None, Some(PoseDmp::from_json(&text).map_err(named)?.into()))
+            } else {
+                (
+                    Some(direx_policies::Dmp::from_json(&text).map_err(named)?.into()),
+                    None,
+                )
+            }
         }
         (None, Some(path)) => {
-            let demo = read_demo_csv(path).map_err(|e| e.to_string())?;
+            let demo = read_any_demo_csv(path).map_err(|e| e.to_string())?;
             let options = FitOptions::with_kernels(a.basis)
                 .map_err(|e| format!("--basis {}: {e}", a.basis))?;
-            Some(
-                fit(&demo, &options)
-                    .map_err(|e| format!("{}: {e}", path.display()))?
-                    .into(),
-            )
+            let named = |e: direx_policies::PolicyError| format!("{}: {e}", path.display());
+            match demo {
+                AnyDemo::Joint(d) => (Some(fit(&d, &options).map_err(named)?.into()), None),
+                AnyDemo::Pose(d) => (None, Some(fit_pose(&d, &options).map_err(named)?.into())),
+            }
         }
-        (None, None) => None,
+        (None, None) => (None, None),
     };
     if let Some(dmp) = dmp {
         let json = serde_json::to_string(&dmp).map_err(|e| e.to_string())?;
         sets.push(format!("dmp={json}"));
+    }
+    if let Some(pose) = pose {
+        let json = serde_json::to_string(&pose).map_err(|e| e.to_string())?;
+        sets.push(format!("pose={json}"));
     }
     if let Some(m) = a.speed {
         sets.push(format!("speed={m}"));
@@ -337,7 +350,12 @@ fn ask(registry: &Registry, a: &AskArgs) -> Result<(), String> {
         return report(&format!("{}\n", proposal_json(&p, reference.as_ref())));
     }
     let mut out = format!("# proposal {}, iteration {}\n", p.id.index, p.iteration).into_bytes();
-    write_plan_csv(&p.plan, &mut out).map_err(|e| e.to_string())?;
+    let pose = s.spec().config.get("pose").is_some_and(|v| !v.is_null());
+    if pose {
+        write_pose_plan_csv(&p.plan, &mut out).map_err(|e| e.to_string())?;
+    } else {
+        write_plan_csv(&p.plan, &mut out).map_err(|e| e.to_string())?;
+    }
     report(&String::from_utf8_lossy(&out))
 }
 
