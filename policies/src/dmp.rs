@@ -695,7 +695,7 @@ impl Transform<'_> {
 /// +0.0 in kernel order — the order of the rollout's lane loop ([`Transform`]), so [`Dmp::step`] and
 /// [`Dmp::rollout`] agree bit for bit (tested).
 #[inline(always)]
-fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
+pub(crate) fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
     for (o, w) in out.iter_mut().zip(weights.chunks_exact(g.len())) {
         let mut f = 0.0;
         for (wi, gi) in w.iter().zip(g) {
@@ -711,7 +711,7 @@ fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
 /// with b = c dt — algebraically z_n + dt ż_n and y_n + dt ẏ_n. Every path (rollout, cached
 /// policy, speed profile, [`Dmp::step`]) uses it, so they agree bit for bit.
 #[derive(Debug, Clone, Copy)]
-struct EulerStep {
+pub(crate) struct EulerStep {
     a: f64,
     b: f64,
     k_y: f64,
@@ -719,7 +719,7 @@ struct EulerStep {
 
 impl EulerStep {
     #[inline(always)]
-    fn new(c: f64, dt: f64, alpha_z: f64, beta_z: f64) -> Self {
+    pub(crate) fn new(c: f64, dt: f64, alpha_z: f64, beta_z: f64) -> Self {
         let b = c * dt;
         Self {
             a: 1.0 - b * alpha_z,
@@ -729,7 +729,7 @@ impl EulerStep {
     }
 
     #[inline(always)]
-    fn apply(&self, y: &mut f64, z: &mut f64, f: f64, g: f64) {
+    pub(crate) fn apply(&self, y: &mut f64, z: &mut f64, f: f64, g: f64) {
         let drive = self.k_y * g + self.b * f;
         let z_old = *z;
         *z = self.a * z_old - self.k_y * *y + drive;
@@ -779,7 +779,7 @@ pub fn check_euler(b: f64, gains: Gains) -> Result<()> {
 
 /// ẋ = −ν α_x x/τ (eq. 11), written once so that every integration path agrees bit for bit.
 #[inline(always)]
-fn phase_rate(nu: f64, alpha_x: f64, x: f64, inv_tau: f64) -> f64 {
+pub(crate) fn phase_rate(nu: f64, alpha_x: f64, x: f64, inv_tau: f64) -> f64 {
     -(nu * alpha_x * x) * inv_tau
 }
 

@@ -386,17 +386,8 @@ impl PoseDmp {
             };
             let c = nu * inv_tau;
             let g_n = &pass.g[n * k..(n + 1) * k];
-            let e = quat::difference(&self.q_goal, &q);
-            let mut eta_dot = [0.0; 3];
-            let mut omega = [0.0; 3];
-            for j in 0..3 {
-                let mut f = 0.0;
-                for (w, g) in weights[j * k..(j + 1) * k].iter().zip(g_n) {
-                    f += w * g;
-                }
-                eta_dot[j] = c * (alpha_z * (beta_z * e[j] - eta[j]) + f);
-                omega[j] = c * eta[j];
-            }
+            let (eta_dot, omega) =
+                orientation_rates(weights, g_n, &self.q_goal, &q, &eta, c, alpha_z, beta_z);
             if n == due && row < rows {
                 due += every;
                 let w = [0.0, omega[0], omega[1], omega[2]];
@@ -420,12 +411,54 @@ impl PoseDmp {
             if n + 1 == steps {
                 break;
             }
-            q = quat::rotate(&[dt * omega[0], dt * omega[1], dt * omega[2]], &q);
-            for j in 0..3 {
-                eta[j] += dt * eta_dot[j];
-            }
+            orientation_advance(&mut q, &mut eta, &omega, &eta_dot, dt);
         }
         Ok(out)
+    }
+}
+
+/// The orientation system's rates at one step (Ude et al. eqs. 16–17 with ν): η̇ =
+/// c (α_z (β_z 2 log(g ⊗ q̄) − η) + f) and ω = c η, c = ν/τ, f = Σ_i w_i g_i per
+/// component (`weights` 3 × K row-major, summed from +0.0 in kernel order). Shared by the
+/// rollout and [`crate::online::Runner`], so they agree bit for bit.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn orientation_rates(
+    weights: &[f64],
+    g_n: &[f64],
+    goal: &Quat,
+    q: &Quat,
+    eta: &[f64; 3],
+    c: f64,
+    alpha_z: f64,
+    beta_z: f64,
+) -> ([f64; 3], [f64; 3]) {
+    let k = g_n.len();
+    let e = quat::difference(goal, q);
+    let (mut eta_dot, mut omega) = ([0.0; 3], [0.0; 3]);
+    for j in 0..3 {
+        let mut f = 0.0;
+        for (w, g) in weights[j * k..(j + 1) * k].iter().zip(g_n) {
+            f += w * g;
+        }
+        eta_dot[j] = c * (alpha_z * (beta_z * e[j] - eta[j]) + f);
+        omega[j] = c * eta[j];
+    }
+    (eta_dot, omega)
+}
+
+/// One explicit Euler step of the orientation system: q ← exp(dt ω/2) ⊗ q, η ← η + dt η̇.
+#[inline]
+pub(crate) fn orientation_advance(
+    q: &mut Quat,
+    eta: &mut [f64; 3],
+    omega: &[f64; 3],
+    eta_dot: &[f64; 3],
+    dt: f64,
+) {
+    *q = quat::rotate(&[dt * omega[0], dt * omega[1], dt * omega[2]], q);
+    for j in 0..3 {
+        eta[j] += dt * eta_dot[j];
     }
 }
 
