@@ -33,6 +33,7 @@ use crate::speed::SpeedProfile;
 use direx_core::Plan;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
+use std::mem::MaybeUninit;
 
 /// The gains of the transformation and canonical systems.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -419,15 +420,33 @@ impl Dmp {
                 }
             };
         }
+        #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+        if isa == Isa::Avx512 {
+            // SAFETY: `isa` is available (the callers check `Isa::is_available`).
+            unsafe {
+                match (nus.is_empty(), dof <= 8) {
+                    (true, true) => avx512::run::<1, true>(&job, &mut out),
+                    (true, false) => avx512::run::<2, true>(&job, &mut out),
+                    (false, true) => avx512::run::<1, false>(&job, &mut out),
+                    (false, false) => avx512::run::<2, false>(&job, &mut out),
+                }
+            }
+        } else if nus.is_empty() {
+            dispatch!(true)
+        } else {
+            dispatch!(false)
+        }
+        #[cfg(not(all(target_arch = "x86_64", not(feature = "baseline-only"))))]
         if nus.is_empty() {
             dispatch!(true)
         } else {
             dispatch!(false)
         }
-        for r in 0..rows {
-            let n = first_due + r * every;
-            out.record_time(n as f64 * dt, xs[n]);
-        }
+        // Whole columns at once (a loop of pushes costs more than a small DMP's arithmetic).
+        out.time = (0..rows)
+            .map(|r| (first_due + r * every) as f64 * dt)
+            .collect();
+        out.phase = (0..rows).map(|r| xs[first_due + r * every]).collect();
         let plan = out.finish();
         check_plan(&plan, isa)?;
         Ok(plan)
@@ -593,9 +612,6 @@ impl Transform<'_> {
             #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
             // SAFETY: `isa` is available (checked by `Isa::is_available`), so the CPU has
             // the instructions the function is compiled for.
-            Isa::Avx512 => unsafe { self.run_avx512::<L, PLAIN>(out) },
-            #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
-            // SAFETY: as above.
             Isa::Avx2 => unsafe { self.run_avx2::<L, PLAIN>(out) },
             _ => self.run::<L, PLAIN>(out),
         }
@@ -604,12 +620,6 @@ impl Transform<'_> {
     #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
     #[target_feature(enable = "avx2")]
     fn run_avx2<const L: usize, const PLAIN: bool>(&self, out: &mut Recorder) {
-        self.run::<L, PLAIN>(out)
-    }
-
-    #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
-    #[target_feature(enable = "avx512f")]
-    fn run_avx512<const L: usize, const PLAIN: bool>(&self, out: &mut Recorder) {
         self.run::<L, PLAIN>(out)
     }
 
@@ -687,6 +697,7 @@ impl Transform<'_> {
                     euler.apply(&mut y[l], &mut z[l], f[l], g[l]);
                 }
             }
+            out.chunk_done(lanes, row);
         }
     }
 }
@@ -712,9 +723,9 @@ pub(crate) fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
 /// policy, speed profile, [`Dmp::step`]) uses it, so they agree bit for bit.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct EulerStep {
-    a: f64,
-    b: f64,
-    k_y: f64,
+    pub(crate) a: f64,
+    pub(crate) b: f64,
+    pub(crate) k_y: f64,
 }
 
 impl EulerStep {
@@ -790,9 +801,31 @@ struct Recorder {
     rows: usize,
     time: Vec<f64>,
     phase: Vec<f64>,
-    pos: Vec<f64>,
-    vel: Vec<f64>,
-    acc: Vec<f64>,
+    // Written once each before they are read (not zeroed first: that alone costs a tenth
+    // of a small rollout); `complete` counts the DOFs whose every sample was written.
+    pos: Vec<MaybeUninit<f64>>,
+    vel: Vec<MaybeUninit<f64>>,
+    acc: Vec<MaybeUninit<f64>>,
+    complete: usize,
+}
+
+/// `n` values not yet written.
+fn unwritten(n: usize) -> Vec<MaybeUninit<f64>> {
+    let mut v = Vec::with_capacity(n);
+    // SAFETY: `MaybeUninit` needs no initialisation, and the capacity is `n`.
+    unsafe { v.set_len(n) };
+    v
+}
+
+/// The values of `v`, every one of which has been written.
+///
+/// # Safety
+/// Every element of `v` must have been written.
+unsafe fn written(v: Vec<MaybeUninit<f64>>) -> Vec<f64> {
+    let mut v = std::mem::ManuallyDrop::new(v);
+    // SAFETY: `MaybeUninit<f64>` has the layout of `f64`; every element is initialised (the
+    // caller's contract); the allocation is handed over whole.
+    unsafe { Vec::from_raw_parts(v.as_mut_ptr().cast::<f64>(), v.len(), v.capacity()) }
 }
 
 impl Recorder {
@@ -800,11 +833,21 @@ impl Recorder {
         Self {
             dof,
             rows,
-            time: Vec::with_capacity(rows),
-            phase: Vec::with_capacity(rows),
-            pos: vec![0.0; rows * dof],
-            vel: vec![0.0; rows * dof],
-            acc: vec![0.0; rows * dof],
+            time: Vec::new(),
+            phase: Vec::new(),
+            pos: unwritten(rows * dof),
+            vel: unwritten(rows * dof),
+            acc: unwritten(rows * dof),
+            complete: 0,
+        }
+    }
+
+    /// Notes that a chunk of `lanes` DOFs recorded `recorded` samples each (all of them
+    /// when it equals `rows`).
+    #[inline(always)]
+    fn chunk_done(&mut self, lanes: usize, recorded: usize) {
+        if recorded == self.rows {
+            self.complete += lanes;
         }
     }
 
@@ -829,32 +872,30 @@ impl Recorder {
         if lanes == L {
             // A full chunk: a constant trip count, unrolled with the lanes in registers.
             for l in 0..L {
-                pos[l * rows + r] = y[l];
-                vel[l * rows + r] = yd[l];
-                acc[l * rows + r] = ydd[l];
+                pos[l * rows + r] = MaybeUninit::new(y[l]);
+                vel[l * rows + r] = MaybeUninit::new(yd[l]);
+                acc[l * rows + r] = MaybeUninit::new(ydd[l]);
             }
         } else {
             for l in 0..lanes {
-                pos[l * rows + r] = y[l];
-                vel[l * rows + r] = yd[l];
-                acc[l * rows + r] = ydd[l];
+                pos[l * rows + r] = MaybeUninit::new(y[l]);
+                vel[l * rows + r] = MaybeUninit::new(yd[l]);
+                acc[l * rows + r] = MaybeUninit::new(ydd[l]);
             }
         }
     }
 
-    /// Appends the next sample's time and phase.
-    #[inline(always)]
-    fn record_time(&mut self, t: f64, x: f64) {
-        self.time.push(t);
-        self.phase.push(x);
-    }
-
     fn finish(self) -> Plan {
         debug_assert_eq!(self.time.len(), self.rows);
+        // Each chunk records every due step of its DOFs, and the chunks cover every DOF
+        // once; a miscount here is a bug in this module, not bad input.
+        assert_eq!(self.complete, self.dof, "a rollout left samples unrecorded");
+        // SAFETY: every DOF's `rows` samples were written (just checked).
+        let (pos, vel, acc) = unsafe { (written(self.pos), written(self.vel), written(self.acc)) };
         Plan {
-            position: DMatrix::from_vec(self.rows, self.dof, self.pos),
-            velocity: DMatrix::from_vec(self.rows, self.dof, self.vel),
-            acceleration: DMatrix::from_vec(self.rows, self.dof, self.acc),
+            position: DMatrix::from_vec(self.rows, self.dof, pos),
+            velocity: DMatrix::from_vec(self.rows, self.dof, vel),
+            acceleration: DMatrix::from_vec(self.rows, self.dof, acc),
             time: self.time,
             phase: self.phase,
         }
@@ -906,5 +947,270 @@ impl PhaseCache {
     pub(crate) fn new(dmp: &Dmp, sampling: &Sampling) -> Result<Self> {
         let (n_steps, max_steps, x_end) = dmp.schedule(sampling, dmp.dof())?;
         dmp.phase_pass(sampling.dt, n_steps, max_steps, x_end)
+    }
+}
+
+/// The transformation systems on AVX-512, written with its intrinsics: the state of up to
+/// 8·V DOFs in V registers per quantity, and the recorded samples written as whole runs of
+/// each DOF's column through 8 × 8 transposes of a tile of 8 steps. Every arithmetic
+/// operation is the one [`Transform::run`] performs, in the same order and without fused
+/// multiply-adds, so the results are the same bits (tested).
+#[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+mod avx512 {
+    use super::{EulerStep, Recorder, Transform};
+    use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
+
+    /// Steps of recorded samples held before they are written out.
+    const TILE: usize = 8;
+
+    /// Columns 8j .. 8j + 8 of the 8 tile rows, transposed: result[l][t] = tile[t][8j + l]
+    /// (24 shuffles).
+    macro_rules! transpose {
+        ($tile:expr, $j:expr) => {{
+            let (tile, j): (&[[f64; 16]; TILE], usize) = ($tile, $j);
+            // SAFETY: each load reads 8 values of a row of 16.
+            let r: [__m512d; 8] = std::array::from_fn(|t| unsafe {
+                _mm512_loadu_pd(tile[t][8 * j..8 * j + 8].as_ptr())
+            });
+            // Rows paired: even lanes of (r0, r1) interleaved, odd lanes, and so on.
+            let p = [
+                _mm512_unpacklo_pd(r[0], r[1]),
+                _mm512_unpackhi_pd(r[0], r[1]),
+                _mm512_unpacklo_pd(r[2], r[3]),
+                _mm512_unpackhi_pd(r[2], r[3]),
+                _mm512_unpacklo_pd(r[4], r[5]),
+                _mm512_unpackhi_pd(r[4], r[5]),
+                _mm512_unpacklo_pd(r[6], r[7]),
+                _mm512_unpackhi_pd(r[6], r[7]),
+            ];
+            // Quads of rows: u[m] holds lanes (m, m + 4) of rows 0–3, v[m] of rows 4–7.
+            let lo = _mm512_set_epi64(13, 12, 5, 4, 9, 8, 1, 0);
+            let hi = _mm512_set_epi64(15, 14, 7, 6, 11, 10, 3, 2);
+            let u = [
+                _mm512_permutex2var_pd(p[0], lo, p[2]),
+                _mm512_permutex2var_pd(p[1], lo, p[3]),
+                _mm512_permutex2var_pd(p[0], hi, p[2]),
+                _mm512_permutex2var_pd(p[1], hi, p[3]),
+            ];
+            let v = [
+                _mm512_permutex2var_pd(p[4], lo, p[6]),
+                _mm512_permutex2var_pd(p[5], lo, p[7]),
+                _mm512_permutex2var_pd(p[4], hi, p[6]),
+                _mm512_permutex2var_pd(p[5], hi, p[7]),
+            ];
+            let first = _mm512_set_epi64(11, 10, 9, 8, 3, 2, 1, 0);
+            let second = _mm512_set_epi64(15, 14, 13, 12, 7, 6, 5, 4);
+            [
+                _mm512_permutex2var_pd(u[0], first, v[0]),
+                _mm512_permutex2var_pd(u[1], first, v[1]),
+                _mm512_permutex2var_pd(u[2], first, v[2]),
+                _mm512_permutex2var_pd(u[3], first, v[3]),
+                _mm512_permutex2var_pd(u[0], second, v[0]),
+                _mm512_permutex2var_pd(u[1], second, v[1]),
+                _mm512_permutex2var_pd(u[2], second, v[2]),
+                _mm512_permutex2var_pd(u[3], second, v[3]),
+            ]
+        }};
+    }
+
+    /// Writes the first `filled` rows of the tile (y, ẏ, ÿ) to DOFs `first .. first +
+    /// lanes`, samples `row ..`: each full block of 8 lanes of a full tile by an 8 × 8
+    /// transpose, the rest value by value. A macro, so that it is part of the loop's own
+    /// function: a call would send the loop's registers through memory every step.
+    macro_rules! flush {
+        ($tile:expr, $filled:expr, $first:expr, $lanes:expr, $row:expr, $out:expr) => {{
+            let (tile, filled, first, lanes, row) = (&$tile, $filled, $first, $lanes, $row);
+            let out: &mut Recorder = $out;
+            let rows = out.rows;
+            for (q, buf) in [&mut out.pos, &mut out.vel, &mut out.acc]
+                .into_iter()
+                .enumerate()
+            {
+                let t = &tile[q];
+                for j in 0..V {
+                    let (lo, hi) = (8 * j, (8 * j + 8).min(lanes));
+                    if filled == TILE && hi == lo + 8 {
+                        let cols = transpose!(t, j);
+                        for (l, col) in cols.iter().enumerate() {
+                            let start = (first + lo + l) * rows + row;
+                            let dst = &mut buf[start..start + TILE];
+                            // SAFETY: `dst` holds exactly 8 values.
+                            unsafe { _mm512_storeu_pd(dst.as_mut_ptr().cast::<f64>(), *col) };
+                        }
+                    } else {
+                        for l in lo..hi {
+                            let start = (first + l) * rows + row;
+                            for (dst, src) in buf[start..start + filled].iter_mut().zip(t) {
+                                *dst = MaybeUninit::new(src[l]);
+                            }
+                        }
+                    }
+                }
+            }
+        }};
+    }
+
+    /// Runs `job` into `out`, chunks of 8·`V` DOFs at a time.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn run<const V: usize, const PLAIN: bool>(
+        job: &Transform<'_>,
+        out: &mut Recorder,
+    ) {
+        let dof = job.start.len();
+        let width = 8 * V;
+        for first in (0..dof).step_by(width) {
+            let lanes = width.min(dof - first);
+            // SAFETY: the caller guarantees AVX-512F.
+            unsafe { chunk::<V, PLAIN>(job, first, lanes, out) };
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    unsafe fn chunk<const V: usize, const PLAIN: bool>(
+        job: &Transform<'_>,
+        first: usize,
+        lanes: usize,
+        out: &mut Recorder,
+    ) {
+        let Transform {
+            weights,
+            start,
+            goal,
+            gs,
+            nus,
+            nu_dots,
+            k,
+            every,
+            first_due,
+            inv_tau,
+            dt,
+            alpha_z,
+            beta_z,
+        } = *job;
+        let steps = gs.len() / k;
+        // Padded lanes have zero start, goal and weights, and stay zero.
+        let padded = |src: &[f64]| -> Vec<f64> {
+            let mut v = vec![0.0; 8 * V];
+            v[..lanes].copy_from_slice(&src[first..first + lanes]);
+            v
+        };
+        let (y0, g0) = (padded(start), padded(goal));
+        // Chunk-local weights, kernel-major: w_t[i * 8V + l] = w_{first + l, i}.
+        let mut w_t = vec![0.0; k * 8 * V];
+        for l in 0..lanes {
+            for i in 0..k {
+                w_t[i * 8 * V + l] = weights[(first + l) * k + i];
+            }
+        }
+        // SAFETY (every block below): loads and stores stay within the vectors and arrays
+        // they name (all 8·V wide per row, checked by slicing); the CPU has AVX-512F (this
+        // function's contract). The state lives in named registers (lane blocks 0 and 1;
+        // block 1 unused when V = 1), so nothing round-trips through memory per step.
+        let load = |v: &[f64], j: usize| unsafe { _mm512_loadu_pd(v[8 * j..8 * j + 8].as_ptr()) };
+        let two = V == 2;
+        let zero = _mm512_setzero_pd();
+        let (mut y0, mut y1) = (load(&y0, 0), if two { load(&y0, 1) } else { zero });
+        let (g0, g1) = (load(&g0, 0), if two { load(&g0, 1) } else { zero });
+        let (mut z0, mut z1) = (zero, zero);
+        let (az, bz) = (_mm512_set1_pd(alpha_z), _mm512_set1_pd(beta_z));
+        let inv = _mm512_set1_pd(inv_tau);
+        let plain = EulerStep::new(inv_tau, dt, alpha_z, beta_z);
+        let mut tile = [[[0.0f64; 16]; TILE]; 3];
+        let (mut filled, mut row) = (0usize, 0usize);
+        let mut due = first_due;
+        let w_rows = &w_t[..k * 8 * V];
+        for n in 0..steps {
+            let (nu, nu_dot) = if PLAIN {
+                (1.0, 0.0)
+            } else {
+                (nus[n], nu_dots[n])
+            };
+            let c = nu * inv_tau;
+            let g_n = &gs[n * k..(n + 1) * k];
+            let (mut f0, mut f1) = (zero, zero);
+            for (w, gi) in w_rows.chunks_exact(8 * V).zip(g_n) {
+                let gi = _mm512_set1_pd(*gi);
+                f0 = _mm512_add_pd(f0, _mm512_mul_pd(load(w, 0), gi));
+                if two {
+                    f1 = _mm512_add_pd(f1, _mm512_mul_pd(load(w, 1), gi));
+                }
+            }
+            if n == due {
+                due += every;
+                let (cv, nuv, nudv) = (
+                    _mm512_set1_pd(c),
+                    _mm512_set1_pd(nu),
+                    _mm512_set1_pd(nu_dot),
+                );
+                // zd = c (α_z (β_z (g − y) − z) + f); ẏ = c z; ÿ = (ν zd + ν̇ z)/τ.
+                let rates = |y: __m512d, z: __m512d, g: __m512d, f: __m512d| {
+                    let e = _mm512_sub_pd(_mm512_mul_pd(bz, _mm512_sub_pd(g, y)), z);
+                    let zd = _mm512_mul_pd(cv, _mm512_add_pd(_mm512_mul_pd(az, e), f));
+                    let yd = _mm512_mul_pd(cv, z);
+                    let ydd = _mm512_mul_pd(
+                        _mm512_add_pd(_mm512_mul_pd(nuv, zd), _mm512_mul_pd(nudv, z)),
+                        inv,
+                    );
+                    (yd, ydd)
+                };
+                let (yd0, ydd0) = rates(y0, z0, g0, f0);
+                // SAFETY: see above.
+                unsafe {
+                    _mm512_storeu_pd(tile[0][filled][..8].as_mut_ptr(), y0);
+                    _mm512_storeu_pd(tile[1][filled][..8].as_mut_ptr(), yd0);
+                    _mm512_storeu_pd(tile[2][filled][..8].as_mut_ptr(), ydd0);
+                }
+                if two {
+                    let (yd1, ydd1) = rates(y1, z1, g1, f1);
+                    // SAFETY: see above.
+                    unsafe {
+                        _mm512_storeu_pd(tile[0][filled][8..].as_mut_ptr(), y1);
+                        _mm512_storeu_pd(tile[1][filled][8..].as_mut_ptr(), yd1);
+                        _mm512_storeu_pd(tile[2][filled][8..].as_mut_ptr(), ydd1);
+                    }
+                }
+                filled += 1;
+                if filled == TILE {
+                    flush!(tile, filled, first, lanes, row, &mut *out);
+                    row += TILE;
+                    filled = 0;
+                }
+            }
+            if n + 1 == steps {
+                break;
+            }
+            let euler = if PLAIN {
+                plain
+            } else {
+                EulerStep::new(c, dt, alpha_z, beta_z)
+            };
+            let (a, b, k_y) = (
+                _mm512_set1_pd(euler.a),
+                _mm512_set1_pd(euler.b),
+                _mm512_set1_pd(euler.k_y),
+            );
+            // drive = k_y g + b f; z' = a z − k_y y + drive; y' = y + b z.
+            let step = |y: &mut __m512d, z: &mut __m512d, g: __m512d, f: __m512d| {
+                let drive = _mm512_add_pd(_mm512_mul_pd(k_y, g), _mm512_mul_pd(b, f));
+                let z_old = *z;
+                *z = _mm512_add_pd(
+                    _mm512_sub_pd(_mm512_mul_pd(a, z_old), _mm512_mul_pd(k_y, *y)),
+                    drive,
+                );
+                *y = _mm512_add_pd(*y, _mm512_mul_pd(b, z_old));
+            };
+            step(&mut y0, &mut z0, g0, f0);
+            if two {
+                step(&mut y1, &mut z1, g1, f1);
+            }
+        }
+        if filled > 0 {
+            flush!(tile, filled, first, lanes, row, &mut *out);
+        }
+        out.chunk_done(lanes, row + filled);
     }
 }
