@@ -646,3 +646,76 @@ fn describe_ilc_settings_the_reference_and_tell_json_through_the_cli() {
         serde_json::from_str(&ok(&["session", "status", s, "--format", "json"])).unwrap();
     assert_eq!(status["trials"], 1, "{status}");
 }
+
+/// A pose demonstration starts a pose session: six error columns are asked for, θ holds
+/// six blocks, `ask --format csv` writes the pose columns, and a trial told with the
+/// six-column error is taken.
+#[test]
+fn a_pose_demonstration_starts_a_pose_session() {
+    let dir = scratch("pose");
+    let demo = dir.join("pose.csv");
+    let mut text = "t,x,y,z,qw,qx,qy,qz\n".to_owned();
+    for k in 0..=100 {
+        let s = k as f64 * 0.01;
+        let m = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+        let (c, n) = ((0.4 * m).cos(), (0.4 * m).sin());
+        text.push_str(&format!("{s},{},{},0.3,{c},0,0,{n}\n", 0.2 * m, 0.1 * m));
+    }
+    std::fs::write(&demo, text).unwrap();
+    let s = dir.join("s");
+    let s = s.to_str().unwrap();
+    let created = ok(&[
+        "session",
+        "new",
+        s,
+        "--task",
+        "external",
+        "--demo",
+        demo.to_str().unwrap(),
+        "--basis",
+        "10",
+    ]);
+    assert!(
+        created.contains("--signal ilc.error=FILE: 6 column(s)"),
+        "{created}"
+    );
+    let csv = ok(&["session", "ask", s, "--format", "csv"]);
+    assert!(
+        csv.lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("t,x,y,z,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz"),
+        "{csv}"
+    );
+    let p: serde_json::Value = serde_json::from_str(&ok(&["session", "ask", s])).unwrap();
+    assert_eq!(p["theta"].as_array().unwrap().len(), 60);
+    let rows = p["plan"]["time"].as_array().unwrap().len();
+    let (mut costs, mut error) = (String::from("cost\n"), String::from("ex,ey,ez,rx,ry,rz\n"));
+    for _ in 0..rows {
+        costs.push_str("0.0001\n");
+        error.push_str("0.01,0,0,0,0,0.01\n");
+    }
+    std::fs::write(dir.join("costs.csv"), costs).unwrap();
+    std::fs::write(dir.join("error.csv"), error).unwrap();
+    let signal = format!("ilc.error={}", dir.join("error.csv").display());
+    let id = p["id"].to_string();
+    ok(&[
+        "session",
+        "tell",
+        s,
+        "--id",
+        &id,
+        "--costs",
+        dir.join("costs.csv").to_str().unwrap(),
+        "--signal",
+        &signal,
+    ]);
+    // The next directed proposal moves both the position and the orientation weights.
+    let next: serde_json::Value = serde_json::from_str(&ok(&["session", "ask", s])).unwrap();
+    let (a, b) = (
+        p["theta"].as_array().unwrap(),
+        next["theta"].as_array().unwrap(),
+    );
+    let moved = |r: std::ops::Range<usize>| r.into_iter().any(|i| a[i] != b[i]);
+    assert!(moved(0..30) && moved(30..60), "both blocks learn");
+}
