@@ -1119,6 +1119,8 @@ mod avx512 {
         let (az, bz) = (_mm512_set1_pd(alpha_z), _mm512_set1_pd(beta_z));
         let inv = _mm512_set1_pd(inv_tau);
         let plain = EulerStep::new(inv_tau, dt, alpha_z, beta_z);
+        let plain_ky = _mm512_set1_pd(plain.k_y);
+        let (plain_kyg0, plain_kyg1) = (_mm512_mul_pd(plain_ky, g0), _mm512_mul_pd(plain_ky, g1));
         let mut tile = [[[0.0f64; 16]; TILE]; 3];
         let (mut filled, mut row) = (0usize, 0usize);
         let mut due = first_due;
@@ -1151,10 +1153,9 @@ mod avx512 {
                     let e = _mm512_sub_pd(_mm512_mul_pd(bz, _mm512_sub_pd(g, y)), z);
                     let zd = _mm512_mul_pd(cv, _mm512_add_pd(_mm512_mul_pd(az, e), f));
                     let yd = _mm512_mul_pd(cv, z);
-                    let ydd = _mm512_mul_pd(
-                        _mm512_add_pd(_mm512_mul_pd(nuv, zd), _mm512_mul_pd(nudv, z)),
-                        inv,
-                    );
+                    // ν zd is zd exactly at ν = 1 (the portable path's compiler folds it too).
+                    let nu_zd = if PLAIN { zd } else { _mm512_mul_pd(nuv, zd) };
+                    let ydd = _mm512_mul_pd(_mm512_add_pd(nu_zd, _mm512_mul_pd(nudv, z)), inv);
                     (yd, ydd)
                 };
                 let (yd0, ydd0) = rates(y0, z0, g0, f0);
@@ -1193,9 +1194,10 @@ mod avx512 {
                 _mm512_set1_pd(euler.b),
                 _mm512_set1_pd(euler.k_y),
             );
-            // drive = k_y g + b f; z' = a z − k_y y + drive; y' = y + b z.
-            let step = |y: &mut __m512d, z: &mut __m512d, g: __m512d, f: __m512d| {
-                let drive = _mm512_add_pd(_mm512_mul_pd(k_y, g), _mm512_mul_pd(b, f));
+            // drive = k_y g + b f; z' = a z − k_y y + drive; y' = y + b z. At ν ≡ 1, k_y g
+            // is the same product every step, formed once.
+            let step = |y: &mut __m512d, z: &mut __m512d, kyg: __m512d, f: __m512d| {
+                let drive = _mm512_add_pd(kyg, _mm512_mul_pd(b, f));
                 let z_old = *z;
                 *z = _mm512_add_pd(
                     _mm512_sub_pd(_mm512_mul_pd(a, z_old), _mm512_mul_pd(k_y, *y)),
@@ -1203,9 +1205,14 @@ mod avx512 {
                 );
                 *y = _mm512_add_pd(*y, _mm512_mul_pd(b, z_old));
             };
-            step(&mut y0, &mut z0, g0, f0);
+            let (kyg0, kyg1) = if PLAIN {
+                (plain_kyg0, plain_kyg1)
+            } else {
+                (_mm512_mul_pd(k_y, g0), _mm512_mul_pd(k_y, g1))
+            };
+            step(&mut y0, &mut z0, kyg0, f0);
             if two {
-                step(&mut y1, &mut z1, g1, f1);
+                step(&mut y1, &mut z1, kyg1, f1);
             }
         }
         if filled > 0 {

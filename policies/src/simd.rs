@@ -68,10 +68,28 @@ pub(crate) fn all_finite(isa: Isa, values: &[f64]) -> bool {
     fn avx2(values: &[f64]) -> bool {
         plain(values)
     }
+    /// x · 0 is 0 for a finite x and NaN otherwise, and a sum with a NaN is NaN: four
+    /// running sums of x · 0 over whole vectors, the tail by `plain`.
     #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
     #[target_feature(enable = "avx512f")]
     fn avx512(values: &[f64]) -> bool {
-        plain(values)
+        use std::arch::x86_64::*;
+        let zero = _mm512_setzero_pd();
+        let mut acc = [zero; 4];
+        let blocks = values.chunks_exact(32);
+        let tail = blocks.remainder();
+        for b in blocks {
+            for (j, a) in acc.iter_mut().enumerate() {
+                // SAFETY: each load reads 8 of the block's 32 values.
+                let v = unsafe { _mm512_loadu_pd(b[8 * j..8 * j + 8].as_ptr()) };
+                *a = _mm512_add_pd(*a, _mm512_mul_pd(v, zero));
+            }
+        }
+        let sum = _mm512_add_pd(_mm512_add_pd(acc[0], acc[1]), _mm512_add_pd(acc[2], acc[3]));
+        let mut lanes = [0.0f64; 8];
+        // SAFETY: `lanes` holds 8 values.
+        unsafe { _mm512_storeu_pd(lanes.as_mut_ptr(), sum) };
+        lanes.iter().all(|v| *v == 0.0) && plain(tail)
     }
     match isa {
         #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
@@ -81,5 +99,33 @@ pub(crate) fn all_finite(isa: Isa, values: &[f64]) -> bool {
         // SAFETY: as above.
         Isa::Avx2 => unsafe { avx2(values) },
         _ => plain(values),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A single NaN or infinity anywhere (in a whole vector block or in the tail) is found
+    /// on every instruction set; all-finite values (zeros of both signs included) pass.
+    #[test]
+    fn every_non_finite_value_is_found_on_every_instruction_set() {
+        for isa in Isa::available() {
+            for n in [0usize, 1, 7, 31, 32, 33, 100, 1000] {
+                let mut v: Vec<f64> = (0..n).map(|i| (i as f64 - 50.0) * 1e300).collect();
+                if n > 2 {
+                    v[1] = -0.0;
+                }
+                assert!(all_finite(isa, &v), "{isa:?} {n}");
+                for i in 0..n {
+                    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                        let keep = v[i];
+                        v[i] = bad;
+                        assert!(!all_finite(isa, &v), "{isa:?} {n} at {i}: {bad}");
+                        v[i] = keep;
+                    }
+                }
+            }
+        }
     }
 }
