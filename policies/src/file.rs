@@ -117,18 +117,23 @@ impl TryFrom<DmpFile> for Dmp {
 impl Dmp {
     /// Parses and validates a DMP from its JSON form.
     pub fn from_json(text: &str) -> Result<Self, PolicyError> {
-        serde_json::from_str(text).map_err(|e| {
-            // Errors raised while converting the parsed file already carry the prefix.
-            let message = e.to_string();
-            let message = message
-                .strip_prefix("malformed DMP JSON: ")
-                .unwrap_or(&message);
-            PolicyError::Malformed(crate::limits::echo(message))
-        })
+        parse_json(text)
     }
 
     /// The JSON form (pretty-printed); floats round-trip exactly.
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("a DMP always serialises")
     }
+}
+
+/// Parses and validates a DMP-like JSON form, any error as [`PolicyError::Malformed`].
+pub(crate) fn parse_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, PolicyError> {
+    serde_json::from_str(text).map_err(|e| {
+        // Errors raised while converting the parsed file already carry the prefix.
+        let message = e.to_string();
+        let message = message
+            .strip_prefix("malformed DMP JSON: ")
+            .unwrap_or(&message);
+        PolicyError::Malformed(crate::limits::echo(message))
+    })
 }

@@ -268,19 +268,7 @@ pub(crate) fn weights_for(
 ) -> Result<Vec<f64>> {
     let (n, d, k) = (t.len(), dmp.dof(), dmp.n_kernels());
     same("trajectory columns (DOF)", d, y.ncols())?;
-    if n < k {
-        return Err(PolicyError::TooFewSamples {
-            samples: n,
-            kernels: k,
-        });
-    }
-    if !crate::limits::table_fits(n, k) || !crate::limits::table_fits(n, d) {
-        return Err(PolicyError::Invalid(direx_core::Invalid::Setting {
-            name: "samples × kernels",
-            requirement: "at most 5e7 (limits::MAX_TABLE_VALUES); fit fewer kernels or subsample the demonstration",
-            value: n as f64 * k as f64,
-        }));
-    }
+    check_fit_size(n, k, d)?;
     let Gains {
         alpha_z, beta_z, ..
     } = dmp.gains;
@@ -295,17 +283,9 @@ pub(crate) fn weights_for(
     solve_forcing(dmp, t, &f, d, options)
 }
 
-/// The weights whose forcing term f(x(t_k)) (eq. 4) best fits the targets `f` (row-major
-/// samples × `d`) in least squares, on `dmp`'s τ, α_x and kernels, by `options`' phase
-/// model and solver path.
-pub(crate) fn solve_forcing(
-    dmp: &Dmp,
-    t: &[f64],
-    f: &[f64],
-    d: usize,
-    options: &FitOptions,
-) -> Result<Vec<f64>> {
-    let (n, k) = (t.len(), dmp.n_kernels());
+/// A fit of `n` samples on `k` kernels per DOF for `d` DOFs: enough samples, and tables
+/// within the limits, checked before they are allocated.
+fn check_fit_size(n: usize, k: usize, d: usize) -> Result<()> {
     if n < k {
         return Err(PolicyError::TooFewSamples {
             samples: n,
@@ -319,6 +299,21 @@ pub(crate) fn solve_forcing(
             value: n as f64 * k as f64,
         }));
     }
+    Ok(())
+}
+
+/// The weights whose forcing term f(x(t_k)) (eq. 4) best fits the targets `f` (row-major
+/// samples × `d`) in least squares, on `dmp`'s τ, α_x and kernels, by `options`' phase
+/// model and solver path.
+pub(crate) fn solve_forcing(
+    dmp: &Dmp,
+    t: &[f64],
+    f: &[f64],
+    d: usize,
+    options: &FitOptions,
+) -> Result<Vec<f64>> {
+    let (n, k) = (t.len(), dmp.n_kernels());
+    check_fit_size(n, k, d)?;
     let mut g = vec![0.0; n * k];
     for i in 0..n {
         let x = options.phase.at(t[i], dmp.tau, dmp.gains.alpha_x)?;

@@ -708,13 +708,7 @@ impl TryFrom<PoseDmpFile> for PoseDmp {
 impl PoseDmp {
     /// Parses a pose DMP's JSON form ([`PoseDmpFile`]).
     pub fn from_json(text: &str) -> Result<Self> {
-        serde_json::from_str(text).map_err(|e| {
-            let message = e.to_string();
-            let message = message
-                .strip_prefix("malformed DMP JSON: ")
-                .unwrap_or(&message);
-            PolicyError::Malformed(crate::limits::echo(message))
-        })
+        crate::file::parse_json(text)
     }
 
     /// The JSON form ([`PoseDmpFile`]).
