@@ -34,6 +34,7 @@ __all__ = [
     "DirexError",
     "Dmp",
     "Learner",
+    "PoseDmp",
     "PythonTask",
     "Session",
     "Task",
@@ -269,6 +270,52 @@ class Dmp:
     @property
     def tau(self) -> float:
         return self._handle.tau
+
+
+class PoseDmp:
+    """A pose DMP: position and unit-quaternion orientation (``[w, x, y, z]``) on one phase,
+    after Ude et al. 2014 (docs/pose.md), in the CLI's JSON format. An external session
+    learns it with ``task("external", pose=json.loads(p.to_json()))``; its ``ilc.error``
+    then has six columns (position error, then the rotation vector
+    2 log(q_desired q̄_measured))."""
+
+    def __init__(self, handle: Any):
+        self._handle = handle
+
+    @staticmethod
+    def fit(t: Any, position: Any, orientation: Any, kernels: int = 20, dt: Optional[float] = None) -> "PoseDmp":
+        """Fits a pose DMP to positions (samples, 3) and orientations (samples, 4) at
+        times ``t``; derivatives by finite differences, quaternion signs made continuous.
+        ``dt`` fits the phase a rollout at that step will have."""
+        t = _array(t, "t", 1)
+        return PoseDmp(
+            _direx.PoseDmpHandle.fit(
+                t, _array(position, "position", 2), _array(orientation, "orientation", 2), kernels, dt
+            )
+        )
+
+    @staticmethod
+    def from_json(text: str) -> "PoseDmp":
+        """A pose DMP from the CLI's JSON."""
+        return PoseDmp(_direx.PoseDmpHandle.from_json(text))
+
+    def to_json(self) -> str:
+        """The CLI's JSON."""
+        return self._handle.to_json()
+
+    def rollout(self, dt: float = 0.001, every: int = 1) -> Dict[str, np.ndarray]:
+        """Explicit Euler at ``dt``: t, phase, position, orientation, velocity, omega,
+        acceleration, omega_dot."""
+        return self._handle.rollout(float(dt), int(every))
+
+    @property
+    def theta(self) -> np.ndarray:
+        """θ: the position weights (x, y, z blocks), then the orientation weights."""
+        return self._handle.theta
+
+    @property
+    def kernels(self) -> int:
+        return self._handle.kernels
 
 
 class PythonTask:

@@ -9,7 +9,9 @@
 use direx::session::{Session, SessionSpec};
 use direx_core::{Learner, Outcome, Params, Plan, Signal, StreamRng, Task};
 use direx_policies::file::DmpFile;
-use direx_policies::{Demo, Dmp, DmpPolicy, FitOptions, Sampling, fit};
+use direx_policies::{
+    Demo, Dmp, DmpPolicy, FitOptions, PhaseModel, PoseDemo, PoseDmp, Quat, Sampling, fit, fit_pose,
+};
 use direx_tasks::experiment::{
     Experiment, Instance, LearnerKind, LearnerSettings, Overrides, Registry, RunSpec, Setup,
     assemble, describe, evaluate, resolve_config, run,
@@ -397,6 +399,97 @@ impl DmpHandle {
     }
 }
 
+/// A pose DMP: position and unit-quaternion orientation on one phase (docs/pose.md; the
+/// CLI's JSON format).
+#[pyclass(module = "direx._direx", frozen)]
+struct PoseDmpHandle {
+    dmp: PoseDmp,
+}
+
+#[pymethods]
+impl PoseDmpHandle {
+    /// Fits a pose DMP with `kernels` kernels to positions (n, 3) and orientations (n, 4,
+    /// `[w, x, y, z]`) at times t (n,); derivatives by finite differences, signs made
+    /// continuous. `dt` (when given) fits the phase the rollout at that step will have.
+    #[staticmethod]
+    #[pyo3(signature = (t, position, orientation, kernels=20, dt=None))]
+    fn fit(
+        t: PyReadonlyArray1<'_, f64>,
+        position: PyReadonlyArray2<'_, f64>,
+        orientation: PyReadonlyArray2<'_, f64>,
+        kernels: usize,
+        dt: Option<f64>,
+    ) -> PyResult<Self> {
+        let t = t.as_slice()?.to_vec();
+        let q = from_array(&orientation);
+        if q.ncols() != 4 {
+            return Err(DirexError::new_err(format!(
+                "orientation must have 4 columns (w, x, y, z), got {}",
+                q.ncols()
+            )));
+        }
+        let quats: Vec<Quat> = (0..q.nrows())
+            .map(|k| [q[(k, 0)], q[(k, 1)], q[(k, 2)], q[(k, 3)]])
+            .collect();
+        let demo = PoseDemo::from_poses(t, from_array(&position), &quats).map_err(err)?;
+        let mut options = FitOptions::with_kernels(kernels).map_err(err)?;
+        if let Some(dt) = dt {
+            options.phase = PhaseModel::Euler { dt };
+        }
+        Ok(Self {
+            dmp: fit_pose(&demo, &options).map_err(err)?,
+        })
+    }
+
+    /// A pose DMP from the CLI's JSON (`direx dmp fit` of a pose demonstration).
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<Self> {
+        Ok(Self {
+            dmp: PoseDmp::from_json(text).map_err(err)?,
+        })
+    }
+
+    /// The CLI's JSON.
+    fn to_json(&self) -> String {
+        self.dmp.to_json()
+    }
+
+    /// Rolls out by explicit Euler at `dt`, a sample every `every` steps: t, phase,
+    /// position, orientation, velocity, omega, acceleration, omega_dot.
+    #[pyo3(signature = (dt=0.001, every=1))]
+    fn rollout<'py>(&self, py: Python<'py>, dt: f64, every: usize) -> PyResult<Bound<'py, PyDict>> {
+        let sampling = Sampling {
+            every,
+            ..Sampling::every_step(dt)
+        };
+        let plan = py.detach(|| self.dmp.rollout(&sampling)).map_err(err)?;
+        let (_, omega, omega_dot) = direx_policies::pose::angular(&plan).map_err(err)?;
+        let d = PyDict::new(py);
+        d.set_item("t", PyArray1::from_slice(py, &plan.time))?;
+        d.set_item("phase", PyArray1::from_slice(py, &plan.phase))?;
+        let cols = |m: &DMatrix<f64>, first: usize, n: usize| m.columns(first, n).into_owned();
+        d.set_item("position", matrix(py, &cols(&plan.position, 0, 3)))?;
+        d.set_item("orientation", matrix(py, &cols(&plan.position, 3, 4)))?;
+        d.set_item("velocity", matrix(py, &cols(&plan.velocity, 0, 3)))?;
+        d.set_item("omega", matrix(py, &omega))?;
+        d.set_item("acceleration", matrix(py, &cols(&plan.acceleration, 0, 3)))?;
+        d.set_item("omega_dot", matrix(py, &omega_dot))?;
+        Ok(d)
+    }
+
+    /// θ: the position weights (x, y, z blocks), then the orientation weights.
+    #[getter]
+    fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.dmp.theta().as_slice())
+    }
+
+    /// Kernels per component.
+    #[getter]
+    fn kernels(&self) -> usize {
+        self.dmp.n_kernels()
+    }
+}
+
 /// A task written in Python: `obj.run(plan) -> dict(costs=..., terminal=..., signals=...)`.
 struct PyTask {
     obj: Py<PyAny>,
@@ -778,6 +871,7 @@ fn _direx(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_python_json, m)?)?;
     m.add_class::<TaskHandle>()?;
     m.add_class::<DmpHandle>()?;
+    m.add_class::<PoseDmpHandle>()?;
     m.add_class::<PythonTask>()?;
     m.add_class::<LearnerHandle>()?;
     m.add_class::<SessionHandle>()?;

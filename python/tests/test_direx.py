@@ -290,3 +290,44 @@ def test_a_run_reports_every_trial_to_its_callback_and_stops_when_it_raises():
 
     with pytest.raises(direx.DirexError, match="enough"):
         direx.run(direx.task("demo"), series=1, iterations=5, callback=stop)
+
+
+def pose_demo():
+    """A 1 s reach to (0.3, 0.2, 0.1) m turning 0.8 rad about z, every 5 ms; every fourth
+    quaternion has its sign flipped (q and -q are one orientation)."""
+    t = np.linspace(0.0, 1.0, 201)
+    m = 10 * t**3 - 15 * t**4 + 6 * t**5
+    position = np.column_stack([0.3 * m, 0.2 * m, 0.1 * m])
+    half = 0.4 * m
+    q = np.column_stack([np.cos(half), 0 * m, 0 * m, np.sin(half)])
+    flipped = q.copy()
+    flipped[3::4] *= -1
+    return t, position, q, flipped
+
+
+def test_a_pose_dmp_fits_rolls_out_and_learns_on_a_session(tmp_path):
+    t, position, q, flipped = pose_demo()
+    dmp = direx.PoseDmp.fit(t, position, q, kernels=15, dt=0.005)
+    assert dmp.kernels == 15 and dmp.theta.shape == (90,)
+    # Sign flips change nothing; the JSON is the CLI's.
+    assert np.array_equal(direx.PoseDmp.fit(t, position, flipped, kernels=15, dt=0.005).theta, dmp.theta)
+    assert np.array_equal(direx.PoseDmp.from_json(dmp.to_json()).theta, dmp.theta)
+    plan = dmp.rollout(dt=0.005)
+    assert plan["orientation"].shape == (201, 4) and plan["omega"].shape == (201, 3)
+    assert np.allclose(np.linalg.norm(plan["orientation"], axis=1), 1.0, atol=1e-12)
+    assert np.abs(plan["position"] - position).max() < 2e-3
+    assert np.abs(plan["orientation"] - q).max() < 2e-3
+    with pytest.raises(direx.DirexError, match="unit quaternion"):
+        direx.PoseDmp.fit(t, position, 2 * q)
+    with pytest.raises(direx.DirexError, match="4 columns"):
+        direx.PoseDmp.fit(t, position, q[:, :3])
+    # A pose session: six error columns; a directed step from a told tilt moves θ.
+    robot = direx.task("external", pose=json.loads(dmp.to_json()))
+    s = direx.Session.create(tmp_path / "s", robot)
+    assert s.describe()["task"]["signals"][0]["columns"] == 6
+    p = s.ask()
+    n = len(p["plan"]["t"])
+    assert p["plan"]["y"].shape == (n, 7)
+    error = np.tile([0.0, 0.01, 0.0, 0.0, 0.0, 0.02], (n, 1))
+    s.tell(p["id"], (error**2).sum(axis=1), signals={"ilc.error": error})
+    assert not np.array_equal(s.ask()["theta"], p["theta"])
