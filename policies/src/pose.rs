@@ -179,7 +179,7 @@ fn angular_velocity(t: &[f64], q: &[Quat]) -> DMatrix<f64> {
 }
 
 /// The orientations, ω and ω̇ of a pose plan (7 columns), from its quaternion columns and
-/// their derivatives: ω = 2 q̇ ⊗ q̄ and ω̇ = 2 q̈ ⊗ q̄ − ω ⊗ q̇ ⊗ q̄ ⋅ 2 (the vector parts).
+/// their derivatives: ω = 2 q̇ ⊗ q̄ and ω̇ = (2 q̈ − ω ⊗ q̇) ⊗ q̄ (the vector parts).
 pub fn angular(plan: &Plan) -> Result<(Vec<Quat>, DMatrix<f64>, DMatrix<f64>)> {
     same("pose plan columns", 7, plan.dof())?;
     let n = plan.len();
