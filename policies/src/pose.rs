@@ -82,7 +82,7 @@ impl PoseDemo {
         let q = continuous(orientation, position.time().len())?;
         let omega = angular_velocity(position.time(), &q);
         let omega_dot = derivative(position.time(), &omega);
-        Self::new(position, &q, omega, omega_dot)
+        Self::assemble(position, q, omega, omega_dot)
     }
 
     /// A demonstration with measured derivatives: `position` (3 DOF), orientations, ω and
@@ -94,8 +94,19 @@ impl PoseDemo {
         omega_dot: DMatrix<f64>,
     ) -> Result<Self> {
         same("demo position columns", 3, position.dof())?;
+        let q = continuous(orientation, position.time().len())?;
+        Self::assemble(position, q, omega, omega_dot)
+    }
+
+    /// The demonstration from orientations already unit and continuous in sign, after
+    /// checking ω and ω̇ against it.
+    fn assemble(
+        position: Demo,
+        q: Vec<Quat>,
+        omega: DMatrix<f64>,
+        omega_dot: DMatrix<f64>,
+    ) -> Result<Self> {
         let n = position.time().len();
-        let q = continuous(orientation, n)?;
         for (what, m) in [("demo.omega", &omega), ("demo.omega_dot", &omega_dot)] {
             same(what, n, m.nrows())?;
             same("angular velocity columns", 3, m.ncols())?;
