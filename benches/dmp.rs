@@ -40,8 +40,13 @@ fn benches(c: &mut Criterion) {
             &format!("policy plan (cached phase) {dof}x{kernels} x 1000 steps"),
             |b| b.iter(|| policy.plan(black_box(&theta)).unwrap()),
         );
+        let mut reused = policy.plan(&theta).unwrap();
+        c.bench_function(
+            &format!("policy plan_into (cached phase, reused plan) {dof}x{kernels} x 1000 steps"),
+            |b| b.iter(|| policy.plan_into(black_box(&theta), &mut reused).unwrap()),
+        );
         if (dof, kernels) == (10, 5) {
-            c_loops(c, &dmp, &sampling, &policy.plan(&theta).unwrap());
+            c_loops(c, &dmp, &policy, &sampling, &policy.plan(&theta).unwrap());
             for isa in Isa::available() {
                 c.bench_function(&format!("rollout {dof}x{kernels} on {isa:?}"), |b| {
                     b.iter(|| dmp.rollout_on(black_box(&sampling), isa).unwrap())
@@ -65,7 +70,13 @@ fn benches(c: &mut Criterion) {
 /// The C loop at both optimisation levels on the cached plan's inputs. The `-O3` build must
 /// reproduce `plan` bit for bit (the same arithmetic); the native build may fuse
 /// multiply-adds, so only its distance is printed.
-fn c_loops(c: &mut Criterion, dmp: &Dmp, sampling: &Sampling, plan: &direx_core::Plan) {
+fn c_loops(
+    c: &mut Criterion,
+    dmp: &Dmp,
+    policy: &DmpPolicy,
+    sampling: &Sampling,
+    plan: &direx_core::Plan,
+) {
     let (dof, k) = (dmp.dof(), dmp.n_kernels());
     let gains = dmp.gains();
     let inv_tau = 1.0 / dmp.tau();
@@ -91,6 +102,7 @@ fn c_loops(c: &mut Criterion, dmp: &Dmp, sampling: &Sampling, plan: &direx_core:
     };
     let n = steps * dof;
     let (mut pos, mut vel, mut acc) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    interleaved(policy, &job, &mut pos, &mut vel, &mut acc);
     for build in [Build::O3, Build::Native] {
         direx_bench_c::run(build, &job, &mut pos, &mut vel, &mut acc);
         let gap = [
@@ -114,6 +126,65 @@ fn c_loops(c: &mut Criterion, dmp: &Dmp, sampling: &Sampling, plan: &direx_core:
                 black_box(&pos);
             })
         });
+    }
+}
+
+/// The plan (allocated per call, and into one reused plan) and both C builds timed in
+/// alternation, round after round, so that the machine's load drifts over all of them alike
+/// (separate criterion runs do not share it): prints each one's median time per call and
+/// the plan's speed relative to each build as the median of the per-round ratios, with
+/// their 10th and 90th percentiles.
+fn interleaved(
+    policy: &DmpPolicy,
+    job: &Rollout<'_>,
+    pos: &mut [f64],
+    vel: &mut [f64],
+    acc: &mut [f64],
+) {
+    const ROUNDS: usize = 300;
+    const CALLS: u32 = 40;
+    let theta = policy.dmp().theta();
+    let mut reused = policy.plan(&theta).unwrap();
+    let mut times = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
+    for _ in 0..ROUNDS {
+        for (which, t) in times.iter_mut().enumerate() {
+            let start = std::time::Instant::now();
+            for _ in 0..CALLS {
+                match which {
+                    0 => drop(black_box(policy.plan(black_box(&theta)).unwrap())),
+                    1 => policy.plan_into(black_box(&theta), &mut reused).unwrap(),
+                    2 => direx_bench_c::run(Build::O3, black_box(job), pos, vel, acc),
+                    _ => direx_bench_c::run(Build::Native, black_box(job), pos, vel, acc),
+                }
+                black_box((&*pos, &reused));
+            }
+            t.push(start.elapsed().as_secs_f64() / f64::from(CALLS));
+        }
+    }
+    let quantile = |v: &[f64], q: f64| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * q).round() as usize]
+    };
+    let [plan, into, o3, native] = &times;
+    eprintln!(
+        "interleaved ({ROUNDS} rounds of {CALLS} calls), median per call: plan {:.1} µs, \
+         plan_into {:.1} µs, C -O3 {:.1} µs, C native {:.1} µs",
+        quantile(plan, 0.5) * 1e6,
+        quantile(into, 0.5) * 1e6,
+        quantile(o3, 0.5) * 1e6,
+        quantile(native, 0.5) * 1e6
+    );
+    for (what, p) in [("plan", plan), ("plan_into", into)] {
+        for (build, c) in [("-O3", o3), ("native", native)] {
+            let ratios: Vec<f64> = c.iter().zip(p).map(|(c, p)| c / p).collect();
+            eprintln!(
+                "  {what} against C {build}: {:.2}x as fast (p10 {:.2}x, p90 {:.2}x)",
+                quantile(&ratios, 0.5),
+                quantile(&ratios, 0.1),
+                quantile(&ratios, 0.9)
+            );
+        }
     }
 }
 

@@ -19,6 +19,23 @@ pub trait Policy: Send + Sync {
     /// Renders θ as a plan (e.g. integrates a DMP, eqs. 2–6 or 9–11).
     fn plan(&self, theta: &Params) -> Result<Plan>;
 
+    /// Renders θ into `out`, the same plan as [`plan`](Self::plan), reusing `out`'s storage
+    /// where the policy can: a control loop or a learner's inner loop that keeps one plan
+    /// allocates nothing per rollout (and does not fault fresh pages in). After an error,
+    /// `out` holds no samples. The default calls [`plan`](Self::plan).
+    fn plan_into(&self, theta: &Params, out: &mut Plan) -> Result<()> {
+        match self.plan(theta) {
+            Ok(plan) => {
+                *out = plan;
+                Ok(())
+            }
+            Err(e) => {
+                *out = Plan::empty();
+                Err(e)
+            }
+        }
+    }
+
     /// The basis of a linear-in-parameters policy, which PI²-type updaters need for the
     /// projection M and the time averaging; `None` for other policies.
     fn basis(&self) -> Option<&dyn LinearBasis> {

@@ -69,6 +69,18 @@ pub struct Plan {
 }
 
 impl Plan {
+    /// A plan with no samples and no storage: what [`Policy::plan_into`](crate::Policy::plan_into)
+    /// starts from and leaves after an error.
+    pub fn empty() -> Self {
+        Self {
+            time: Vec::new(),
+            phase: Vec::new(),
+            position: DMatrix::zeros(0, 0),
+            velocity: DMatrix::zeros(0, 0),
+            acceleration: DMatrix::zeros(0, 0),
+        }
+    }
+
     /// Number of samples.
     pub fn len(&self) -> usize {
         self.time.len()

@@ -358,6 +358,37 @@ impl Dmp {
         cache: Option<&PhaseCache>,
         isa: Isa,
     ) -> Result<Plan> {
+        let mut plan = Plan::empty();
+        self.integrate_into(weights, sampling, cache, isa, &mut plan)?;
+        Ok(plan)
+    }
+
+    /// [`integrate`](Self::integrate) into `plan`, whose storage is reused where it is large
+    /// enough (a loop of rollouts allocates nothing once it has run); on an error `plan` is
+    /// left empty, so that no earlier plan is mistaken for this one.
+    pub(crate) fn integrate_into(
+        &self,
+        weights: &[f64],
+        sampling: &Sampling,
+        cache: Option<&PhaseCache>,
+        isa: Isa,
+        plan: &mut Plan,
+    ) -> Result<()> {
+        let result = self.integrate_reusing(weights, sampling, cache, isa, plan);
+        if result.is_err() {
+            *plan = Plan::empty();
+        }
+        result
+    }
+
+    fn integrate_reusing(
+        &self,
+        weights: &[f64],
+        sampling: &Sampling,
+        cache: Option<&PhaseCache>,
+        isa: Isa,
+        plan: &mut Plan,
+    ) -> Result<()> {
         let (n_steps, max_steps, x_end) = self.schedule(sampling, self.dof())?;
         let dof = self.dof();
         let k = self.n_kernels();
@@ -387,7 +418,7 @@ impl Dmp {
                 value: every as f64,
             }));
         }
-        let mut out = Recorder::new(dof, rows);
+        let mut out = Recorder::reusing(dof, rows, plan);
         let first_due = if sampling.include_start { 0 } else { every };
         let job = Transform {
             weights,
@@ -443,13 +474,12 @@ impl Dmp {
             dispatch!(false)
         }
         // Whole columns at once (a loop of pushes costs more than a small DMP's arithmetic).
-        out.time = (0..rows)
-            .map(|r| (first_due + r * every) as f64 * dt)
-            .collect();
-        out.phase = (0..rows).map(|r| xs[first_due + r * every]).collect();
-        let plan = out.finish();
-        check_plan(&plan, isa)?;
-        Ok(plan)
+        out.time
+            .extend((0..rows).map(|r| (first_due + r * every) as f64 * dt));
+        out.phase
+            .extend((0..rows).map(|r| xs[first_due + r * every]));
+        *plan = out.finish();
+        check_plan(plan, isa)
     }
     /// Checks a run's settings and sizes before anything is allocated and returns its
     /// length: Euler steps at ν ≡ 1, the most steps a speed profile may take, and the
@@ -809,14 +839,6 @@ struct Recorder {
     complete: usize,
 }
 
-/// `n` values not yet written.
-fn unwritten(n: usize) -> Vec<MaybeUninit<f64>> {
-    let mut v = Vec::with_capacity(n);
-    // SAFETY: `MaybeUninit` needs no initialisation, and the capacity is `n`.
-    unsafe { v.set_len(n) };
-    v
-}
-
 /// The values of `v`, every one of which has been written.
 ///
 /// # Safety
@@ -828,16 +850,45 @@ unsafe fn written(v: Vec<MaybeUninit<f64>>) -> Vec<f64> {
     unsafe { Vec::from_raw_parts(v.as_mut_ptr().cast::<f64>(), v.len(), v.capacity()) }
 }
 
+/// `m`'s storage as `n` values not yet written (its old values are overwritten before they
+/// are read), grown only when it holds fewer than `n`.
+fn reclaim(m: &mut DMatrix<f64>, n: usize) -> Vec<MaybeUninit<f64>> {
+    let v: Vec<f64> = std::mem::replace(m, DMatrix::zeros(0, 0)).data.into();
+    let mut v = std::mem::ManuallyDrop::new(v);
+    // SAFETY: `MaybeUninit<f64>` has the layout of `f64`; the allocation is handed over
+    // whole with its length and capacity.
+    let mut u = unsafe {
+        Vec::from_raw_parts(
+            v.as_mut_ptr().cast::<MaybeUninit<f64>>(),
+            v.len(),
+            v.capacity(),
+        )
+    };
+    u.clear();
+    u.reserve_exact(n);
+    // SAFETY: the capacity is at least `n` and `MaybeUninit` needs no initialisation.
+    unsafe { u.set_len(n) };
+    u
+}
+
 impl Recorder {
-    fn new(dof: usize, rows: usize) -> Self {
+    /// A recorder of `rows` samples of `dof` DOFs into the storage of `plan` (taken from
+    /// it; what it held is overwritten).
+    fn reusing(dof: usize, rows: usize, plan: &mut Plan) -> Self {
+        let (mut time, mut phase) = (
+            std::mem::take(&mut plan.time),
+            std::mem::take(&mut plan.phase),
+        );
+        time.clear();
+        phase.clear();
         Self {
             dof,
             rows,
-            time: Vec::new(),
-            phase: Vec::new(),
-            pos: unwritten(rows * dof),
-            vel: unwritten(rows * dof),
-            acc: unwritten(rows * dof),
+            time,
+            phase,
+            pos: reclaim(&mut plan.position, rows * dof),
+            vel: reclaim(&mut plan.velocity, rows * dof),
+            acc: reclaim(&mut plan.acceleration, rows * dof),
             complete: 0,
         }
     }

@@ -59,6 +59,23 @@ impl Policy for DmpPolicy {
         )?)
     }
 
+    /// The plan written into `out`'s storage (grown only when too small).
+    fn plan_into(&self, theta: &Params, out: &mut Plan) -> direx_core::Result<()> {
+        let checked = direx_core::validate::same_len("theta", self.n_params(), theta.len())
+            .and_then(|()| direx_core::validate::finite("theta", theta.as_slice()));
+        if let Err(e) = checked {
+            *out = Plan::empty();
+            return Err(e.into());
+        }
+        Ok(self.dmp.integrate_into(
+            theta.as_slice(),
+            &self.sampling,
+            Some(&self.cache),
+            crate::simd::Isa::best(),
+            out,
+        )?)
+    }
+
     fn basis(&self) -> Option<&dyn LinearBasis> {
         Some(self)
     }

@@ -1,6 +1,6 @@
 //! Properties of the DMP, its speed profile and its fits.
 
-use direx_core::{Params, Policy};
+use direx_core::{Params, Plan, Policy};
 use direx_policies::*;
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
@@ -964,4 +964,51 @@ fn one_sided_and_equal_bounds_are_constraints_the_default_solver_keeps() {
             .with_equality(vec![0.0; 10], 0.0)
             .is_empty()
     );
+}
+
+/// A plan rendered into a reused plan is the allocated plan to the bit, whatever the reused
+/// plan held before (larger, smaller, another policy's), and keeps the reused storage when
+/// it is large enough; after an error it holds no samples.
+#[test]
+fn plan_into_reuses_storage_and_equals_plan() {
+    let small = fit_n(&smooth_demo(&[0.0], &[1.0], &[0.2], 0.5), 5);
+    let large = fit_n(
+        &smooth_demo(&[0.0, 0.5, 1.0], &[1.0, -0.5, 2.0], &[0.3, -0.2, 0.1], 1.2),
+        9,
+    );
+    let sampling = Sampling::every_step(0.001);
+    let (ps, pl) = (
+        DmpPolicy::new(small.clone(), sampling).unwrap(),
+        DmpPolicy::new(large.clone(), sampling).unwrap(),
+    );
+    let mut reused = Plan::empty();
+    for (policy, theta) in [
+        (&pl, large.theta()),
+        (&ps, small.theta()),
+        (&pl, large.theta() * 1.5),
+        (&ps, small.theta() * -0.5),
+    ] {
+        let before = reused.position.as_ptr();
+        let had = reused.position.len();
+        policy.plan_into(&theta, &mut reused).unwrap();
+        assert_eq!(reused, policy.plan(&theta).unwrap());
+        if had >= reused.position.len() {
+            assert_eq!(reused.position.as_ptr(), before, "storage kept");
+        }
+    }
+    assert!(pl.plan_into(&Params::zeros(3), &mut reused).is_err());
+    assert!(reused.is_empty() && reused.position.is_empty());
+    // A start and goal so far apart that the rollout overflows.
+    pl.plan_into(&large.theta(), &mut reused).unwrap();
+    let far = Dmp::zero(
+        1.0,
+        Gains::default(),
+        large.kernels().clone(),
+        DVector::from_vec(vec![-1e308; 3]),
+        DVector::from_vec(vec![1e308; 3]),
+    )
+    .unwrap();
+    let far = DmpPolicy::new(far, sampling).unwrap();
+    assert!(far.plan_into(&large.theta(), &mut reused).is_err());
+    assert!(reused.is_empty());
 }
