@@ -479,7 +479,19 @@ impl Dmp {
         out.phase
             .extend((0..rows).map(|r| xs[first_due + r * every]));
         *plan = out.finish();
-        check_plan(plan, isa)
+        // ÿ = (ν ż + ν̇ z)/τ with ż = (ν/τ)(α_z(β_z(g − y) − z) + f) is finite only where y,
+        // z and f are (all factors are positive and finite, and a NaN or an infinity in any
+        // term survives every operation on the way), so a finite ÿ column proves the
+        // position column finite too; ẏ = (ν/τ) z can overflow a finite z only where
+        // ν/τ > 1. The full search below names the first bad sample of whichever column.
+        let c_max = inv_tau * nus.iter().fold(1.0f64, |m, &nu| m.max(nu));
+        let proven = crate::simd::all_finite(isa, plan.acceleration.as_slice())
+            && (c_max <= 1.0 || crate::simd::all_finite(isa, plan.velocity.as_slice()));
+        if proven {
+            Ok(())
+        } else {
+            check_plan(plan, isa)
+        }
     }
     /// Checks a run's settings and sizes before anything is allocated and returns its
     /// length: Euler steps at ν ≡ 1, the most steps a speed profile may take, and the
@@ -710,7 +722,11 @@ impl Transform<'_> {
                     for l in 0..L {
                         let zd = c * (alpha_z * (beta_z * (g[l] - y[l]) - z[l]) + f[l]);
                         yd[l] = c * z[l];
-                        ydd[l] = (nu * zd + nu_dot * z[l]) * inv_tau;
+                        ydd[l] = if PLAIN {
+                            zd * inv_tau
+                        } else {
+                            (nu * zd + nu_dot * z[l]) * inv_tau
+                        };
                     }
                     out.record_lanes(first, lanes, row, &y, &yd, &ydd);
                     row += 1;
@@ -1204,9 +1220,15 @@ mod avx512 {
                     let e = _mm512_sub_pd(_mm512_mul_pd(bz, _mm512_sub_pd(g, y)), z);
                     let zd = _mm512_mul_pd(cv, _mm512_add_pd(_mm512_mul_pd(az, e), f));
                     let yd = _mm512_mul_pd(cv, z);
-                    // ν zd is zd exactly at ν = 1 (the portable path's compiler folds it too).
-                    let nu_zd = if PLAIN { zd } else { _mm512_mul_pd(nuv, zd) };
-                    let ydd = _mm512_mul_pd(_mm512_add_pd(nu_zd, _mm512_mul_pd(nudv, z)), inv);
+                    // At ν ≡ 1, ÿ = ż/τ (as in the portable path).
+                    let ydd = if PLAIN {
+                        _mm512_mul_pd(zd, inv)
+                    } else {
+                        _mm512_mul_pd(
+                            _mm512_add_pd(_mm512_mul_pd(nuv, zd), _mm512_mul_pd(nudv, z)),
+                            inv,
+                        )
+                    };
                     (yd, ydd)
                 };
                 let (yd0, ydd0) = rates(y0, z0, g0, f0);
