@@ -374,7 +374,7 @@ fn proposals(explorer: &mut dyn Explorer, cup: &Cup, trial: &Trial) -> (Params, 
 }
 
 #[test]
-fn both_directed_explorers_start_at_the_policy_and_step_from_the_last_trial() {
+fn both_directed_explorers_start_at_the_policy_and_step_from_the_trials() {
     let cup = Arc::new(cup_with(|_| ()));
     let trial = trial_of(&cup, &Params::zeros(10));
     let mut level = LevelIlc::new(cup.clone(), 1.0, 0.5);
@@ -389,7 +389,52 @@ fn both_directed_explorers_start_at_the_policy_and_step_from_the_last_trial() {
     assert!(model.directs());
     let (first, second) = proposals(&mut model, &cup, &trial);
     assert_eq!(first, Params::from_fn(10, |i, _| 0.01 * i as f64));
-    assert_eq!(second, model.step(&trial).unwrap());
+    assert_eq!(second, model.step(&trial, 2.0).unwrap());
+}
+
+/// The model ILC's adaptive rule replays the directed trials: it steps from the best one,
+/// its trust length doubled after each trial that lowered the best cost (up to the cap) and
+/// halved after each that did not; random trials do not count. The fixed rule steps from the
+/// last trial with `ilc_trust`.
+#[test]
+fn the_model_ilcs_trust_length_follows_the_directed_trials() {
+    let cup = Arc::new(cup_with(|c| c.ilc_trust_max = 8.0));
+    let base = trial_of(&cup, &Params::zeros(10));
+    let mut history = History::new();
+    for (i, (total, kind)) in [
+        (100.0, Exploration::Directed),
+        (90.0, Exploration::Directed),
+        (95.0, Exploration::Directed),
+        (80.0, Exploration::Directed),
+        (70.0, Exploration::Directed),
+        (60.0, Exploration::Directed),
+        (10.0, Exploration::Random),
+        (65.0, Exploration::Directed),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut t = base.clone();
+        t.iteration = i + 1;
+        t.total = total;
+        t.exploration = kind;
+        history.push(t);
+    }
+    let model = ModelIlc::new(cup.clone(), 1.0);
+    let (from, trust) = model.base(&history).unwrap();
+    assert_eq!((from.iteration, from.total), (6, 60.0));
+    // 2 → 4 (90) → 2 (95) → 4 (80) → 8 (70) → 8, capped (60) → 4 (65).
+    assert_eq!(trust, 4.0);
+    assert!(model.base(&History::new()).is_none());
+    let fixed = ModelIlc::new(
+        Arc::new(cup_with(|c| {
+            c.ilc_trust_rule = direx_tasks::cup::CupTrustRule::Fixed;
+            c.ilc_trust = 3.0;
+        })),
+        1.0,
+    );
+    let (from, trust) = fixed.base(&history).unwrap();
+    assert_eq!((from.iteration, trust), (8, 3.0));
 }
 
 #[test]
@@ -400,7 +445,7 @@ fn the_model_ilc_shortens_the_motion_within_the_ring_and_its_trust_region() {
     let before = cup.evaluate(&theta).unwrap();
     for (eta, trust) in [(1.0, 2.0), (0.5, 2.0), (1.0, 0.3)] {
         let c = cup_with(|c| c.ilc_trust = trust);
-        let next = ModelIlc::new(Arc::new(c), eta).step(&trial).unwrap();
+        let next = ModelIlc::new(Arc::new(c), eta).step(&trial, trust).unwrap();
         let len = (&next - &theta).norm();
         assert!(len > 1e-3, "η {eta}, trust {trust}: a step is taken");
         assert!(len <= eta * trust + 1e-12, "η {eta}, trust {trust}: {len}");
@@ -421,11 +466,11 @@ fn the_model_ilc_shortens_the_motion_within_the_ring_and_its_trust_region() {
         .unwrap()
         .values
         .fill(0.02);
-    let next = ModelIlc::new(cup.clone(), 1.0).step(&wet).unwrap();
+    let next = ModelIlc::new(cup.clone(), 1.0).step(&wet, 2.0).unwrap();
     assert!(cup.evaluate(&next).unwrap().duration > before.duration);
     let mut bare = trial.clone();
     bare.outcome.signals.remove(LEVEL);
-    assert!(ModelIlc::new(cup, 1.0).step(&bare).is_err());
+    assert!(ModelIlc::new(cup, 1.0).step(&bare, 2.0).is_err());
 }
 
 /// The nominal model's window levels (as fractions of the ring) and duration at `theta`.
@@ -493,7 +538,7 @@ fn the_model_ilc_step_is_the_ring_constrained_qp_on_the_models_differences() {
         let binding = (0..rows)
             .filter(|&n| measured[n] + predicted[n] > c.ilc_margin)
             .count();
-        let got = ModelIlc::new(cup.clone(), eta).step(&trial).unwrap() - &theta;
+        let got = ModelIlc::new(cup.clone(), eta).step(&trial, 2.0).unwrap() - &theta;
         let len = got.norm();
         assert!(len <= eta * c.ilc_trust + 1e-9, "{label}: step {len}");
         // The backtracking's rule on the nonlinear model: shorter, and no window above the

@@ -65,7 +65,26 @@ impl TaskDef for Cup {
             "level ILC: the largest factor by which one step changes ν",
         ),
         ("ilc_nu_cap", "level ILC: the highest ν a step may set"),
-        ("ilc_trust", "model ILC: the longest step in v"),
+        (
+            "ilc_trust",
+            "model ILC: the longest step in v (the first step's, with the adaptive rule)",
+        ),
+        (
+            "ilc_trust_rule",
+            "model ILC: adaptive (from the best directed trial, the step length growing after trials that lower the best cost and shrinking after those that do not) or fixed (from the last trial, ilc_trust long)",
+        ),
+        (
+            "ilc_trust_growth",
+            "model ILC, adaptive rule: the trust length's factor of growth and of shrinking",
+        ),
+        (
+            "ilc_trust_max",
+            "model ILC, adaptive rule: the longest the trust length grows",
+        ),
+        (
+            "ilc_patience",
+            "model ILC, adaptive rule: directed trials in a row that do not lower the best cost before the switch to random exploration",
+        ),
         ("nu_max", "ν_max of eq. (16) (paper ILC)"),
         ("xi_nu", "ξ_ν of eq. (16) (paper ILC)"),
         ("xi_d", "ξ_d of eq. (16) (paper ILC)"),
@@ -90,6 +109,18 @@ impl Experiment for Cup {
             CupIlc::Level => "cup task (peak-level ILC)".into(),
             CupIlc::Paper => "cup task (paper's speed ILC)".into(),
         })
+    }
+
+    /// The paper's rule, except for the model ILC's adaptive trust rule, whose rejected
+    /// steps are part of the method: it hands over after `ilc_patience` of them in a row.
+    fn switch_rule(&self) -> direx_explorers::SwitchRule {
+        let c = self.config();
+        match (c.ilc, c.ilc_trust_rule) {
+            (CupIlc::Model, super::CupTrustRule::Adaptive) => {
+                direx_explorers::SwitchRule::Patience(c.ilc_patience)
+            }
+            _ => direx_explorers::SwitchRule::FirstNonDecrease,
+        }
     }
 
     /// Speed-profile ILC with the learner's κ and η: [`LevelIlc`] on the measured elevation

@@ -2,9 +2,10 @@
 //! whole profile by the measured peak wall elevation, and one that corrects the measured
 //! elevation with a nominal model's sensitivity (the default).
 
-use super::{Cup, LEVEL};
+use super::{Cup, CupTrustRule, LEVEL};
 use direx_core::{
-    Exploration, ExploreContext, Explored, Explorer, IlcModel, Params, Signal, StreamRng,
+    Exploration, ExploreContext, Explored, Explorer, History, IlcModel, Params, Signal, StreamRng,
+    Trial,
 };
 use nalgebra::{DMatrix, DVector};
 use std::sync::Arc;
@@ -92,17 +93,22 @@ impl Explorer for LevelIlc {
 /// min  gᵀΔv + ½ ρ‖Δv‖²   subject to   η_n + J_n Δv ≤ m   for every window n
 /// ```
 ///
-/// (m = `ilc_margin`, ρ = ‖g‖/`ilc_trust` so that the unconstrained step has length
-/// `ilc_trust`) with clarabel ([`direx_policies::quadratic_program`]). When no step meets
+/// (m = `ilc_margin`, ρ = ‖g‖/τ so that the unconstrained step has the trust length τ)
+/// with clarabel ([`direx_policies::quadratic_program`]). When no step meets
 /// every window (a window already above the target that the speed weights can hardly
 /// lower), the step that minimises the objective plus a large multiple of the windows'
 /// violations, each measured as a distance in weight space, is taken instead: an exact ℓ₁
 /// penalty, which is the QP's solution whenever the QP is feasible. The step is then limited
-/// to length `ilc_trust`, scaled by the learner's η, and halved up to six times until the
+/// to length τ, scaled by the learner's η, and halved up to six times until the
 /// nominal model predicts a shorter motion without a window above the target (or above the
 /// trial's own worst, when that was higher already): v_{j+1} = v_j + η 2⁻ᵏ Δv. It is ILC in the paper's sense — each trial's measured error drives
 /// the next — with the model supplying only the direction, as the nominal plant model does
 /// for the pendulum.
+///
+/// Where the step starts and τ come from `ilc_trust_rule` ([`ModelIlc::base`]): by default
+/// from the best directed trial, τ growing after trials that lower the best cost and
+/// shrinking after those that do not (a trust region on the measured trials); with
+/// [`CupTrustRule::Fixed`] from the last trial with τ = `ilc_trust`.
 #[derive(Debug, Clone)]
 pub struct ModelIlc {
     cup: Arc<Cup>,
@@ -115,8 +121,35 @@ impl ModelIlc {
         Self { cup, eta }
     }
 
-    /// θ_{j+1} from trial `last`.
-    pub fn step(&self, last: &direx_core::Trial) -> direx_core::Result<Params> {
+    /// The trial the next step starts from and its trust length, replayed from the
+    /// directed trials of `history` (so a session rebuilt from its store proposes the same):
+    /// with [`CupTrustRule::Adaptive`] the best directed trial, the trust length grown after
+    /// each trial that lowered the best cost and shrunk after each that did not; with
+    /// [`CupTrustRule::Fixed`] the last trial and `ilc_trust`. `None` before any trial.
+    pub fn base<'h>(&self, history: &'h History) -> Option<(&'h Trial, f64)> {
+        let c = self.cup.config();
+        let mut directed = history
+            .trials()
+            .iter()
+            .filter(|t| t.exploration == Exploration::Directed);
+        if c.ilc_trust_rule == CupTrustRule::Fixed {
+            return history.last().map(|t| (t, c.ilc_trust));
+        }
+        let mut best = directed.next()?;
+        let mut trust = c.ilc_trust;
+        for t in directed {
+            if t.total < best.total {
+                best = t;
+                trust = (trust * c.ilc_trust_growth).min(c.ilc_trust_max);
+            } else {
+                trust /= c.ilc_trust_growth;
+            }
+        }
+        Some((best, trust))
+    }
+
+    /// θ_{j+1} from trial `last` with trust length `trust`.
+    pub fn step(&self, last: &direx_core::Trial, trust: f64) -> direx_core::Result<Params> {
         let c = self.cup.config();
         let policy = self.cup.policy();
         let measured: Vec<f64> = last
@@ -143,11 +176,20 @@ impl ModelIlc {
             duration: t0,
         } = sensitivities(&self.cup, theta, h, measured.len(), model)?;
         let rows = j.nrows();
-        let rho = g.norm().max(1e-9) / c.ilc_trust;
-        let mut delta = DVector::from_vec(trust_qp(&j, &g, rho, &measured, c.ilc_margin)?);
+        // A long trust length makes the QP's quadratic term small against its constraints;
+        // where the solver cannot reach its tolerances there, a shorter one is solved.
+        let mut trust = trust;
+        let mut delta = loop {
+            let rho = g.norm().max(1e-9) / trust;
+            match trust_qp(&j, &g, rho, &measured, c.ilc_margin) {
+                Ok(d) => break DVector::from_vec(d),
+                Err(_) if trust > c.ilc_trust => trust = (trust / 4.0).max(c.ilc_trust),
+                Err(e) => return Err(e),
+            }
+        };
         let norm = delta.norm();
-        if norm > c.ilc_trust {
-            delta *= c.ilc_trust / norm;
+        if norm > trust {
+            delta *= trust / norm;
         }
         delta *= self.eta;
         // Backtrack on the nonlinear model: the measured levels plus the model's change
@@ -282,9 +324,9 @@ impl Explorer for ModelIlc {
         ctx: &ExploreContext<'_>,
         _rng: &mut StreamRng,
     ) -> direx_core::Result<Explored> {
-        let theta = match ctx.history.last() {
+        let theta = match self.base(ctx.history) {
             None => ctx.theta.clone(),
-            Some(last) => self.step(last)?,
+            Some((from, trust)) => self.step(from, trust)?,
         };
         Ok(Explored {
             theta,

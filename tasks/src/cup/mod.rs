@@ -85,6 +85,21 @@ pub enum CupIlc {
     Model,
 }
 
+/// How [`ModelIlc`]'s step length follows the trials.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CupTrustRule {
+    /// Each step starts from the best directed trial so far; its trust length starts at
+    /// `ilc_trust`, grows by `ilc_trust_growth` (up to `ilc_trust_max`) after a trial that
+    /// lowers the best cost and shrinks by it after one that does not, as a trust region
+    /// does: long steps while the linearised model predicts well, short ones near the ring.
+    #[default]
+    Adaptive,
+    /// Each step starts from the last trial with the trust length `ilc_trust` (the map
+    /// before the adaptive rule).
+    Fixed,
+}
+
 /// The cup task's settings: every number that defines the benchmark.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -131,8 +146,20 @@ pub struct CupConfig {
     pub ilc_step_limit: f64,
     /// [`CupIlc::Level`]: the highest ν a step may set.
     pub ilc_nu_cap: f64,
-    /// [`CupIlc::Model`]: the longest step in v.
+    /// [`CupIlc::Model`]: the longest step in v (the first step's, with the adaptive rule).
     pub ilc_trust: f64,
+    /// [`CupIlc::Model`]: how the step length follows the trials.
+    pub ilc_trust_rule: CupTrustRule,
+    /// [`CupIlc::Model`] with [`CupTrustRule::Adaptive`]: the factor by which the trust
+    /// length grows after a directed trial that lowers the best cost and shrinks after one
+    /// that does not.
+    pub ilc_trust_growth: f64,
+    /// [`CupIlc::Model`] with [`CupTrustRule::Adaptive`]: the longest the trust length grows.
+    pub ilc_trust_max: f64,
+    /// [`CupIlc::Model`] with [`CupTrustRule::Adaptive`]: the schedule switches to random
+    /// exploration after this many directed trials in a row that do not lower the best cost
+    /// (with the fixed rule, after the first, the paper's rule).
+    pub ilc_patience: usize,
     /// ν_max of eq. (16) ([`CupIlc::Paper`]).
     pub nu_max: f64,
     /// ξ_ν of eq. (16) ([`CupIlc::Paper`]).
@@ -167,6 +194,10 @@ impl Default for CupConfig {
             ilc_step_limit: 1.5,
             ilc_nu_cap: 8.0,
             ilc_trust: 2.0,
+            ilc_trust_rule: CupTrustRule::Adaptive,
+            ilc_trust_growth: 2.0,
+            ilc_trust_max: 16.0,
+            ilc_patience: 3,
             nu_max: 3.0,
             xi_nu: 1.0,
             xi_d: 1.0,
@@ -303,6 +334,19 @@ impl Check for CupConfig {
         )?;
         positive("ilc_nu_cap", self.ilc_nu_cap)?;
         positive("ilc_trust", self.ilc_trust)?;
+        require(
+            "ilc_trust_growth",
+            "> 1 and finite",
+            self.ilc_trust_growth,
+            self.ilc_trust_growth > 1.0 && self.ilc_trust_growth.is_finite(),
+        )?;
+        require(
+            "ilc_trust_max",
+            ">= ilc_trust and finite",
+            self.ilc_trust_max,
+            self.ilc_trust_max >= self.ilc_trust && self.ilc_trust_max.is_finite(),
+        )?;
+        at_least("ilc_patience", self.ilc_patience, 1)?;
         positive("nu_max", self.nu_max)?;
         require(
             "nu_max",
