@@ -7,7 +7,7 @@ use direx_core::{
 };
 use direx_policies::quadratic_program;
 use direx_tasks::cup::{
-    Cup, CupConfig, LEVEL, LevelIlc, Liquid, ModelIlc, XI, demonstration, path,
+    Cup, CupConfig, LEVEL, LevelIlc, Liquid, ModelIlc, Screened, XI, demonstration, path,
 };
 use nalgebra::DMatrix;
 use std::sync::Arc;
@@ -619,4 +619,65 @@ fn the_model_ilc_step_is_the_ring_constrained_qp_on_the_models_differences() {
         near.iter().any(|&k| k < 6),
         "halvings near the ring: {near:?}"
     );
+}
+
+/// Proposes a fixed θ as a random draw.
+struct Draw(Params);
+
+impl Explorer for Draw {
+    fn propose(
+        &mut self,
+        _ctx: &ExploreContext<'_>,
+        _rng: &mut direx_core::StreamRng,
+    ) -> direx_core::Result<direx_core::Explored> {
+        Ok(direx_core::Explored {
+            theta: self.0.clone(),
+            kind: Exploration::Random,
+        })
+    }
+}
+
+/// A draw the nominal model predicts to spill is moved back towards the policy until the
+/// model predicts it under the screen (here the model is the plant, so it does not spill);
+/// a draw predicted under the screen is executed as drawn.
+#[test]
+fn the_screened_random_phase_pulls_spilling_draws_back_and_keeps_dry_ones() {
+    let cup = Arc::new(cup_with(|_| ()));
+    let centre = Params::zeros(10);
+    let history = History::new();
+    let mut rng = direx_core::StreamId {
+        seed: 1,
+        series: 0,
+        iteration: 5,
+        slot: 0,
+    }
+    .rng(direx_core::Purpose::Explore);
+    let ctx = ExploreContext {
+        theta: &centre,
+        history: &history,
+        policy: cup.policy().as_ref(),
+        iteration: 5,
+        slot: 0,
+        sampling_factor: None,
+    };
+    let wet = Params::from_element(10, 2.5);
+    assert!(cup.evaluate(&wet).unwrap().spill_windows > 0);
+    let mut screened = Screened::new(Box::new(Draw(wet.clone())), cup.clone(), 0.95);
+    let got = screened.propose(&ctx, &mut rng).unwrap();
+    assert_eq!(got.kind, Exploration::Random);
+    let scale = got.theta[0] / wet[0];
+    assert!(
+        [0.5, 0.25, 0.125, 0.0625, 0.03125, 0.015625].contains(&scale),
+        "{scale}"
+    );
+    assert_eq!(got.theta, &wet * scale);
+    let run = cup.evaluate(&got.theta).unwrap();
+    assert_eq!(run.spill_windows, 0);
+    assert!(run.peak_level <= 0.95 * 0.012 + 1e-12, "{}", run.peak_level);
+    // The last halving that passed: twice the step would have been above the screen.
+    let before = cup.evaluate(&(&wet * (2.0 * scale))).unwrap();
+    assert!(before.peak_level > 0.95 * 0.012, "{}", before.peak_level);
+    let dry = Params::from_element(10, 0.5);
+    let mut screened = Screened::new(Box::new(Draw(dry.clone())), cup.clone(), 0.95);
+    assert_eq!(screened.propose(&ctx, &mut rng).unwrap().theta, dry);
 }

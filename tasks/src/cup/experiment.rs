@@ -1,7 +1,7 @@
 //! The cup task on the experiment path: the speed ILC, presets, and the figure of the speed
 //! along the path (the paper's Fig. 8).
 
-use super::{Cup, CupConfig, CupIlc, CupOptimumOptions, LevelIlc, ModelIlc};
+use super::{Cup, CupConfig, CupIlc, CupOptimumOptions, LevelIlc, ModelIlc, Screened};
 use crate::experiment::{
     Color, Experiment, Learned, LearnerKind, LearnerSettings, Marker, MarkerShape, Panel, Polyline,
     Reference, Scene, Setup, SignalNeed, TaskDef, ThetaBlock,
@@ -82,6 +82,10 @@ impl TaskDef for Cup {
             "model ILC, adaptive rule: the longest the trust length grows",
         ),
         (
+            "explore_screen",
+            "directed learners' random phase: draws whose nominal-model peak is above this fraction of the ring are moved back towards the policy (null: every draw as drawn)",
+        ),
+        (
             "ilc_patience",
             "model ILC, adaptive rule: directed trials in a row that do not lower the best cost before the switch to random exploration",
         ),
@@ -120,6 +124,23 @@ impl Experiment for Cup {
                 direx_explorers::SwitchRule::Patience(c.ilc_patience)
             }
             _ => direx_explorers::SwitchRule::FirstNonDecrease,
+        }
+    }
+
+    /// The Gaussian screened by the nominal model ([`Screened`]) unless `explore_screen` is
+    /// `null`.
+    fn random_explorer(
+        &self,
+        gaussian: direx_explorers::Gaussian,
+        _settings: &LearnerSettings,
+    ) -> Box<dyn Explorer> {
+        match self.config().explore_screen {
+            Some(screen) => Box::new(Screened::new(
+                Box::new(gaussian),
+                Arc::new(self.clone()),
+                screen,
+            )),
+            None => Box::new(gaussian),
         }
     }
 

@@ -339,6 +339,77 @@ impl Explorer for ModelIlc {
     }
 }
 
+/// The random phase's draws screened by the nominal model: a draw θ around the centre θ_c
+/// (the policy) whose model-predicted peak elevation is above `screen` × the ring
+/// height (or above the centre's own prediction, when that is higher already) is moved
+/// halfway back to θ_c, up to six times, and θ_c + 2⁻⁶(θ − θ_c) is executed when none passes.
+/// A draw the model predicts to spill is thus not executed as drawn; the noise is not
+/// Gaussian any more, which PI² and the other reward-weighted updates do not need (they
+/// weigh the executed θ − θ_c). Each proposal takes one draw from `rng`, so the streams are
+/// those of the unscreened explorer.
+pub struct Screened {
+    inner: Box<dyn Explorer>,
+    cup: Arc<Cup>,
+    screen: f64,
+}
+
+impl Screened {
+    /// `inner`'s draws, screened by `cup`'s nominal model at `screen` × the ring height.
+    pub fn new(inner: Box<dyn Explorer>, cup: Arc<Cup>, screen: f64) -> Self {
+        Self { inner, cup, screen }
+    }
+
+    /// The model's highest window peak of θ, as a fraction of the ring height.
+    fn predicted_peak(&self, theta: &Params) -> direx_core::Result<f64> {
+        let plan = self.cup.policy().rollout(theta)?;
+        Ok(self
+            .cup
+            .model_window_levels(&plan)
+            .into_iter()
+            .fold(0.0, f64::max)
+            / self.cup.config().ring)
+    }
+}
+
+impl Explorer for Screened {
+    fn propose(
+        &mut self,
+        ctx: &ExploreContext<'_>,
+        rng: &mut StreamRng,
+    ) -> direx_core::Result<Explored> {
+        let drawn = self.inner.propose(ctx, rng)?;
+        let centre = ctx.theta;
+        let limit = self.screen.max(self.predicted_peak(centre)?);
+        let mut theta = drawn.theta;
+        for _ in 0..6 {
+            if self.predicted_peak(&theta)? <= limit {
+                break;
+            }
+            theta = centre + (&theta - centre) * 0.5;
+        }
+        Ok(Explored {
+            theta,
+            kind: drawn.kind,
+        })
+    }
+
+    fn directs(&self) -> bool {
+        self.inner.directs()
+    }
+
+    fn observe(&mut self, trial: &Trial, history: &History) -> direx_core::Result<()> {
+        self.inner.observe(trial, history)
+    }
+
+    fn save_state(&self) -> serde_json::Value {
+        self.inner.save_state()
+    }
+
+    fn restore_state(&mut self, state: &serde_json::Value) -> direx_core::Result<()> {
+        self.inner.restore_state(state)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::trust_qp;

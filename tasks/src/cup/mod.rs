@@ -47,7 +47,7 @@ mod ilc;
 mod optimum;
 mod sim;
 
-pub use ilc::{LevelIlc, ModelIlc};
+pub use ilc::{LevelIlc, ModelIlc, Screened};
 pub use optimum::{CupOptimum, CupOptimumOptions};
 
 use crate::error::{TaskError, policy};
@@ -160,6 +160,10 @@ pub struct CupConfig {
     /// exploration after this many directed trials in a row that do not lower the best cost
     /// (with the fixed rule, after the first, the paper's rule).
     pub ilc_patience: usize,
+    /// The directed learners' random phase: draws whose nominal-model peak elevation is
+    /// above this fraction of the ring height are moved back towards the policy
+    /// ([`Screened`]); `null` executes every draw as drawn.
+    pub explore_screen: Option<f64>,
     /// ν_max of eq. (16) ([`CupIlc::Paper`]).
     pub nu_max: f64,
     /// ξ_ν of eq. (16) ([`CupIlc::Paper`]).
@@ -198,6 +202,7 @@ impl Default for CupConfig {
             ilc_trust_growth: 2.0,
             ilc_trust_max: 16.0,
             ilc_patience: 3,
+            explore_screen: Some(0.95),
             nu_max: 3.0,
             xi_nu: 1.0,
             xi_d: 1.0,
@@ -347,6 +352,9 @@ impl Check for CupConfig {
             self.ilc_trust_max >= self.ilc_trust && self.ilc_trust_max.is_finite(),
         )?;
         at_least("ilc_patience", self.ilc_patience, 1)?;
+        if let Some(screen) = self.explore_screen {
+            positive("explore_screen", screen)?;
+        }
         positive("nu_max", self.nu_max)?;
         require(
             "nu_max",
