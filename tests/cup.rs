@@ -152,7 +152,8 @@ fn run_cup(e: &Instance, learners: &[LearnerKind], threads: usize) -> Results {
 }
 
 #[test]
-fn ilc_pi2_reaches_50_within_40_trials_its_directed_trials_never_spill_and_it_beats_pi2_alone() {
+fn ilc_pi2_is_within_5_percent_of_the_optimum_by_trial_20_its_directed_trials_never_spill_and_it_beats_pi2_alone()
+ {
     let e = experiment(CupConfig::default());
     let cup = Cup::new(CupConfig::default().check().unwrap()).unwrap();
     let results = run_cup(&e, &[LearnerKind::IlcPi2, LearnerKind::Pi2], 2);
@@ -173,9 +174,22 @@ fn ilc_pi2_reaches_50_within_40_trials_its_directed_trials_never_spill_and_it_be
         let run = cup.evaluate(&Params::from_column_slice(theta)).unwrap();
         assert_eq!(run.spill_windows, 0, "{theta:?}");
     }
-    for k in 29..100 {
+    for k in 4..100 {
         assert!(ilc.mean[k] < pi2.mean[k], "trial {}", k + 1);
     }
+    // Within 5 % of the reference optimum (`direx optimum cup`) by trial 20, and on to
+    // trial 100.
+    let optimum = cup
+        .reference_optimum(cup.theta_1(), &Default::default())
+        .unwrap()
+        .total;
+    assert!(optimum < 44.6, "{optimum}");
+    assert!(
+        ilc.mean[19] <= 1.05 * optimum,
+        "{} vs {optimum}",
+        ilc.mean[19]
+    );
+    assert!(ilc.mean[99] <= 48.0, "{}", ilc.mean[99]);
     // The same on one thread, bit for bit.
     let serial = run_cup(&e, &[LearnerKind::IlcPi2, LearnerKind::Pi2], 1);
     assert_eq!(serial.runs, results.runs);
