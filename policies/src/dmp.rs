@@ -439,20 +439,20 @@ impl Dmp {
         // two-wide vector units), or chunks of 8 for more than 12 DOFs; the plain DMP
         // (ν ≡ 1) gets its own instance with the speed terms folded away.
         macro_rules! dispatch {
-            ($plain:literal) => {
+            ($plain:literal, $isa:expr) => {
                 match dof {
-                    1..=2 => job.run_on::<2, $plain>(isa, &mut out),
-                    3..=4 => job.run_on::<4, $plain>(isa, &mut out),
-                    5..=6 => job.run_on::<6, $plain>(isa, &mut out),
-                    7..=8 => job.run_on::<8, $plain>(isa, &mut out),
-                    9..=10 => job.run_on::<10, $plain>(isa, &mut out),
-                    11..=12 => job.run_on::<12, $plain>(isa, &mut out),
-                    _ => job.run_on::<8, $plain>(isa, &mut out),
+                    1..=2 => job.run_on::<2, $plain>($isa, &mut out),
+                    3..=4 => job.run_on::<4, $plain>($isa, &mut out),
+                    5..=6 => job.run_on::<6, $plain>($isa, &mut out),
+                    7..=8 => job.run_on::<8, $plain>($isa, &mut out),
+                    9..=10 => job.run_on::<10, $plain>($isa, &mut out),
+                    11..=12 => job.run_on::<12, $plain>($isa, &mut out),
+                    _ => job.run_on::<8, $plain>($isa, &mut out),
                 }
             };
         }
         #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
-        if isa == Isa::Avx512 {
+        if isa == Isa::Avx512 && dof > AVX2_UP_TO_DOFS {
             // SAFETY: `isa` is available (the callers check `Isa::is_available`).
             unsafe {
                 match (nus.is_empty(), dof <= 8) {
@@ -462,16 +462,25 @@ impl Dmp {
                     (false, false) => avx512::run::<2, false>(&job, &mut out),
                 }
             }
-        } else if nus.is_empty() {
-            dispatch!(true)
         } else {
-            dispatch!(false)
+            // A few DOFs leave most of a 512-bit register empty; there the AVX2 build of the
+            // lane loop is faster (every AVX-512 CPU has AVX2), with the same bits.
+            let lanes_isa = if isa == Isa::Avx512 && Isa::Avx2.is_available() {
+                Isa::Avx2
+            } else {
+                isa
+            };
+            if nus.is_empty() {
+                dispatch!(true, lanes_isa)
+            } else {
+                dispatch!(false, lanes_isa)
+            }
         }
         #[cfg(not(all(target_arch = "x86_64", not(feature = "baseline-only"))))]
         if nus.is_empty() {
-            dispatch!(true)
+            dispatch!(true, isa)
         } else {
-            dispatch!(false)
+            dispatch!(false, isa)
         }
         // Whole columns at once (a loop of pushes costs more than a small DMP's arithmetic).
         out.time
@@ -761,6 +770,11 @@ pub(crate) fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
         *o = f;
     }
 }
+
+/// Up to this many DOFs an AVX-512 rollout runs the lane loop's AVX2 build instead of the
+/// AVX-512 kernel: faster there (measured in docs/benchmarks.md), the same bits.
+#[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+const AVX2_UP_TO_DOFS: usize = 4;
 
 /// One explicit Euler step of eqs. (9)–(10) at speed c = ν/τ, written so that the chain
 /// from one step to the next is short:

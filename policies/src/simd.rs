@@ -4,7 +4,8 @@
 //! lanes, written as plain loops; the same code is compiled once per instruction set and the
 //! best one the CPU offers is picked when the rollout starts. No path fuses a multiply and an
 //! add into one rounding (FMA), and every path sums in the same order, so **all paths give
-//! the same bits**: the choice changes speed, never results (tested).
+//! the same bits**: the choice changes speed, never results (tested). On AVX-512 a rollout
+//! of up to four DOFs runs the AVX2 build, which is faster for so few lanes.
 //!
 //! The cargo feature `baseline-only` of `direx-policies` removes the wider paths, for
 //! targets where run-time detection is unwanted; results are the same.
