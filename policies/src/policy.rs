@@ -49,14 +49,9 @@ impl Policy for DmpPolicy {
     }
 
     fn plan(&self, theta: &Params) -> direx_core::Result<Plan> {
-        direx_core::validate::same_len("theta", self.n_params(), theta.len())?;
-        direx_core::validate::finite("theta", theta.as_slice())?;
-        Ok(self.dmp.integrate(
-            theta.as_slice(),
-            &self.sampling,
-            Some(&self.cache),
-            crate::simd::Isa::best(),
-        )?)
+        let mut plan = Plan::empty();
+        self.plan_into(theta, &mut plan)?;
+        Ok(plan)
     }
 
     /// The plan written into `out`'s storage (grown only when too small).

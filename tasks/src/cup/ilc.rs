@@ -128,13 +128,13 @@ impl ModelIlc {
     /// [`CupTrustRule::Fixed`] the last trial and `ilc_trust`. `None` before any trial.
     pub fn base<'h>(&self, history: &'h History) -> Option<(&'h Trial, f64)> {
         let c = self.cup.config();
+        if c.ilc_trust_rule == CupTrustRule::Fixed {
+            return history.last().map(|t| (t, c.ilc_trust));
+        }
         let mut directed = history
             .trials()
             .iter()
             .filter(|t| t.exploration == Exploration::Directed);
-        if c.ilc_trust_rule == CupTrustRule::Fixed {
-            return history.last().map(|t| (t, c.ilc_trust));
-        }
         let mut best = directed.next()?;
         let mut trust = c.ilc_trust;
         for t in directed {
