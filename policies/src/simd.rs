@@ -32,13 +32,6 @@ impl Isa {
 
     /// The widest available instruction set, which rollouts use.
     pub fn best() -> Isa {
-        if let Ok(v) = std::env::var("DIREX_ISA") {
-            return match v.as_str() {
-                "b" => Isa::Baseline,
-                "2" => Isa::Avx2,
-                _ => Isa::Avx512,
-            };
-        }
         if Isa::Avx512.is_available() {
             Isa::Avx512
         } else if Isa::Avx2.is_available() {
