@@ -438,55 +438,60 @@ impl Dmp {
         // The narrowest lane width that holds every DOF in one chunk (an even count, for
         // two-wide vector units), or chunks of 8 for more than 12 DOFs; the plain DMP
         // (ν ≡ 1) gets its own instance with the speed terms folded away.
-        macro_rules! dispatch {
-            ($plain:literal, $isa:expr) => {
+        macro_rules! portable {
+            ($plain:literal) => {
                 match dof {
-                    1..=2 => job.run_on::<2, $plain>($isa, &mut out),
-                    3..=4 => job.run_on::<4, $plain>($isa, &mut out),
-                    5..=6 => job.run_on::<6, $plain>($isa, &mut out),
-                    7..=8 => job.run_on::<8, $plain>($isa, &mut out),
-                    9..=10 => job.run_on::<10, $plain>($isa, &mut out),
-                    11..=12 => job.run_on::<12, $plain>($isa, &mut out),
-                    _ => job.run_on::<8, $plain>($isa, &mut out),
+                    1..=2 => job.run::<2, $plain>(&mut out),
+                    3..=4 => job.run::<4, $plain>(&mut out),
+                    5..=6 => job.run::<6, $plain>(&mut out),
+                    7..=8 => job.run::<8, $plain>(&mut out),
+                    9..=10 => job.run::<10, $plain>(&mut out),
+                    11..=12 => job.run::<12, $plain>(&mut out),
+                    _ => job.run::<8, $plain>(&mut out),
                 }
             };
         }
-        #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
-        if isa == Isa::Avx512 && dof > AVX2_UP_TO_DOFS {
+        let plain_dmp = nus.is_empty();
+        match isa {
+            #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
             // SAFETY: `isa` is available (the callers check `Isa::is_available`).
-            unsafe {
-                match (nus.is_empty(), dof <= 8) {
+            Isa::Avx512 if dof > AVX2_UP_TO_DOFS => unsafe {
+                match (plain_dmp, dof <= 8) {
                     (true, true) => avx512::run::<1, true>(&job, &mut out),
                     (true, false) => avx512::run::<2, true>(&job, &mut out),
                     (false, true) => avx512::run::<1, false>(&job, &mut out),
                     (false, false) => avx512::run::<2, false>(&job, &mut out),
                 }
-            }
-        } else {
-            // A few DOFs leave most of a 512-bit register empty; there the AVX2 build of the
-            // lane loop is faster (every AVX-512 CPU has AVX2), with the same bits.
-            let lanes_isa = if isa == Isa::Avx512 && Isa::Avx2.is_available() {
-                Isa::Avx2
-            } else {
-                isa
-            };
-            if nus.is_empty() {
-                dispatch!(true, lanes_isa)
-            } else {
-                dispatch!(false, lanes_isa)
-            }
-        }
-        #[cfg(not(all(target_arch = "x86_64", not(feature = "baseline-only"))))]
-        if nus.is_empty() {
-            dispatch!(true, isa)
-        } else {
-            dispatch!(false, isa)
+            },
+            // A few DOFs leave most of a 512-bit register empty; there the AVX2 kernel is
+            // faster (every AVX-512 CPU has AVX2), with the same bits.
+            #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+            // SAFETY: as above; every AVX-512 CPU has AVX2.
+            Isa::Avx2 | Isa::Avx512 => unsafe {
+                match (plain_dmp, dof) {
+                    (true, 1..=4) => avx2::run::<1, true>(&job, &mut out),
+                    (true, 5..=8) => avx2::run::<2, true>(&job, &mut out),
+                    (true, _) => avx2::run::<3, true>(&job, &mut out),
+                    (false, 1..=4) => avx2::run::<1, false>(&job, &mut out),
+                    (false, 5..=8) => avx2::run::<2, false>(&job, &mut out),
+                    (false, _) => avx2::run::<3, false>(&job, &mut out),
+                }
+            },
+            _ if plain_dmp => portable!(true),
+            _ => portable!(false),
         }
         // Whole columns at once (a loop of pushes costs more than a small DMP's arithmetic).
+        // Through i64 (one conversion instruction; usize has none before AVX-512), the same
+        // values as from usize: every step index is far below 2⁵³.
         out.time
-            .extend((0..rows).map(|r| (first_due + r * every) as f64 * dt));
-        out.phase
-            .extend((0..rows).map(|r| xs[first_due + r * every]));
+            .extend((0..rows).map(|r| (first_due + r * every) as i64 as f64 * dt));
+        if every == 1 {
+            out.phase
+                .extend_from_slice(&xs[first_due..first_due + rows]);
+        } else {
+            out.phase
+                .extend(xs[first_due..].iter().step_by(every).take(rows));
+        }
         *plan = out.finish();
         // ÿ = (ν ż + ν̇ z)/τ with ż = (ν/τ)(α_z(β_z(g − y) − z) + f) is finite only where y,
         // z and f are (all factors are positive and finite, and a NaN or an infinity in any
@@ -656,24 +661,6 @@ struct Transform<'a> {
 }
 
 impl Transform<'_> {
-    /// [`run`](Self::run) compiled for `isa`, which the caller has checked is available.
-    #[inline(always)]
-    fn run_on<const L: usize, const PLAIN: bool>(&self, isa: Isa, out: &mut Recorder) {
-        match isa {
-            #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
-            // SAFETY: `isa` is available (checked by `Isa::is_available`), so the CPU has
-            // the instructions the function is compiled for.
-            Isa::Avx2 => unsafe { self.run_avx2::<L, PLAIN>(out) },
-            _ => self.run::<L, PLAIN>(out),
-        }
-    }
-
-    #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
-    #[target_feature(enable = "avx2")]
-    fn run_avx2<const L: usize, const PLAIN: bool>(&self, out: &mut Recorder) {
-        self.run::<L, PLAIN>(out)
-    }
-
     #[inline(always)]
     fn run<const L: usize, const PLAIN: bool>(&self, out: &mut Recorder) {
         let Self {
@@ -771,8 +758,8 @@ pub(crate) fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
     }
 }
 
-/// Up to this many DOFs an AVX-512 rollout runs the lane loop's AVX2 build instead of the
-/// AVX-512 kernel: faster there (measured in docs/benchmarks.md), the same bits.
+/// Up to this many DOFs an AVX-512 rollout runs the AVX2 kernel instead of the AVX-512
+/// one: faster there (measured in docs/benchmarks.md), the same bits.
 #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
 const AVX2_UP_TO_DOFS: usize = 4;
 
@@ -1030,6 +1017,9 @@ impl PhaseCache {
         dmp.phase_pass(sampling.dt, n_steps, max_steps, x_end)
     }
 }
+
+#[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+mod avx2;
 
 /// The transformation systems on AVX-512, written with its intrinsics: the state of up to
 /// 8·V DOFs in V registers per quantity, and the recorded samples written as whole runs of

@@ -1,11 +1,12 @@
 //! Which vector instruction set a rollout runs on, chosen at run time.
 //!
 //! The rollout's transformation systems (see [`crate::dmp`]) run the DOFs in fixed-width
-//! lanes, written as plain loops; the same code is compiled once per instruction set and the
-//! best one the CPU offers is picked when the rollout starts. No path fuses a multiply and an
-//! add into one rounding (FMA), and every path sums in the same order, so **all paths give
-//! the same bits**: the choice changes speed, never results (tested). On AVX-512 a rollout
-//! of up to four DOFs runs the AVX2 build, which is faster for so few lanes.
+//! lanes: a portable loop for the baseline, and for AVX2 and AVX-512 kernels written with
+//! their intrinsics; the best one the CPU offers is picked when the rollout starts. No path
+//! fuses a multiply and an add into one rounding (FMA), and every path performs the same
+//! operations in the same order, so **all paths give the same bits**: the choice changes
+//! speed, never results (tested). On AVX-512 a rollout of up to four DOFs runs the AVX2
+//! kernel, which is faster for so few lanes.
 //!
 //! The cargo feature `baseline-only` of `direx-policies` removes the wider paths, for
 //! targets where run-time detection is unwanted; results are the same.
@@ -64,10 +65,27 @@ pub(crate) fn all_finite(isa: Isa, values: &[f64]) -> bool {
             .chunks(512)
             .all(|c| c.iter().fold(true, |ok, v| ok & v.is_finite()))
     }
+    /// As `avx512` below, on 256-bit vectors.
     #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
     #[target_feature(enable = "avx2")]
     fn avx2(values: &[f64]) -> bool {
-        plain(values)
+        use std::arch::x86_64::*;
+        let zero = _mm256_setzero_pd();
+        let mut acc = [zero; 4];
+        let blocks = values.chunks_exact(16);
+        let tail = blocks.remainder();
+        for b in blocks {
+            for (j, a) in acc.iter_mut().enumerate() {
+                // SAFETY: each load reads 4 of the block's 16 values.
+                let v = unsafe { _mm256_loadu_pd(b[4 * j..4 * j + 4].as_ptr()) };
+                *a = _mm256_add_pd(*a, _mm256_mul_pd(v, zero));
+            }
+        }
+        let sum = _mm256_add_pd(_mm256_add_pd(acc[0], acc[1]), _mm256_add_pd(acc[2], acc[3]));
+        let mut lanes = [0.0f64; 4];
+        // SAFETY: `lanes` holds 4 values.
+        unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), sum) };
+        lanes.iter().all(|v| *v == 0.0) && plain(tail)
     }
     /// x · 0 is 0 for a finite x and NaN otherwise, and a sum with a NaN is NaN: four
     /// running sums of x · 0 over whole vectors, the tail by `plain`.

@@ -450,29 +450,48 @@ fn every_lane_width_matches_stepping_bit_for_bit() {
 }
 
 /// Every instruction set the CPU offers gives the baseline's bits, with and without a
-/// speed profile, for every lane width; a set the CPU lacks is an error, not a crash.
+/// speed profile, for every lane width and chunk boundary, recording every step or a
+/// stride of them (so that the last block of recorded samples is partial); a set the CPU
+/// lacks is an error, not a crash.
 #[test]
 fn every_instruction_set_gives_the_baseline_bits() {
     let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     let available = Isa::available();
     assert_eq!(available[0], Isa::Baseline);
     assert!(available.contains(&Isa::best()));
-    for dof in [1usize, 3, 5, 8, 10, 12, 13, 21] {
+    let samplings = [
+        Sampling::every_step(0.001),
+        Sampling {
+            every: 3,
+            include_start: false,
+            ..Sampling::every_step(0.001)
+        },
+        Sampling {
+            every: 7,
+            duration: Some(0.8137),
+            ..Sampling::every_step(0.001)
+        },
+    ];
+    for dof in [1usize, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12, 13, 21, 25] {
         let start: Vec<f64> = (0..dof).map(|d| 0.1 * d as f64).collect();
         let goal: Vec<f64> = (0..dof).map(|d| 1.0 - 0.07 * d as f64).collect();
         let bump: Vec<f64> = (0..dof).map(|d| 0.3 * (d as f64).cos()).collect();
         let plain = fit_n(&smooth_demo(&start, &goal, &bump, 0.3), 6);
         let m = Kernels::spaced(3, plain.gains().alpha_x).unwrap();
         let speed = SpeedProfile::new(m, vec![0.4, -0.3, 0.2]).unwrap();
-        for dmp in [plain.clone(), plain.with_speed(speed)] {
-            let s = Sampling::every_step(0.001);
-            let base = dmp.rollout_on(&s, Isa::Baseline).unwrap();
+        for (dmp, s) in [plain.clone(), plain.with_speed(speed)]
+            .into_iter()
+            .flat_map(|d| samplings.iter().map(move |s| (d.clone(), s)))
+        {
+            let base = dmp.rollout_on(s, Isa::Baseline).unwrap();
             for &isa in &available {
-                let plan = dmp.rollout_on(&s, isa).unwrap();
-                assert_eq!(bits(&base.position), bits(&plan.position), "{isa:?} {dof}");
-                assert_eq!(bits(&base.velocity), bits(&plan.velocity), "{isa:?} {dof}");
-                assert_eq!(bits(&base.acceleration), bits(&plan.acceleration));
-                assert_eq!(base.time, plan.time);
+                let plan = dmp.rollout_on(s, isa).unwrap();
+                let what = format!("{isa:?}, {dof} DOF, every {}", s.every);
+                assert_eq!(bits(&base.position), bits(&plan.position), "{what}");
+                assert_eq!(bits(&base.velocity), bits(&plan.velocity), "{what}");
+                assert_eq!(bits(&base.acceleration), bits(&plan.acceleration), "{what}");
+                assert_eq!(base.time, plan.time, "{what}");
+                assert_eq!(base.phase, plan.phase, "{what}");
             }
         }
     }
