@@ -463,18 +463,25 @@ impl Dmp {
                     (false, false) => avx512::run::<2, false>(&job, &mut out),
                 }
             },
-            // A few DOFs leave most of a 512-bit register empty; there the AVX2 kernel is
-            // faster (every AVX-512 CPU has AVX2), with the same bits.
+            // A few DOFs leave most of a vector empty; there the lane loop's AVX2 build, which
+            // stores each value as it is computed, beats a kernel that transposes tiles.
             #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
             // SAFETY: as above; every AVX-512 CPU has AVX2.
-            Isa::Avx2 | Isa::Avx512 => unsafe {
+            Isa::Avx2 | Isa::Avx512 if dof <= LANE_LOOP_UP_TO_DOFS => unsafe {
                 match (plain_dmp, dof) {
-                    (true, 1..=4) => avx2::run::<1, true>(&job, &mut out),
-                    (true, 5..=8) => avx2::run::<2, true>(&job, &mut out),
-                    (true, _) => avx2::run::<3, true>(&job, &mut out),
-                    (false, 1..=4) => avx2::run::<1, false>(&job, &mut out),
-                    (false, 5..=8) => avx2::run::<2, false>(&job, &mut out),
-                    (false, _) => avx2::run::<3, false>(&job, &mut out),
+                    (true, 1..=2) => job.run_avx2::<2, true>(&mut out),
+                    (true, _) => job.run_avx2::<4, true>(&mut out),
+                    (false, 1..=2) => job.run_avx2::<2, false>(&mut out),
+                    (false, _) => job.run_avx2::<4, false>(&mut out),
+                }
+            },
+            #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+            // SAFETY: as above.
+            Isa::Avx2 | Isa::Avx512 => unsafe {
+                if plain_dmp {
+                    avx2::run::<true>(&job, &mut out)
+                } else {
+                    avx2::run::<false>(&job, &mut out)
                 }
             },
             _ if plain_dmp => portable!(true),
@@ -661,6 +668,13 @@ struct Transform<'a> {
 }
 
 impl Transform<'_> {
+    /// [`run`](Self::run) compiled for AVX2, which the caller has checked is available.
+    #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+    #[target_feature(enable = "avx2")]
+    fn run_avx2<const L: usize, const PLAIN: bool>(&self, out: &mut Recorder) {
+        self.run::<L, PLAIN>(out)
+    }
+
     #[inline(always)]
     fn run<const L: usize, const PLAIN: bool>(&self, out: &mut Recorder) {
         let Self {
@@ -758,10 +772,13 @@ pub(crate) fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
     }
 }
 
-/// Up to this many DOFs an AVX-512 rollout runs the AVX2 kernel instead of the AVX-512
-/// one: faster there (measured in docs/benchmarks.md), the same bits.
+/// Up to this many DOFs an AVX-512 rollout runs on AVX2 instead of the AVX-512 kernel, and
+/// an AVX2 rollout runs the lane loop's AVX2 build instead of the AVX2 kernel: faster there
+/// (measured in docs/benchmarks.md), the same bits.
 #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
 const AVX2_UP_TO_DOFS: usize = 4;
+#[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+const LANE_LOOP_UP_TO_DOFS: usize = 4;
 
 /// One explicit Euler step of eqs. (9)–(10) at speed c = ν/τ, written so that the chain
 /// from one step to the next is short:

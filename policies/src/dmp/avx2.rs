@@ -41,21 +41,24 @@ macro_rules! per_vector {
     }};
 }
 
-/// Runs `job` into `out`, chunks of 4·`V` DOFs at a time.
+/// Runs `job` into `out`, chunks of up to 12 DOFs at a time, each on as few vectors as hold
+/// it (16 DOFs: 12 on three, then 4 on one).
 ///
 /// # Safety
 /// The CPU must have AVX2.
 #[target_feature(enable = "avx2")]
-pub(super) unsafe fn run<const V: usize, const PLAIN: bool>(
-    job: &Transform<'_>,
-    out: &mut Recorder,
-) {
+pub(super) unsafe fn run<const PLAIN: bool>(job: &Transform<'_>, out: &mut Recorder) {
     let dof = job.start.len();
-    let width = 4 * V;
-    for first in (0..dof).step_by(width) {
-        let lanes = width.min(dof - first);
+    for first in (0..dof).step_by(WIDEST) {
+        let lanes = WIDEST.min(dof - first);
         // SAFETY: the caller guarantees AVX2.
-        unsafe { chunk::<V, PLAIN>(job, first, lanes, out) };
+        unsafe {
+            match lanes {
+                1..=4 => chunk::<1, PLAIN>(job, first, lanes, out),
+                5..=8 => chunk::<2, PLAIN>(job, first, lanes, out),
+                _ => chunk::<3, PLAIN>(job, first, lanes, out),
+            }
+        }
     }
 }
 
