@@ -455,7 +455,7 @@ impl Dmp {
         match isa {
             #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
             // SAFETY: `isa` is available (the callers check `Isa::is_available`).
-            Isa::Avx512 if dof > AVX2_UP_TO_DOFS => unsafe {
+            Isa::Avx512 if dof > AVX2_UP_TO_DOFS || !Isa::Avx2.is_available() => unsafe {
                 match (plain_dmp, dof <= 8) {
                     (true, true) => avx512::run::<1, true>(&job, &mut out),
                     (true, false) => avx512::run::<2, true>(&job, &mut out),
@@ -466,7 +466,7 @@ impl Dmp {
             // A few DOFs leave most of a vector empty; there the lane loop's AVX2 build, which
             // stores each value as it is computed, beats a kernel that transposes tiles.
             #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
-            // SAFETY: as above; every AVX-512 CPU has AVX2.
+            // SAFETY: as above; on AVX-512, AVX2 was checked just above.
             Isa::Avx2 | Isa::Avx512 if dof <= LANE_LOOP_UP_TO_DOFS => unsafe {
                 match (plain_dmp, dof) {
                     (true, 1..=2) => job.run_avx2::<2, true>(&mut out),
@@ -772,11 +772,13 @@ pub(crate) fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
     }
 }
 
-/// Up to this many DOFs an AVX-512 rollout runs on AVX2 instead of the AVX-512 kernel, and
-/// an AVX2 rollout runs the lane loop's AVX2 build instead of the AVX2 kernel: faster there
-/// (measured in docs/benchmarks.md), the same bits.
+/// Up to this many DOFs an AVX-512 rollout runs on AVX2 (where the CPU has it) instead of
+/// the AVX-512 kernel: faster there (measured in docs/benchmarks.md), the same bits.
 #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
 const AVX2_UP_TO_DOFS: usize = 4;
+
+/// Up to this many DOFs an AVX2 rollout runs the lane loop's AVX2 build instead of the
+/// AVX2 kernel: faster there (measured in docs/benchmarks.md), the same bits.
 #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
 const LANE_LOOP_UP_TO_DOFS: usize = 4;
 

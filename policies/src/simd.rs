@@ -5,8 +5,9 @@
 //! their intrinsics; the best one the CPU offers is picked when the rollout starts. No path
 //! fuses a multiply and an add into one rounding (FMA), and every path performs the same
 //! operations in the same order, so **all paths give the same bits**: the choice changes
-//! speed, never results (tested). On AVX-512 a rollout of up to four DOFs runs the AVX2
-//! kernel, which is faster for so few lanes.
+//! speed, never results (tested). A rollout of up to four DOFs runs the portable loop's
+//! AVX2 build on either wide set, which is faster for so few lanes than a kernel that
+//! transposes tiles of samples.
 //!
 //! The cargo feature `baseline-only` of `direx-policies` removes the wider paths, for
 //! targets where run-time detection is unwanted; results are the same.
