@@ -438,16 +438,16 @@ impl Dmp {
         // The narrowest lane width that holds every DOF in one chunk (an even count, for
         // two-wide vector units), or chunks of 8 for more than 12 DOFs; the plain DMP
         // (ν ≡ 1) gets its own instance with the speed terms folded away.
-        macro_rules! portable {
-            ($plain:literal) => {
+        macro_rules! lanes {
+            ($run:ident, $plain:literal) => {
                 match dof {
-                    1..=2 => job.run::<2, $plain>(&mut out),
-                    3..=4 => job.run::<4, $plain>(&mut out),
-                    5..=6 => job.run::<6, $plain>(&mut out),
-                    7..=8 => job.run::<8, $plain>(&mut out),
-                    9..=10 => job.run::<10, $plain>(&mut out),
-                    11..=12 => job.run::<12, $plain>(&mut out),
-                    _ => job.run::<8, $plain>(&mut out),
+                    1..=2 => job.$run::<2, $plain>(&mut out),
+                    3..=4 => job.$run::<4, $plain>(&mut out),
+                    5..=6 => job.$run::<6, $plain>(&mut out),
+                    7..=8 => job.$run::<8, $plain>(&mut out),
+                    9..=10 => job.$run::<10, $plain>(&mut out),
+                    11..=12 => job.$run::<12, $plain>(&mut out),
+                    _ => job.$run::<8, $plain>(&mut out),
                 }
             };
         }
@@ -463,29 +463,29 @@ impl Dmp {
                     (false, false) => avx512::run::<2, false>(&job, &mut out),
                 }
             },
-            // A few DOFs leave most of a vector empty; there the lane loop's AVX2 build, which
-            // stores each value as it is computed, beats a kernel that transposes tiles.
+            // The AVX2 kernel where one chunk of its registers holds every DOF; elsewhere
+            // the lane loop's AVX2 build, which stores each value as it is computed and is
+            // faster for a few DOFs and for many (measured in docs/benchmarks.md).
             #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
             // SAFETY: as above; on AVX-512, AVX2 was checked just above.
-            Isa::Avx2 | Isa::Avx512 if dof <= LANE_LOOP_UP_TO_DOFS => unsafe {
-                match (plain_dmp, dof) {
-                    (true, 1..=2) => job.run_avx2::<2, true>(&mut out),
-                    (true, _) => job.run_avx2::<4, true>(&mut out),
-                    (false, 1..=2) => job.run_avx2::<2, false>(&mut out),
-                    (false, _) => job.run_avx2::<4, false>(&mut out),
-                }
-            },
-            #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
-            // SAFETY: as above.
-            Isa::Avx2 | Isa::Avx512 => unsafe {
+            Isa::Avx2 | Isa::Avx512 if avx2::DOFS.contains(&dof) => unsafe {
                 if plain_dmp {
                     avx2::run::<true>(&job, &mut out)
                 } else {
                     avx2::run::<false>(&job, &mut out)
                 }
             },
-            _ if plain_dmp => portable!(true),
-            _ => portable!(false),
+            #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+            // SAFETY: as above.
+            Isa::Avx2 | Isa::Avx512 => unsafe {
+                if plain_dmp {
+                    lanes!(run_avx2, true)
+                } else {
+                    lanes!(run_avx2, false)
+                }
+            },
+            _ if plain_dmp => lanes!(run, true),
+            _ => lanes!(run, false),
         }
         // Whole columns at once (a loop of pushes costs more than a small DMP's arithmetic).
         // Through i64 (one conversion instruction; usize has none before AVX-512), the same
@@ -668,6 +668,30 @@ struct Transform<'a> {
 }
 
 impl Transform<'_> {
+    /// DOFs `first .. first + lanes` padded to `width` lanes, for the vector kernels: start,
+    /// goal, and the weights kernel-major (w_t[i · width + l] = w_{first + l, i}). The padded
+    /// lanes have zero start, goal and weights, so they stay zero.
+    #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
+    fn padded_chunk(
+        &self,
+        first: usize,
+        lanes: usize,
+        width: usize,
+    ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let padded = |src: &[f64]| {
+            let mut v = vec![0.0; width];
+            v[..lanes].copy_from_slice(&src[first..first + lanes]);
+            v
+        };
+        let mut w_t = vec![0.0; self.k * width];
+        for l in 0..lanes {
+            for i in 0..self.k {
+                w_t[i * width + l] = self.weights[(first + l) * self.k + i];
+            }
+        }
+        (padded(self.start), padded(self.goal), w_t)
+    }
+
     /// [`run`](Self::run) compiled for AVX2, which the caller has checked is available.
     #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
     #[target_feature(enable = "avx2")]
@@ -776,11 +800,6 @@ pub(crate) fn forcing(weights: &[f64], g: &[f64], out: &mut [f64]) {
 /// the AVX-512 kernel: faster there (measured in docs/benchmarks.md), the same bits.
 #[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
 const AVX2_UP_TO_DOFS: usize = 4;
-
-/// Up to this many DOFs an AVX2 rollout runs the lane loop's AVX2 build instead of the
-/// AVX2 kernel: faster there (measured in docs/benchmarks.md), the same bits.
-#[cfg(all(target_arch = "x86_64", not(feature = "baseline-only")))]
-const LANE_LOOP_UP_TO_DOFS: usize = 4;
 
 /// One explicit Euler step of eqs. (9)–(10) at speed c = ν/τ, written so that the chain
 /// from one step to the next is short:
@@ -1167,9 +1186,6 @@ mod avx512 {
         out: &mut Recorder,
     ) {
         let Transform {
-            weights,
-            start,
-            goal,
             gs,
             nus,
             nu_dots,
@@ -1180,22 +1196,10 @@ mod avx512 {
             dt,
             alpha_z,
             beta_z,
+            ..
         } = *job;
         let steps = gs.len() / k;
-        // Padded lanes have zero start, goal and weights, and stay zero.
-        let padded = |src: &[f64]| -> Vec<f64> {
-            let mut v = vec![0.0; 8 * V];
-            v[..lanes].copy_from_slice(&src[first..first + lanes]);
-            v
-        };
-        let (y0, g0) = (padded(start), padded(goal));
-        // Chunk-local weights, kernel-major: w_t[i * 8V + l] = w_{first + l, i}.
-        let mut w_t = vec![0.0; k * 8 * V];
-        for l in 0..lanes {
-            for i in 0..k {
-                w_t[i * 8 * V + l] = weights[(first + l) * k + i];
-            }
-        }
+        let (y0, g0, w_t) = job.padded_chunk(first, lanes, 8 * V);
         // SAFETY (every block below): loads and stores stay within the vectors and arrays
         // they name (all 8·V wide per row, checked by slicing); the CPU has AVX-512F (this
         // function's contract). The state lives in named registers (lane blocks 0 and 1;

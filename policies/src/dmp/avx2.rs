@@ -1,7 +1,7 @@
-//! The transformation systems on AVX2, written with its intrinsics: the state of up to 4·V
-//! DOFs in V registers per quantity (V ≤ 3; more DOFs run in chunks of 12), and the recorded
-//! samples written as runs of 4 values of each DOF's column through 4 × 4 transposes of a
-//! tile of 4 steps, each store prefetching its column's next line. Every arithmetic
+//! The transformation systems on AVX2, written with its intrinsics: the state of 5 to 12
+//! DOFs in V = 2 or 3 registers per quantity, and the recorded samples written as runs of 4
+//! values of each DOF's column through 4 × 4 transposes of a tile of 4 steps, each store
+//! prefetching its column's next line. Every arithmetic
 //! operation is the one [`Transform::run`] performs, in the same order and without fused
 //! multiply-adds, so the results are the same bits (tested).
 
@@ -41,23 +41,26 @@ macro_rules! per_vector {
     }};
 }
 
-/// Runs `job` into `out`, chunks of up to 12 DOFs at a time, each on as few vectors as hold
-/// it (16 DOFs: 12 on three, then 4 on one).
+/// The DOF counts the kernel runs: those that fill at least two of its vectors and fit in
+/// three. Fewer DOFs and more run the lane loop's AVX2 build, which is faster there
+/// (measured in docs/benchmarks.md), with the same bits.
+pub(super) const DOFS: std::ops::RangeInclusive<usize> = 5..=WIDEST;
+
+/// Runs `job` into `out`: its DOFs (a count in [`DOFS`]) in one chunk of two or three
+/// vectors.
 ///
 /// # Safety
 /// The CPU must have AVX2.
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn run<const PLAIN: bool>(job: &Transform<'_>, out: &mut Recorder) {
     let dof = job.start.len();
-    for first in (0..dof).step_by(WIDEST) {
-        let lanes = WIDEST.min(dof - first);
-        // SAFETY: the caller guarantees AVX2.
-        unsafe {
-            match lanes {
-                1..=4 => chunk::<1, PLAIN>(job, first, lanes, out),
-                5..=8 => chunk::<2, PLAIN>(job, first, lanes, out),
-                _ => chunk::<3, PLAIN>(job, first, lanes, out),
-            }
+    debug_assert!(DOFS.contains(&dof));
+    // SAFETY: the caller guarantees AVX2.
+    unsafe {
+        if dof <= 8 {
+            chunk::<2, PLAIN>(job, 0, dof, out)
+        } else {
+            chunk::<3, PLAIN>(job, 0, dof, out)
         }
     }
 }
@@ -142,9 +145,6 @@ unsafe fn chunk<const V: usize, const PLAIN: bool>(
     out: &mut Recorder,
 ) {
     let Transform {
-        weights,
-        start,
-        goal,
         gs,
         nus,
         nu_dots,
@@ -155,23 +155,11 @@ unsafe fn chunk<const V: usize, const PLAIN: bool>(
         dt,
         alpha_z,
         beta_z,
+        ..
     } = *job;
     let steps = gs.len() / k;
     let width = 4 * V;
-    // Padded lanes have zero start, goal and weights, and stay zero.
-    let padded = |src: &[f64]| -> [f64; WIDEST] {
-        let mut v = [0.0; WIDEST];
-        v[..lanes].copy_from_slice(&src[first..first + lanes]);
-        v
-    };
-    let (y_init, goals) = (padded(start), padded(goal));
-    // Chunk-local weights, kernel-major: w_t[i * 4V + l] = w_{first + l, i}.
-    let mut w_t = vec![0.0; k * width];
-    for l in 0..lanes {
-        for i in 0..k {
-            w_t[i * width + l] = weights[(first + l) * k + i];
-        }
-    }
+    let (y_init, goals, w_t) = job.padded_chunk(first, lanes, width);
     // SAFETY (every load below): it reads 4 values within the slice it names (checked by
     // slicing); the CPU has AVX2 (this function's contract).
     let load = |v: &[f64], j: usize| unsafe { _mm256_loadu_pd(v[4 * j..4 * j + 4].as_ptr()) };
