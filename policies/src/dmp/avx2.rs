@@ -1,9 +1,9 @@
 //! The transformation systems on AVX2, written with its intrinsics: the state of 5 to 12
 //! DOFs in V = 2 or 3 registers per quantity, and the recorded samples written as runs of 4
 //! values of each DOF's column through 4 × 4 transposes of a tile of 4 steps, each store
-//! prefetching its column's next line. Every arithmetic
-//! operation is the one [`Transform::run`] performs, in the same order and without fused
-//! multiply-adds, so the results are the same bits (tested).
+//! prefetching its column's next line. Every arithmetic operation is the one
+//! [`Transform::run`] performs, in the same order and without fused multiply-adds, so the
+//! results are the same bits (tested).
 
 use super::{EulerStep, Recorder, Transform};
 use std::arch::x86_64::*;
@@ -80,7 +80,9 @@ fn flush_full<const V: usize>(
 ) {
     // One bounds check for the whole block: every store below lands in
     // `buf[first * rows + row .. (first + lanes - 1) * rows + row + 4]`.
-    assert!(row + TILE <= rows && (first + lanes) * rows <= buf.len() && lanes <= 4 * V);
+    assert!(
+        row + TILE <= rows && (first + lanes) * rows <= buf.len() && (1..=4 * V).contains(&lanes)
+    );
     // SAFETY: within `buf` (checked above) for every offset (4J + l) * rows, 4J + l < lanes.
     let base = unsafe { buf.as_mut_ptr().cast::<f64>().add(first * rows + row) };
     per_vector!(V, |J| {
