@@ -58,33 +58,30 @@ pub(super) unsafe fn run<const PLAIN: bool>(job: &Transform<'_>, out: &mut Recor
     // SAFETY: the caller guarantees AVX2.
     unsafe {
         if dof <= 8 {
-            chunk::<2, PLAIN>(job, 0, dof, out)
+            chunk::<2, PLAIN>(job, dof, out)
         } else {
-            chunk::<3, PLAIN>(job, 0, dof, out)
+            chunk::<3, PLAIN>(job, dof, out)
         }
     }
 }
 
-/// Writes a full tile of one quantity to DOFs `first .. first + lanes`, samples `row ..
+/// Writes a full tile of one quantity to DOFs `0 .. lanes`, samples `row ..
 /// row + 4`, of the column-major table `buf` (`rows` samples a DOF): each block of 4 lanes
 /// by a 4 × 4 transpose (8 shuffles) and one 4-value store per DOF.
 #[target_feature(enable = "avx2")]
 #[inline]
 fn flush_full<const V: usize>(
     tile: &[[f64; WIDEST]; TILE],
-    first: usize,
     lanes: usize,
     row: usize,
     rows: usize,
     buf: &mut [MaybeUninit<f64>],
 ) {
     // One bounds check for the whole block: every store below lands in
-    // `buf[first * rows + row .. (first + lanes - 1) * rows + row + 4]`.
-    assert!(
-        row + TILE <= rows && (first + lanes) * rows <= buf.len() && (1..=4 * V).contains(&lanes)
-    );
+    // `buf[row .. (lanes - 1) * rows + row + 4]`.
+    assert!(row + TILE <= rows && lanes * rows <= buf.len() && (1..=4 * V).contains(&lanes));
     // SAFETY: within `buf` (checked above) for every offset (4J + l) * rows, 4J + l < lanes.
-    let base = unsafe { buf.as_mut_ptr().cast::<f64>().add(first * rows + row) };
+    let base = unsafe { buf.as_mut_ptr().cast::<f64>().add(row) };
     per_vector!(V, |J| {
         // SAFETY: each load reads 4 values of a row of 12 (4J + 4 ≤ 12).
         let r: [__m256d; TILE] =
@@ -116,33 +113,31 @@ fn flush_full<const V: usize>(
     });
 }
 
-/// Writes the first `filled` rows of one quantity's tile to DOFs `first .. first + lanes`,
+/// Writes the first `filled` rows of one quantity's tile to DOFs `0 .. lanes`,
 /// samples `row ..`, value by value (the run's last, partial tile).
 fn flush_partial(
     tile: &[[f64; WIDEST]; TILE],
     filled: usize,
-    first: usize,
     lanes: usize,
     row: usize,
     rows: usize,
     buf: &mut [MaybeUninit<f64>],
 ) {
     for l in 0..lanes {
-        let start = (first + l) * rows + row;
+        let start = l * rows + row;
         for (dst, src) in buf[start..start + filled].iter_mut().zip(tile) {
             *dst = MaybeUninit::new(src[l]);
         }
     }
 }
 
-/// DOFs `first .. first + lanes` of `job` through every step, into `out`.
+/// The `lanes` DOFs of `job` (all of them) through every step, into `out`.
 ///
 /// # Safety
 /// The CPU must have AVX2.
 #[target_feature(enable = "avx2")]
 unsafe fn chunk<const V: usize, const PLAIN: bool>(
     job: &Transform<'_>,
-    first: usize,
     lanes: usize,
     out: &mut Recorder,
 ) {
@@ -161,7 +156,7 @@ unsafe fn chunk<const V: usize, const PLAIN: bool>(
     } = *job;
     let steps = gs.len() / k;
     let width = 4 * V;
-    let (y_init, goals, w_t) = job.padded_chunk(first, lanes, width);
+    let (y_init, goals, w_t) = job.padded_chunk(0, lanes, width);
     // SAFETY (every load below): it reads 4 values within the slice it names (checked by
     // slicing); the CPU has AVX2 (this function's contract).
     let load = |v: &[f64], j: usize| unsafe { _mm256_loadu_pd(v[4 * j..4 * j + 4].as_ptr()) };
@@ -234,7 +229,7 @@ unsafe fn chunk<const V: usize, const PLAIN: bool>(
                     .into_iter()
                     .enumerate()
                 {
-                    flush_full::<V>(&tile[q], first, lanes, row, rows, buf);
+                    flush_full::<V>(&tile[q], lanes, row, rows, buf);
                 }
                 row += TILE;
                 filled = 0;
@@ -275,7 +270,7 @@ unsafe fn chunk<const V: usize, const PLAIN: bool>(
             .into_iter()
             .enumerate()
         {
-            flush_partial(&tile[q], filled, first, lanes, row, rows, buf);
+            flush_partial(&tile[q], filled, lanes, row, rows, buf);
         }
     }
     out.chunk_done(lanes, row + filled);
