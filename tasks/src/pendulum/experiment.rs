@@ -74,6 +74,14 @@ impl TaskDef for Pendulum {
             "ilc_patience",
             "the trust-region map: directed trials in a row without a new best before random exploration",
         ),
+        (
+            "ilc_model_steps",
+            "the trust-region map: subproblems on the measurement-corrected model between trials (0: one linearised step)",
+        ),
+        (
+            "scp_metric",
+            "the optimum's and the model steps' trust-region norm: μ in ‖JΔ‖²/s + μ‖Δ‖² (null: ‖Δθ‖)",
+        ),
     ];
     type Config = PendulumConfig;
 
@@ -189,6 +197,7 @@ impl Experiment for Pendulum {
                 theta_1,
                 &PendulumOptimumOptions {
                     max_iterations: self.config().optimum_iterations,
+                    metric: self.config().scp_metric,
                     ..PendulumOptimumOptions::default()
                 },
             )

@@ -163,6 +163,16 @@ pub struct PendulumConfig {
     /// The trust-region map: hand over to random exploration after this many directed
     /// trials in a row that do not lower the best cost (each shrinks the region).
     pub ilc_patience: usize,
+    /// The trust-region map: subproblems solved on the nominal model between two trials
+    /// (sequential convex programming on the model corrected by the base trial's measured
+    /// error, within the trials' region; see the `trust` module and the README for where
+    /// it helps and where it does not); 0, the default, takes one linearised step along the
+    /// measured states instead.
+    pub ilc_model_steps: usize,
+    /// The trust region's norm of the reference optimum and of the model steps:
+    /// ‖Δ‖² = ‖JΔ‖² / s + μ‖Δ‖² with this μ (s the mean diagonal of JᵀJ); `null` bounds
+    /// ‖Δθ‖.
+    pub scp_metric: Option<f64>,
 }
 
 impl PendulumConfig {
@@ -208,6 +218,8 @@ impl Default for PendulumConfig {
             optimum_iterations: 3000,
             ilc_trust_radius: 0.1,
             ilc_patience: 3,
+            ilc_model_steps: 0,
+            scp_metric: Some(1e-3),
         }
     }
 }
@@ -286,6 +298,9 @@ impl Check for PendulumConfig {
         positive("ilc_trust_radius", self.ilc_trust_radius)?;
         at_least("optimum_iterations", self.optimum_iterations, 1)?;
         at_least("ilc_patience", self.ilc_patience, 1)?;
+        if let Some(mu) = self.scp_metric {
+            positive("scp_metric", mu)?;
+        }
         require(
             "ilc_lead",
             "< samples",
@@ -469,6 +484,9 @@ pub struct Pendulum {
     lifted_basis: DMatrix<f64>,
     /// The nominal model's dynamics, for the time-varying linearisation.
     model_dynamics: Dynamics,
+    /// The trust-region ILC's model steps, shared by its learners (a cache of a pure
+    /// function: it changes no result).
+    step_cache: Arc<trust::StepCache>,
 }
 
 impl Pendulum {
@@ -508,6 +526,7 @@ impl Pendulum {
             theta_1: Params::zeros(0),
             fit,
             lifted_basis,
+            step_cache: Arc::default(),
         };
         let desired = DMatrix::from_fn(n, 2, |k, a| task.desired[k][a]);
         task.theta_1 = task.fit(&desired);

@@ -3,40 +3,111 @@
 //! the one that lowers the cost itself, Σₖ ‖eₖ‖, as the nominal model predicts it, within a
 //! region the trials themselves size.
 //!
-//! From the best directed trial so far (θ_b, its measured error e), with J the nominal
-//! model's sensitivities along θ_b's trial, RK4 stage by stage, each stage linearised at its
-//! own state (every sample interval started from the state estimated from the measured
-//! wrist and bob paths, the default; or the exact Jacobian of the model's simulator along
-//! its own response to θ_b's command, with `ilc_tv_states = model`), the next trial is
-//! θ_b + η Δ with
+//! From the best directed trial so far (θ_b, its measured error e_b), the next trial is
+//! θ_b + η Δ. With model steps (`ilc_model_steps` > 0) Δ comes from sequential
+//! convex programming on the nominal model corrected by the measurement: the program
+//! minimises Σₖ ‖ê_k(θ)‖ with
 //!
 //! ```text
-//! Δ = argmin Σₖ ‖eₖ − Jₖ Δ‖   subject to ‖Δ‖ ≤ ρ
+//! ê(θ) = e_model(θ) + (e_b − e_model(θ_b))        (a zeroth-order modifier)
 //! ```
 //!
-//! (the second-order cone program of the reference optimum, [`super::optimum`]). Its fixed
-//! point is a θ where no step lowers the model's prediction of the measured cost: with a
-//! model equal to the plant, a stationary point of the cost itself. The radius ρ starts at
-//! `ilc_trust_radius` and follows each trial's outcome: doubled (up to 1) when the trial
-//! delivered at least ¾ of the fall the model predicted for it at the region's edge, and
-//! cut to a quarter of the step when the trial did not lower the best cost, which then
-//! stays the base; a trial that improved by less than predicted leaves ρ as it was (on the
-//! ±20 % plants, shrinking it then too stalled the learning, see the README). So on a plant
-//! the model predicts badly the region shrinks until the steps are small enough to be right.
-//! The radius is recomputed from the history's costs at every proposal (each step's
-//! prediction is a function of its base trial and radius, kept in a memo), so a
-//! learner rebuilt from a stored history proposes what the original would have.
+//! for `ilc_model_steps` subproblems from θ_b (the reference optimum's method, module
+//! [`super::optimum`], with the model's exact Jacobian along its own response), every
+//! iterate within ‖θ − θ_b‖ ≤ ρ, and Δ = θ_end − θ_b. The corrected model reproduces the
+//! measured error at θ_b exactly, so on a plant equal to the model the steps are the
+//! reference optimum's own, many per trial; on a mismatched plant each trial measures
+//! afresh what the model misses, and the region ρ keeps the steps where the model's
+//! predicted change holds (measured: the steps help on a plant equal to the model and
+//! hurt on one 20 % off it, see the README). The program's own region starts each step at
+//! twice the radius the previous step's program ended with (threaded through the history,
+//! so a learner rebuilt from it proposes the same).
+//!
+//! Without model steps (`ilc_model_steps = 0`, the default), with J the nominal model's
+//! sensitivities along θ_b's trial, RK4 stage by stage, each stage linearised at its own
+//! state (every sample interval started from the state estimated from the measured wrist
+//! and bob paths, the default; or the exact Jacobian of the model's simulator along its own
+//! response to θ_b's command, with `ilc_tv_states = model`),
+//!
+//! ```text
+//! Δ = argmin Σₖ ‖e_b,k − Jₖ Δ‖   subject to ‖Δ‖ ≤ ρ
+//! ```
+//!
+//! (one second-order cone program). Either way the fixed point is a θ where no step lowers
+//! the model's prediction of the measured cost: with a model equal to the plant, a
+//! stationary point of the cost itself. The radius ρ starts at `ilc_trust_radius` and
+//! follows each trial's outcome: doubled when the trial delivered at least ¾ of the fall
+//! the model predicted for it at the region's edge, and cut to a quarter of the step when
+//! the trial did not lower the best cost, which then stays the base; a trial that improved
+//! by less than predicted leaves ρ as it was (on the ±20 % plants, shrinking it then too
+//! stalled the learning, see the README). So on a plant the model predicts badly the region
+//! shrinks until the steps are small enough to be right. The radius is recomputed from the
+//! history's costs at every proposal (each step's prediction is a function of its base
+//! trial and radii, kept in a memo, and model steps also in a cache the task's learners
+//! share), so a learner rebuilt from a stored history proposes what the original would
+//! have.
 
-use super::optimum::subproblem;
+use super::PendulumOptimumOptions;
+use super::optimum::{Region, Scp, subproblem};
 use super::{Pendulum, signal_values};
 use direx_core::{
     Exploration, ExploreContext, Explored, Explorer, Params, ProposalId, StreamRng, Trial,
 };
+use nalgebra::DMatrix;
 use std::collections::HashMap;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 /// The largest trust radius, ‖Δθ‖ in m: the region stops doubling there.
 const MAX_RADIUS: f64 = 1.0;
+
+/// The largest trust radius with model steps: the steps' own region bounds each of them,
+/// and on a plant the model predicts well many of them add up to more than 1 a trial.
+const MAX_MODEL_RADIUS: f64 = 1.0e3;
+
+/// The model steps' first trust radius (in the metric's norm, see [`Scp`]).
+const INNER_RADIUS: f64 = 0.01;
+
+/// The smallest radius the model steps start at: below it the predicted falls are at the
+/// cone program's tolerance and the ratios that size the region are noise.
+const MIN_INNER: f64 = 1e-5;
+
+/// Model steps solved on one task, shared by every learner and series that runs on it:
+/// a model step is a function of the base's θ, its measured error and the two radii
+/// alone, so series whose directed trials coincide (every series on a noiseless plant)
+/// solve each step once. Keyed by the bits of all four; cleared when it holds
+/// [`StepCache::CAPACITY`] steps.
+#[derive(Debug, Default)]
+pub(crate) struct StepCache {
+    steps: Mutex<HashMap<Vec<u64>, Step>>,
+}
+
+impl StepCache {
+    /// The most steps held (each key is θ and the error, a few kB).
+    const CAPACITY: usize = 4096;
+
+    fn key(base: &Trial, error: &DMatrix<f64>, radius: f64, inner: f64) -> Vec<u64> {
+        base.theta
+            .iter()
+            .chain(error.iter())
+            .chain([&radius, &inner])
+            .map(|v| v.to_bits())
+            .collect()
+    }
+
+    fn get(&self, key: &[u64]) -> Option<Step> {
+        self.steps.lock().ok()?.get(key).cloned()
+    }
+
+    fn put(&self, key: Vec<u64>, step: &Step) {
+        // A poisoned lock only loses the sharing.
+        if let Ok(mut steps) = self.steps.lock() {
+            if steps.len() >= Self::CAPACITY {
+                steps.clear();
+            }
+            steps.insert(key, step.clone());
+        }
+    }
+}
 
 /// A step of [`TrustIlc`] from a base trial at a radius.
 #[derive(Debug, Clone)]
@@ -44,13 +115,15 @@ struct Step {
     delta: Params,
     /// The base's cost minus the subproblem's value: the fall the model predicts.
     predicted: f64,
+    /// The model steps' trust radius at their end: where the next step's start.
+    inner_radius: f64,
 }
 
 /// The trust-region ILC explorer of the pendulum (see the module documentation).
 pub(crate) struct TrustIlc {
     task: Arc<Pendulum>,
     eta: f64,
-    memo: HashMap<(ProposalId, u64), Step>,
+    memo: HashMap<(ProposalId, u64, u64), Step>,
 }
 
 impl TrustIlc {
@@ -63,11 +136,11 @@ impl TrustIlc {
         }
     }
 
-    /// The step from `base` at `radius`, solved once.
-    fn step(&mut self, base: &Trial, radius: f64) -> direx_core::Result<&Step> {
-        let key = (base.id, radius.to_bits());
+    /// The step from `base` at `radius`, the model steps starting at `inner`, solved once.
+    fn step(&mut self, base: &Trial, radius: f64, inner: f64) -> direx_core::Result<&Step> {
+        let key = (base.id, radius.to_bits(), inner.to_bits());
         if !self.memo.contains_key(&key) {
-            let step = self.task.trust_step(base, radius)?;
+            let step = self.task.trust_step(base, radius, inner)?;
             self.memo.insert(key, step);
         }
         Ok(&self.memo[&key])
@@ -76,7 +149,10 @@ impl TrustIlc {
 
 impl Pendulum {
     /// [`TrustIlc`]'s step from the trial `base` within `radius`: Δ and the predicted fall.
-    fn trust_step(&self, base: &Trial, radius: f64) -> direx_core::Result<Step> {
+    fn trust_step(&self, base: &Trial, radius: f64, inner: f64) -> direx_core::Result<Step> {
+        if self.config.ilc_model_steps > 0 {
+            return self.model_step(base, radius, inner);
+        }
         let error = signal_values(base, direx_core::signal::ILC_ERROR)?;
         let (wrist, bob, command) = (
             signal_values(base, super::WRIST)?,
@@ -85,19 +161,68 @@ impl Pendulum {
         );
         Self::check_paths(&[("e", &error)], self.config.samples)?;
         let jac = self.tv_jacobian(&wrist, &bob, &command, true)?;
-        let (delta, value) = subproblem(&jac, &error, radius)?;
+        let (delta, value) = subproblem(&jac, &error, &Region::ball(radius))?;
         let now: f64 = error.row_iter().map(|r| r.norm()).sum();
         Ok(Step {
             delta,
             predicted: now - value,
+            inner_radius: inner,
         })
+    }
+
+    /// [`TrustIlc`]'s step with model steps: `ilc_model_steps` subproblems of sequential
+    /// convex programming on the nominal model, its error corrected by the base trial's
+    /// measured one (e_model(θ) + e_measured(θ_b) − e_model(θ_b)), every iterate within
+    /// `radius` of θ_b. The predicted fall is the corrected model's, at the end.
+    fn model_step(&self, base: &Trial, radius: f64, inner: f64) -> direx_core::Result<Step> {
+        let error = signal_values(base, direx_core::signal::ILC_ERROR)?;
+        Self::check_paths(&[("e", &error)], self.config.samples)?;
+        let key = StepCache::key(base, &error, radius, inner);
+        if let Some(step) = self.step_cache.get(&key) {
+            return Ok(step);
+        }
+        let model = Scp {
+            dynamics: &self.model_dynamics,
+            l: self.config.model.l,
+            bias: None,
+            anchor: None,
+        };
+        let at_base =
+            self.modelled_error(&model, &base.theta)
+                .ok_or(crate::error::TaskError::NotFinite {
+                    what: "the nominal model's bob path at the base trial",
+                    value: f64::NAN,
+                })?;
+        let bias = &error - at_base;
+        let corrected = Scp {
+            bias: Some(&bias),
+            anchor: Some((&base.theta, radius)),
+            ..model
+        };
+        let options = PendulumOptimumOptions {
+            max_iterations: self.config.ilc_model_steps,
+            metric: self.config.scp_metric,
+            initial_radius: inner,
+            ..PendulumOptimumOptions::default()
+        };
+        let end = self.scp(&corrected, &base.theta, &options)?;
+        let now: f64 = error.row_iter().map(|r| r.norm()).sum();
+        let step = Step {
+            delta: end.theta - &base.theta,
+            predicted: now - end.cost,
+            // The next trial's steps start at twice this end's radius (a region that shrank
+            // on one trial's model steps gets a chance to grow back), at least MIN_INNER.
+            inner_radius: (2.0 * end.radius).max(MIN_INNER),
+        };
+        self.step_cache.put(key, &step);
+        Ok(step)
     }
 
     /// The trust-region map as a stateless ILC step (what [`IlcModel::to_params`](direx_core::IlcModel)
     /// gives outside the pendulum's own learners): one step from `trial` within
     /// `ilc_trust_radius`.
     pub(crate) fn trust_region_step(&self, trial: &Trial) -> direx_core::Result<Params> {
-        let step = self.trust_step(trial, self.config.ilc_trust_radius)?;
+        let step = self.trust_step(trial, self.config.ilc_trust_radius, INNER_RADIUS)?;
         let next = &trial.theta + &step.delta;
         direx_core::validate::finite("trust-region θ", next.as_slice())?;
         Ok(next)
@@ -126,10 +251,17 @@ impl Explorer for TrustIlc {
             });
         };
         let eta = self.eta;
+        let max_radius = if self.task.config().ilc_model_steps > 0 {
+            MAX_MODEL_RADIUS
+        } else {
+            MAX_RADIUS
+        };
         let mut best = first;
         let mut radius = self.task.config().ilc_trust_radius;
+        let mut inner = INNER_RADIUS;
         for &trial in later {
-            let step = self.step(best, radius)?;
+            let step = self.step(best, radius, inner)?;
+            inner = step.inner_radius;
             let length = eta.abs() * step.delta.norm();
             let ratio = if step.predicted > 0.0 {
                 (best.total - trial.total) / step.predicted
@@ -137,7 +269,7 @@ impl Explorer for TrustIlc {
                 0.0
             };
             if ratio > 0.75 && length > 0.9 * radius {
-                radius = (2.0 * radius).min(MAX_RADIUS);
+                radius = (2.0 * radius).min(max_radius);
             } else if trial.total >= best.total {
                 radius = 0.25 * length;
             }
@@ -145,7 +277,7 @@ impl Explorer for TrustIlc {
                 best = trial;
             }
         }
-        let step = self.step(best, radius)?;
+        let step = self.step(best, radius, inner)?;
         let theta = &best.theta + &step.delta * eta;
         direx_core::validate::finite("trust-region θ", theta.as_slice())?;
         Ok(Explored {
@@ -251,5 +383,87 @@ mod tests {
         let costs: Vec<f64> = history.trials().iter().map(|t| t.total).collect();
         let best = costs.iter().copied().fold(f64::INFINITY, f64::min);
         assert!(best < 0.3 * costs[0], "{costs:?}");
+    }
+
+    fn with_model_steps(plant: crate::pendulum::Physical) -> Arc<Pendulum> {
+        let config = PendulumConfig {
+            samples: 120,
+            kernels: 10,
+            plant,
+            ilc_model_steps: 4,
+            ..PendulumConfig::default()
+        };
+        Arc::new(Pendulum::new(config.check().unwrap()).unwrap())
+    }
+
+    /// Runs `trials` directed trials of a fresh explorer on `task`.
+    fn directed_run(task: &Arc<Pendulum>, trials: u64) -> History {
+        let mut explorer = TrustIlc::new(task.clone(), 1.0);
+        let mut history = History::new();
+        for i in 0..trials {
+            let theta = propose(&mut explorer, task, &history);
+            history.push(trial(task, i, &theta));
+        }
+        history
+    }
+
+    #[test]
+    fn model_steps_lower_the_cost_faster_than_one_step_a_trial_on_the_nominal_plant() {
+        let best = |task: &Arc<Pendulum>| {
+            let history = directed_run(task, 6);
+            let costs = history.totals();
+            costs.iter().copied().fold(f64::INFINITY, f64::min) / costs[0]
+        };
+        let stepped = best(&with_model_steps(crate::pendulum::Physical::default()));
+        let single = best(&small());
+        assert!(stepped < single, "{stepped} against {single}");
+        assert!(stepped < 0.3, "{stepped}");
+    }
+
+    #[test]
+    fn model_steps_stay_in_the_trials_region_and_replay_from_the_history() {
+        // A plant 20 % off the model: the corrected model, not the plant, plans the steps.
+        let plant = crate::pendulum::Physical::default().scaled([1.2, 0.8, 1.2, 0.8, 1.2]);
+        let task = with_model_steps(plant);
+        let history = directed_run(&task, 4);
+        let first = &history.trials()[1].theta - &history.trials()[0].theta;
+        let radius = task.config().ilc_trust_radius;
+        assert!(first.norm() <= radius * (1.0 + 1e-6), "{}", first.norm());
+        assert!(first.norm() > 0.0);
+        // A learner rebuilt from the stored history, on a task whose step cache is empty,
+        // proposes the same θ as one that shared the cache.
+        let fresh = with_model_steps(plant);
+        let mut rebuilt = TrustIlc::new(fresh.clone(), 1.0);
+        let mut warm = TrustIlc::new(task.clone(), 1.0);
+        let a = propose(&mut rebuilt, &fresh, &history);
+        let b = propose(&mut warm, &task, &history);
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn the_corrected_model_reproduces_the_measured_error_at_the_base() {
+        let plant = crate::pendulum::Physical::default().scaled([0.8; 5]);
+        let task = with_model_steps(plant);
+        let theta = task.theta_1().clone();
+        let measured = trial(&task, 0, &theta);
+        let error = signal_values(&measured, direx_core::signal::ILC_ERROR).unwrap();
+        let model = Scp {
+            dynamics: &task.model_dynamics,
+            l: task.config().model.l,
+            bias: None,
+            anchor: None,
+        };
+        let at_base = task.modelled_error(&model, &theta).unwrap();
+        assert!(
+            (&error - &at_base).norm() > 1e-3,
+            "the plant differs from the model"
+        );
+        let bias = &error - &at_base;
+        let corrected = Scp {
+            bias: Some(&bias),
+            ..model
+        };
+        let again = task.modelled_error(&corrected, &theta).unwrap();
+        assert!((again - &error).norm() <= 1e-12 * error.norm());
     }
 }
