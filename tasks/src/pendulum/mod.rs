@@ -41,10 +41,12 @@
 //! steps from the best directed trial to where the linearised model predicts the cost
 //! Σ‖e‖ itself is lowest within a trust region that the trials' outcomes size (the `trust`
 //! module), so its fixed point is a stationary point of the cost rather than of a weighted
-//! least-squares surrogate. [`Pendulum::reference_optimum`] is the same step run on the
-//! simulated plant itself to convergence: the yardstick. The README reports every map,
-//! measured, and the robustness to a plant whose every
-//! parameter is off by ±20 % from the model's.
+//! least-squares surrogate; with `ilc_model_steps` it takes several such steps a trial on
+//! the nominal model corrected by the measured error. [`Pendulum::reference_optimum`] is
+//! the same kind of step, its region in the linearised path's norm (`scp_metric`), run on
+//! the simulated plant itself to convergence: the yardstick. The README reports every
+//! map, measured, and the robustness to a plant whose every parameter is off by ±20 % from
+//! the model's.
 
 mod experiment;
 mod ltv;
