@@ -165,7 +165,8 @@ impl Pendulum {
     /// its prediction at the region's edge, and shrinks to a quarter of the step after one
     /// that delivered less than ¼ (a path that is not finite counts as that). It stops
     /// after `max_iterations` subproblems, when the predicted fall relative to the cost is
-    /// at most `tolerance`, or when the radius collapses.
+    /// at most `tolerance`, when the radius collapses, or when a later subproblem cannot be
+    /// solved (the first one's failure is the error).
     pub(crate) fn scp(
         &self,
         problem: &Scp<'_>,
@@ -210,7 +211,13 @@ impl Pendulum {
                 metric: metric.as_ref(),
                 anchor: offset.as_ref().map(|(d, r)| (d, *r)),
             };
-            let (step, model_cost) = subproblem(&jac, &error, &region)?;
+            let (step, model_cost) = match subproblem(&jac, &error, &region) {
+                Ok(solved) => solved,
+                // A program that fails after steps were taken ends the run where it is
+                // (what it found is kept); at the start it is the caller's error.
+                Err(_) if iterations > 1 => break,
+                Err(e) => return Err(e),
+            };
             predicted_fall = (cost - model_cost) / cost;
             // Also the end when the cost is 0 (a NaN fall).
             if predicted_fall.is_nan() || predicted_fall <= options.tolerance {

@@ -19,7 +19,7 @@
 //! reference optimum's own, many per trial; on a mismatched plant each trial measures
 //! afresh what the model misses, and the region ρ keeps the steps where the model's
 //! predicted change holds (measured: the steps help on a plant equal to the model and
-//! hurt on one 20 % off it, see the README). The program's own region starts each step at
+//! hurt on two of the four 20 % off it, see docs/experiments/pendulum.md). The program's own region starts each step at
 //! twice the radius the previous step's program ended with (threaded through the history,
 //! so a learner rebuilt from it proposes the same).
 //!
@@ -115,7 +115,7 @@ struct Step {
     delta: Params,
     /// The base's cost minus the subproblem's value: the fall the model predicts.
     predicted: f64,
-    /// The model steps' trust radius at their end: where the next step's start.
+    /// Where the next step's model steps start their trust radius.
     inner_radius: f64,
 }
 
@@ -177,6 +177,13 @@ impl Pendulum {
     fn model_step(&self, base: &Trial, radius: f64, inner: f64) -> direx_core::Result<Step> {
         let error = signal_values(base, direx_core::signal::ILC_ERROR)?;
         Self::check_paths(&[("e", &error)], self.config.samples)?;
+        if radius <= 0.0 {
+            return Ok(Step {
+                delta: Params::zeros(base.theta.len()),
+                predicted: 0.0,
+                inner_radius: inner,
+            });
+        }
         let key = StepCache::key(base, &error, radius, inner);
         if let Some(step) = self.step_cache.get(&key) {
             return Ok(step);
