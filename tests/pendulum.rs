@@ -71,6 +71,18 @@ fn norm_optimal_ilc_works_with_every_plant_parameter_20_percent_off_the_model() 
     }
 }
 
+#[test]
+fn model_steps_with_the_slope_correction_work_where_the_error_correction_alone_does_not() {
+    // Every parameter 20 % up: model steps that correct the error only
+    // (`ilc_model_slope = false`) keep the best of 30 trials at 0.665 C₁ there.
+    let config = PendulumConfig {
+        plant: Physical::default().scaled([1.2; 5]),
+        ilc_model_steps: 10,
+        ..PendulumConfig::default()
+    };
+    ilc_phase_cuts_the_cost(&experiment(config), "model steps, every parameter 20 % up");
+}
+
 /// One series of ILC+PI² (deterministic while ILC directs, so the series is the mean).
 fn ilc_pi2_policy(config: PendulumConfig, trials: usize) -> (Vec<f64>, Option<usize>) {
     let e = experiment(config);

@@ -79,6 +79,10 @@ impl TaskDef for Pendulum {
             "the trust-region map: subproblems on the measurement-corrected model between trials (0: one linearised step)",
         ),
         (
+            "ilc_model_slope",
+            "the model steps: also match the model's slope at the base trial to the measured-states Jacobian (false: the error only)",
+        ),
+        (
             "scp_metric",
             "the optimum's and the model steps' trust-region norm: μ in ‖JΔ‖²/s + μ‖Δ‖² (null: ‖Δθ‖)",
         ),

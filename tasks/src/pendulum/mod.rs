@@ -171,6 +171,10 @@ pub struct PendulumConfig {
     /// it helps and where it does not); 0, the default, takes one linearised step along the
     /// measured states instead.
     pub ilc_model_steps: usize,
+    /// The model steps' correction: also match the corrected model's slope at the base to
+    /// the Jacobian along the measured states (a first-order modifier, the default);
+    /// `false` corrects the error only.
+    pub ilc_model_slope: bool,
     /// The trust region's norm of the reference optimum and of the model steps:
     /// ‖Δ‖² = ‖JΔ‖² / s + μ‖Δ‖² with this μ (s the mean diagonal of JᵀJ); `null` bounds
     /// ‖Δθ‖.
@@ -221,6 +225,7 @@ impl Default for PendulumConfig {
             ilc_trust_radius: 0.1,
             ilc_patience: 3,
             ilc_model_steps: 0,
+            ilc_model_slope: true,
             scp_metric: Some(1e-3),
         }
     }

@@ -91,6 +91,9 @@ pub(crate) struct Scp<'a> {
     pub(crate) l: f64,
     pub(crate) bias: Option<&'a DMatrix<f64>>,
     pub(crate) anchor: Option<(&'a Params, f64)>,
+    /// (M, θ_b): adds M (θ − θ_b) to the error (x-rows then y-rows, as J), a first-order
+    /// correction that gives the corrected error the slope −(J − M) at every θ.
+    pub(crate) tilt: Option<(&'a DMatrix<f64>, &'a Params)>,
 }
 
 /// Where [`Pendulum::scp`] ended.
@@ -125,6 +128,7 @@ impl Pendulum {
             l: self.config().plant.l,
             bias: None,
             anchor: None,
+            tilt: None,
         };
         let end = self.scp(&problem, start, options)?;
         let outcome = self.outcome(&self.policy().command(&end.theta))?;
@@ -153,6 +157,14 @@ impl Pendulum {
         let mut error = DMatrix::from_fn(c.samples, 2, |k, a| self.desired()[k][a] - r.bob[k][a]);
         if let Some(bias) = problem.bias {
             error += bias;
+        }
+        if let Some((m, centre)) = problem.tilt {
+            let d = m * (theta - centre);
+            let n = c.samples;
+            for k in 0..n {
+                error[(k, 0)] += d[k];
+                error[(k, 1)] += d[n + k];
+            }
         }
         error.iter().all(|v| v.is_finite()).then_some(error)
     }
@@ -193,7 +205,7 @@ impl Pendulum {
         let mut iterations = 0;
         while iterations < options.max_iterations {
             iterations += 1;
-            let (jac, _) = ltv::simulator_jacobian(
+            let (mut jac, _) = ltv::simulator_jacobian(
                 problem.dynamics,
                 problem.l,
                 &self.policy().command(&theta),
@@ -201,6 +213,9 @@ impl Pendulum {
                 h,
                 c.steps_per_sample,
             );
+            if let Some((m, _)) = problem.tilt {
+                jac -= m;
+            }
             let metric = options
                 .metric
                 .map(|mu| metric_factor(&jac, mu))

@@ -9,17 +9,21 @@
 //! minimises Σₖ ‖ê_k(θ)‖ with
 //!
 //! ```text
-//! ê(θ) = e_model(θ) + (e_b − e_model(θ_b))        (a zeroth-order modifier)
+//! ê(θ) = e_model(θ) + (e_b − e_model(θ_b)) + M (θ − θ_b),   M = J_model(θ_b) − J_b
 //! ```
 //!
+//! (a first-order modifier: ê equals the measured error at θ_b and its slope there is
+//! −J_b, J_b the model's Jacobian along the states estimated from the measured paths, the
+//! one the default map steps with; `ilc_model_slope = false` drops the M term, a
+//! zeroth-order modifier whose slope is the model's own)
 //! for `ilc_model_steps` subproblems from θ_b (the reference optimum's method, module
 //! [`super::optimum`], with the model's exact Jacobian along its own response), every
 //! iterate within ‖θ − θ_b‖ ≤ ρ, and Δ = θ_end − θ_b. The corrected model reproduces the
-//! measured error at θ_b exactly, so on a plant equal to the model the steps are the
-//! reference optimum's own, many per trial; on a mismatched plant each trial measures
-//! afresh what the model misses, and the region ρ keeps the steps where the model's
-//! predicted change holds (measured: the steps help on a plant equal to the model and
-//! hurt on two of the four 20 % off it, see docs/experiments/pendulum.md). The program's own region starts each step at
+//! measured error at θ_b exactly, so on a plant equal to the model the steps are nearly
+//! the reference optimum's own, many per trial; on a mismatched plant each trial measures
+//! afresh what the model misses, and the region ρ keeps the steps where the corrected
+//! model's predicted change holds (measured in docs/experiments/pendulum.md: without the
+//! slope term the steps fail two of the four plants 20 % off the model, with it none). The program's own region starts each step at
 //! twice the radius the previous step's program ended with (threaded through the history,
 //! so a learner rebuilt from it proposes the same).
 //!
@@ -72,23 +76,30 @@ const INNER_RADIUS: f64 = 0.01;
 const MIN_INNER: f64 = 1e-5;
 
 /// Model steps solved on one task, shared by every learner and series that runs on it:
-/// a model step is a function of the base's θ, its measured error and the two radii
-/// alone, so series whose directed trials coincide (every series on a noiseless plant)
-/// solve each step once. Keyed by the bits of all four; cleared when it holds
-/// [`StepCache::CAPACITY`] steps.
+/// a model step is a function of the base's θ, its measured error, wrist and bob paths
+/// and the two radii alone, so series whose directed trials coincide (every series on a
+/// noiseless plant) solve each step once. Keyed by the bits of all of them; cleared when
+/// it holds [`StepCache::CAPACITY`] steps.
 #[derive(Debug, Default)]
 pub(crate) struct StepCache {
     steps: Mutex<HashMap<Vec<u64>, Step>>,
 }
 
 impl StepCache {
-    /// The most steps held (each key is θ and the error, a few kB).
-    const CAPACITY: usize = 4096;
+    /// The most steps held (each key is θ and three paths, about 15 kB at the defaults).
+    const CAPACITY: usize = 1024;
 
     fn key(base: &Trial, error: &DMatrix<f64>, radius: f64, inner: f64) -> Vec<u64> {
+        let path = |name| {
+            base.signal(name)
+                .map(|s| s.values.as_slice())
+                .unwrap_or(&[])
+        };
         base.theta
             .iter()
             .chain(error.iter())
+            .chain(path(super::WRIST))
+            .chain(path(super::BOB))
             .chain([&radius, &inner])
             .map(|v| v.to_bits())
             .collect()
@@ -193,6 +204,12 @@ impl Pendulum {
             l: self.config.model.l,
             bias: None,
             anchor: None,
+            tilt: None,
+        };
+        let tilt = if self.config.ilc_model_slope {
+            Some(self.slope_correction(base)?)
+        } else {
+            None
         };
         let at_base =
             self.modelled_error(&model, &base.theta)
@@ -204,6 +221,7 @@ impl Pendulum {
         let corrected = Scp {
             bias: Some(&bias),
             anchor: Some((&base.theta, radius)),
+            tilt: tilt.as_ref().map(|m| (m, &base.theta)),
             ..model
         };
         let options = PendulumOptimumOptions {
@@ -223,6 +241,28 @@ impl Pendulum {
         };
         self.step_cache.put(key, &step);
         Ok(step)
+    }
+
+    /// M = J_model(θ_b) − J_b: the model's exact Jacobian along its own response to the
+    /// base's command minus its Jacobian along the states estimated from the base's
+    /// measured paths (the default map's), both 2n × p.
+    fn slope_correction(&self, base: &Trial) -> direx_core::Result<DMatrix<f64>> {
+        let (wrist, bob, command) = (
+            signal_values(base, super::WRIST)?,
+            signal_values(base, super::BOB)?,
+            signal_values(base, super::COMMAND)?,
+        );
+        let measured = self.tv_jacobian(&wrist, &bob, &command, true)?;
+        let c = &self.config;
+        let (own, _) = super::ltv::simulator_jacobian(
+            &self.model_dynamics,
+            c.model.l,
+            &self.policy().command(&base.theta),
+            self.policy().basis_matrix(),
+            c.sample_dt / c.steps_per_sample as f64,
+            c.steps_per_sample,
+        );
+        Ok(own - measured)
     }
 
     /// The trust-region map as a stateless ILC step (what [`IlcModel::to_params`](direx_core::IlcModel)
@@ -459,6 +499,7 @@ mod tests {
             l: task.config().model.l,
             bias: None,
             anchor: None,
+            tilt: None,
         };
         let at_base = task.modelled_error(&model, &theta).unwrap();
         assert!(
@@ -472,5 +513,38 @@ mod tests {
         };
         let again = task.modelled_error(&corrected, &theta).unwrap();
         assert!((again - &error).norm() <= 1e-12 * error.norm());
+        // With the slope term the corrected error's derivative at θ_b is −J_b, the
+        // Jacobian along the measured states (central differences, x-rows then y-rows).
+        let m = task.slope_correction(&measured).unwrap();
+        let tilted = Scp {
+            tilt: Some((&m, &theta)),
+            ..corrected
+        };
+        let (wrist, bob, command) = (
+            signal_values(&measured, crate::pendulum::WRIST).unwrap(),
+            signal_values(&measured, crate::pendulum::BOB).unwrap(),
+            signal_values(&measured, crate::pendulum::COMMAND).unwrap(),
+        );
+        let jb = task.tv_jacobian(&wrist, &bob, &command, true).unwrap();
+        let d = Params::from_fn(theta.len(), |i, _| ((3 * i + 1) as f64).cos());
+        let h = 1e-6;
+        let plus = task.modelled_error(&tilted, &(&theta + &d * h)).unwrap();
+        let minus = task.modelled_error(&tilted, &(&theta - &d * h)).unwrap();
+        let slope = (plus - minus) / (2.0 * h);
+        let want = -(&jb * &d);
+        let n = slope.nrows();
+        let got = nalgebra::DVector::from_fn(2 * n, |r, _| slope[(r % n, r / n)]);
+        assert!(
+            (&got - &want).norm() <= 1e-5 * want.norm(),
+            "{} vs {}",
+            (&got - &want).norm(),
+            want.norm()
+        );
+        // Without it the slope is the model's own, which differs on this plant.
+        let plain = task.modelled_error(&corrected, &(&theta + &d * h)).unwrap();
+        let plain_minus = task.modelled_error(&corrected, &(&theta - &d * h)).unwrap();
+        let own = (plain - plain_minus) / (2.0 * h);
+        let own = nalgebra::DVector::from_fn(2 * n, |r, _| own[(r % n, r / n)]);
+        assert!((&own - &want).norm() > 1e-2 * want.norm());
     }
 }
