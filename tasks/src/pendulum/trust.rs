@@ -183,8 +183,10 @@ impl Pendulum {
 
     /// [`TrustIlc`]'s step with model steps: `ilc_model_steps` subproblems of sequential
     /// convex programming on the nominal model, its error corrected by the base trial's
-    /// measured one (e_model(θ) + e_measured(θ_b) − e_model(θ_b)), every iterate within
-    /// `radius` of θ_b. The predicted fall is the corrected model's, at the end.
+    /// measured one (e_model(θ) + e_measured(θ_b) − e_model(θ_b)) and, with
+    /// `ilc_model_slope`, its slope by [`Pendulum::slope_correction`]'s M (which is 0 when
+    /// `ilc_tv_states = model`), every iterate within `radius` of θ_b. The predicted fall
+    /// is the corrected model's, at the end.
     fn model_step(&self, base: &Trial, radius: f64, inner: f64) -> direx_core::Result<Step> {
         let error = signal_values(base, direx_core::signal::ILC_ERROR)?;
         Self::check_paths(&[("e", &error)], self.config.samples)?;
