@@ -26,7 +26,11 @@ fn rollout(c: &mut Criterion) {
 
 fn trust_region_step(c: &mut Criterion) {
     use direx_core::{Exploration, IlcModel, ProposalId, Trial};
-    let task = Pendulum::new(PendulumConfig::default().check().unwrap()).unwrap();
+    let one_step = PendulumConfig {
+        ilc_model_steps: 0,
+        ..PendulumConfig::default()
+    };
+    let task = Pendulum::new(one_step.check().unwrap()).unwrap();
     let theta = task.theta_1().clone();
     let outcome = task.outcome(&task.policy().command(&theta)).unwrap();
     let trial = Trial {

@@ -23,28 +23,35 @@ fn costs(e: &Instance, learner: LearnerKind, series: usize, trials: usize) -> Ve
     run(e, &spec, &()).unwrap().runs.remove(0).costs
 }
 
-/// The best of the first 30 trials is at least 80 % below the first.
-fn ilc_phase_cuts_the_cost(e: &Instance, what: &str) {
-    let c = &costs(e, LearnerKind::IlcPi2, 1, 30)[0];
+/// The best of the first `trials` trials is at least 80 % below the first.
+fn ilc_phase_cuts_the_cost(e: &Instance, trials: usize, what: &str) {
+    let c = &costs(e, LearnerKind::IlcPi2, 1, trials)[0];
     let best = c.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(best <= 0.2 * c[0], "{what}: {} -> {best}", c[0]);
 }
 
-/// The model-based maps: trust-region, the time-varying norm-optimal and the LTI one.
-const MAPS: [PendulumIlcMap; 3] = [
-    PendulumIlcMap::TrustRegion,
-    PendulumIlcMap::NormOptimalTv,
-    PendulumIlcMap::NormOptimal,
+/// The model-based maps and the trials each gets to cut the cost by 80 %: the
+/// trust-region map with model steps (the default), with one linearised step a trial
+/// (`ilc_model_steps = 0`), and the time-varying and LTI norm-optimal maps.
+const MAPS: [(PendulumIlcMap, usize, usize); 4] = [
+    (PendulumIlcMap::TrustRegion, 20, 20),
+    (PendulumIlcMap::TrustRegion, 0, 30),
+    (PendulumIlcMap::NormOptimalTv, 0, 30),
+    (PendulumIlcMap::NormOptimal, 0, 30),
 ];
 
 #[test]
-fn norm_optimal_ilc_cuts_the_cost_by_80_percent_within_30_trials() {
-    for ilc_map in MAPS {
+fn norm_optimal_ilc_cuts_the_cost_by_80_percent_on_the_nominal_plant() {
+    for (ilc_map, ilc_model_steps, trials) in MAPS {
         let config = PendulumConfig {
             ilc_map,
+            ilc_model_steps,
             ..PendulumConfig::default()
         };
-        ilc_phase_cuts_the_cost(&experiment(config), &format!("{ilc_map:?}, nominal plant"));
+        // With model steps on the model itself the first step already does it.
+        let trials = if ilc_model_steps > 0 { 3 } else { trials };
+        let what = format!("{ilc_map:?}, {ilc_model_steps} model steps, nominal plant");
+        ilc_phase_cuts_the_cost(&experiment(config), trials, &what);
     }
 }
 
@@ -53,7 +60,8 @@ fn norm_optimal_ilc_works_with_every_plant_parameter_20_percent_off_the_model() 
     // The model keeps the nominal parameters; the simulated plant has m_r, K, ζ, m and l
     // all 20 % up, all 20 % down, or alternately up and down.
     let nominal = Physical::default();
-    for ilc_map in MAPS {
+    assert_eq!(PendulumConfig::default().ilc_model_steps, MAPS[0].1);
+    for (ilc_map, ilc_model_steps, trials) in MAPS {
         for scale in [
             [1.2; 5],
             [0.8; 5],
@@ -63,24 +71,14 @@ fn norm_optimal_ilc_works_with_every_plant_parameter_20_percent_off_the_model() 
             let config = PendulumConfig {
                 plant: nominal.scaled(scale),
                 ilc_map,
+                ilc_model_steps,
                 ..PendulumConfig::default()
             };
-            let what = format!("{ilc_map:?}, plant scaled by {scale:?}");
-            ilc_phase_cuts_the_cost(&experiment(config), &what);
+            let what =
+                format!("{ilc_map:?}, {ilc_model_steps} model steps, plant scaled by {scale:?}");
+            ilc_phase_cuts_the_cost(&experiment(config), trials, &what);
         }
     }
-}
-
-#[test]
-fn model_steps_with_the_slope_correction_work_where_the_error_correction_alone_does_not() {
-    // Every parameter 20 % up: model steps that correct the error only
-    // (`ilc_model_slope = false`) keep the best of 30 trials at 0.665 C₁ there.
-    let config = PendulumConfig {
-        plant: Physical::default().scaled([1.2; 5]),
-        ilc_model_steps: 10,
-        ..PendulumConfig::default()
-    };
-    ilc_phase_cuts_the_cost(&experiment(config), "model steps, every parameter 20 % up");
 }
 
 /// One series of ILC+PI² (deterministic while ILC directs, so the series is the mean).
@@ -118,9 +116,13 @@ fn the_time_varying_map_brings_ilc_pi2_to_5_5_within_300_trials() {
 }
 
 #[test]
-fn the_trust_region_map_brings_ilc_pi2_below_2_within_100_trials() {
-    // The default map; the time-varying norm-optimal map is at 5.58 here.
-    let (policy, switch) = ilc_pi2_policy(PendulumConfig::default(), 100);
+fn the_one_step_trust_region_map_brings_ilc_pi2_below_2_within_100_trials() {
+    // One linearised step a trial; the time-varying norm-optimal map is at 5.58 here.
+    let one_step = PendulumConfig {
+        ilc_model_steps: 0,
+        ..PendulumConfig::default()
+    };
+    let (policy, switch) = ilc_pi2_policy(one_step, 100);
     assert!(
         policy[99] <= 2.0,
         "policy cost at trial 100: {}",
@@ -157,8 +159,11 @@ fn the_papers_rule_diverges_and_the_schedule_catches_it() {
     );
 }
 
+/// `direx optimum pendulum`'s cost (docs/experiments/pendulum.md), rounded up.
+const REFERENCE_OPTIMUM: f64 = 0.7958;
+
 #[test]
-fn ilc_pi2_is_below_pi2_alone_from_trial_10() {
+fn ilc_pi2_is_below_pi2_alone_from_trial_10_and_near_the_optimum_by_trial_40() {
     let e = experiment(PendulumConfig::default());
     let spec = RunSpec {
         learners: vec![LearnerKind::IlcPi2, LearnerKind::Pi2],
@@ -180,6 +185,11 @@ fn ilc_pi2_is_below_pi2_alone_from_trial_10() {
             pi2[k]
         );
     }
+    // The default map's model steps: the policy never rises while ILC directs, and it is
+    // within 5 % of the reference optimum by trial 40.
+    assert!(ilc.windows(2).all(|w| w[1] <= w[0]), "{ilc:?}");
+    assert_eq!(r.runs[0].switch_iteration, vec![None, None]);
+    assert!(ilc[39] <= 1.05 * REFERENCE_OPTIMUM, "trial 40: {}", ilc[39]);
 }
 
 #[test]

@@ -68,7 +68,7 @@ impl TaskDef for Pendulum {
         ),
         (
             "ilc_trust_radius",
-            "the trust-region map: the first radius on ‖Δθ‖, m",
+            "the trust-region map: the first radius on ‖Δθ‖, m (without model steps)",
         ),
         (
             "ilc_patience",
@@ -76,11 +76,15 @@ impl TaskDef for Pendulum {
         ),
         (
             "ilc_model_steps",
-            "the trust-region map: subproblems on the measurement-corrected model between trials (0: one linearised step)",
+            "the trust-region map: subproblems on the measurement-corrected model between trials (0: one linearised step a trial)",
         ),
         (
             "ilc_model_slope",
-            "the model steps: also match the model's slope at the base trial to the measured-states Jacobian (false: the error only)",
+            "the model steps' slope correction: estimated (both Jacobians from estimated states), exact (the model's exact one against the measured-states one) or none",
+        ),
+        (
+            "ilc_model_radius",
+            "the model steps' first region on ‖θ − θ_b‖, m (null: unbounded until a directed trial fails)",
         ),
         (
             "scp_metric",

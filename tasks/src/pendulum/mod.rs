@@ -92,10 +92,12 @@ pub enum PendulumIlcMap {
     /// measured paths ([`PendulumConfig::ilc_tv_states`]).
     NormOptimalTv,
     /// The step that lowers the cost Σ‖e‖ itself as the nominal model predicts it, from the
-    /// best directed trial, within a trust region the trials size (`ilc_trust_radius` to
-    /// start; see the `trust` module): min Σₖ ‖eₖ − Jₖ Δθ‖ s.t. ‖Δθ‖ ≤ ρ with J the nominal
-    /// model's time-varying linearisation along the trial. Its fixed point is a stationary
-    /// point of the cost when the model is the plant. The default.
+    /// best directed trial, within a trust region the trials size (see the `trust`
+    /// module): by default `ilc_model_steps` subproblems of sequential convex programming
+    /// on the nominal model corrected by the trial's measured error and slope; with
+    /// `ilc_model_steps = 0` one subproblem min Σₖ ‖eₖ − Jₖ Δθ‖ s.t. ‖Δθ‖ ≤ ρ with J the
+    /// nominal model's time-varying linearisation along the trial. Its fixed point is a
+    /// stationary point of the cost when the model is the plant. The default.
     #[default]
     TrustRegion,
 }
@@ -111,6 +113,27 @@ pub enum TvStates {
     /// The states estimated from the measured wrist and bob paths, with the model's rod
     /// length for the angles and central differences for the velocities.
     Measured,
+}
+
+/// How the trust-region map's model steps correct the nominal model's slope at the base
+/// trial θ_b (the M of the `trust` module's ê(θ) = e_model(θ) + e_b − e_model(θ_b) +
+/// M (θ − θ_b)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelSlope {
+    /// M = J_est(model paths) − J_est(measured paths): the model's Jacobian along states
+    /// estimated from its own simulated wrist and bob paths for θ_b's command, minus the
+    /// same estimate from the measured paths. One estimator on both sides, so its error
+    /// cancels: M is 0 on a plant equal to the model and otherwise what the measured
+    /// states change in the linearisation.
+    #[default]
+    Estimated,
+    /// M = J_model(θ_b) − J_est(measured paths), the model simulator's exact Jacobian
+    /// minus the measured-states one: the corrected slope at θ_b is the measured-states
+    /// Jacobian itself, estimator error included.
+    Exact,
+    /// M = 0: the error term only (a zeroth-order modifier; the slope is the model's).
+    None,
 }
 
 /// The pendulum task's settings: every number that defines the benchmark.
@@ -160,21 +183,25 @@ pub struct PendulumConfig {
     pub ilc_l1_epsilon: Option<f64>,
     /// `direx optimum pendulum`: the most subproblems the reference optimum solves.
     pub optimum_iterations: usize,
-    /// The trust-region map: the first radius on ‖Δθ‖, m.
+    /// The trust-region map: the first radius on ‖Δθ‖, m (without model steps).
     pub ilc_trust_radius: f64,
     /// The trust-region map: hand over to random exploration after this many directed
     /// trials in a row that do not lower the best cost (each shrinks the region).
     pub ilc_patience: usize,
     /// The trust-region map: subproblems solved on the nominal model between two trials
     /// (sequential convex programming on the model corrected by the base trial's measured
-    /// error, within the trials' region; see the `trust` module and the README for where
-    /// it helps and where it does not); 0, the default, takes one linearised step along the
-    /// measured states instead.
+    /// error and slope, within the trials' region; see the `trust` module, and
+    /// docs/experiments/pendulum.md for what each setting measured); 0 takes one
+    /// linearised step along the measured states instead (the map before model steps).
     pub ilc_model_steps: usize,
-    /// The model steps' correction: also match the corrected model's slope at the base to
-    /// the Jacobian along the measured states (a first-order modifier, the default);
-    /// `false` corrects the error only.
-    pub ilc_model_slope: bool,
+    /// The model steps' slope correction ([`ModelSlope`]).
+    pub ilc_model_slope: ModelSlope,
+    /// The model steps' first trials' region, m: every iterate within this ‖θ − θ_b‖ of
+    /// the base trial. `null` (the default) leaves the steps unbounded, apart from their
+    /// own trust region, until a directed trial fails to lower the best cost; the region
+    /// then starts at a quarter of that trial's step and follows the trials as without
+    /// model steps.
+    pub ilc_model_radius: Option<f64>,
     /// The trust region's norm of the reference optimum and of the model steps:
     /// ‖Δ‖² = ‖JΔ‖² / s + μ‖Δ‖² with this μ (s the mean diagonal of JᵀJ); `null` bounds
     /// ‖Δθ‖.
@@ -224,8 +251,9 @@ impl Default for PendulumConfig {
             optimum_iterations: 3000,
             ilc_trust_radius: 0.1,
             ilc_patience: 3,
-            ilc_model_steps: 0,
-            ilc_model_slope: true,
+            ilc_model_steps: 20,
+            ilc_model_slope: ModelSlope::Estimated,
+            ilc_model_radius: None,
             scp_metric: Some(1e-3),
         }
     }
@@ -303,6 +331,9 @@ impl Check for PendulumConfig {
             positive("ilc_l1_epsilon", eps)?;
         }
         positive("ilc_trust_radius", self.ilc_trust_radius)?;
+        if let Some(r) = self.ilc_model_radius {
+            positive("ilc_model_radius", r)?;
+        }
         at_least("optimum_iterations", self.optimum_iterations, 1)?;
         at_least("ilc_patience", self.ilc_patience, 1)?;
         if let Some(mu) = self.scp_metric {

@@ -96,6 +96,19 @@ pub(crate) struct Scp<'a> {
     pub(crate) tilt: Option<(&'a DMatrix<f64>, &'a Params)>,
 }
 
+impl<'a> Scp<'a> {
+    /// The uncorrected, unanchored problem on `dynamics` with rod length `l`.
+    pub(crate) fn new(dynamics: &'a Dynamics, l: f64) -> Self {
+        Self {
+            dynamics,
+            l,
+            bias: None,
+            anchor: None,
+            tilt: None,
+        }
+    }
+}
+
 /// Where [`Pendulum::scp`] ended.
 pub(crate) struct ScpEnd {
     pub(crate) theta: Params,
@@ -108,7 +121,7 @@ pub(crate) struct ScpEnd {
 }
 
 /// Σₖ ‖eₖ‖ over the rows of an n × 2 error.
-fn sum_of_norms(error: &DMatrix<f64>) -> f64 {
+pub(crate) fn sum_of_norms(error: &DMatrix<f64>) -> f64 {
     error.row_iter().map(|r| r.norm()).sum()
 }
 
@@ -123,13 +136,7 @@ impl Pendulum {
         let k = self.config().kernels;
         direx_core::validate::same_len("pendulum optimum: start θ", 2 * k, start.len())?;
         direx_core::validate::finite("pendulum optimum: start θ", start.as_slice())?;
-        let problem = Scp {
-            dynamics: &self.dynamics,
-            l: self.config().plant.l,
-            bias: None,
-            anchor: None,
-            tilt: None,
-        };
+        let problem = Scp::new(&self.dynamics, self.config().plant.l);
         let end = self.scp(&problem, start, options)?;
         let outcome = self.outcome(&self.policy().command(&end.theta))?;
         let part = |name: &str| outcome.part(name).unwrap_or(f64::NAN);

@@ -4,30 +4,32 @@
 //! region the trials themselves size.
 //!
 //! From the best directed trial so far (θ_b, its measured error e_b), the next trial is
-//! θ_b + η Δ. With model steps (`ilc_model_steps` > 0) Δ comes from sequential
-//! convex programming on the nominal model corrected by the measurement: the program
-//! minimises Σₖ ‖ê_k(θ)‖ with
+//! θ_b + η Δ. With model steps (`ilc_model_steps` > 0, the default) Δ comes from
+//! sequential convex programming on the nominal model corrected by the measurement: the
+//! program minimises Σₖ ‖ê_k(θ)‖ with
 //!
 //! ```text
-//! ê(θ) = e_model(θ) + (e_b − e_model(θ_b)) + M (θ − θ_b),   M = J_model(θ_b) − J_b
+//! ê(θ) = e_model(θ) + (e_b − e_model(θ_b)) + M (θ − θ_b)
 //! ```
 //!
-//! (a first-order modifier: ê equals the measured error at θ_b and its slope there is
-//! −J_b, J_b the model's Jacobian along the states estimated from the measured paths, the
-//! one the default map steps with; `ilc_model_slope = false` drops the M term, a
-//! zeroth-order modifier whose slope is the model's own)
-//! for `ilc_model_steps` subproblems from θ_b (the reference optimum's method, module
-//! [`super::optimum`], with the model's exact Jacobian along its own response), every
-//! iterate within ‖θ − θ_b‖ ≤ ρ, and Δ = θ_end − θ_b. The corrected model reproduces the
-//! measured error at θ_b exactly, so on a plant equal to the model the steps are nearly
-//! the reference optimum's own, many per trial; on a mismatched plant each trial measures
-//! afresh what the model misses, and the region ρ keeps the steps where the corrected
-//! model's predicted change holds (measured in docs/experiments/pendulum.md: without the
-//! slope term the steps fail two of the four plants 20 % off the model, with it none). The program's own region starts each step at
-//! twice the radius the previous step's program ended with (threaded through the history,
-//! so a learner rebuilt from it proposes the same).
+//! (a first-order modifier: ê equals the measured error at θ_b, and M corrects its slope
+//! there by what the measured states change in the model's linearisation, see
+//! [`ModelSlope`](super::ModelSlope); `ilc_model_slope = none` drops the M term, a
+//! zeroth-order modifier whose slope is the model's own) for `ilc_model_steps`
+//! subproblems from θ_b (the reference optimum's method, module [`super::optimum`], with
+//! the model's exact Jacobian along its own response), and Δ = θ_end − θ_b. The
+//! corrected model reproduces the measured error at θ_b exactly, so on a plant equal to
+//! the model the steps are the reference optimum's own, many per trial; on a mismatched
+//! plant each trial measures afresh what the model misses. The iterates are bounded by
+//! the program's own trust region and, once a directed trial has failed to lower the best
+//! cost (or from the start with `ilc_model_radius`), by ‖θ − θ_b‖ ≤ ρ, the trials'
+//! region below, which then keeps the steps where the corrected model's predicted change
+//! holds. (A bound from the start steers the steps on the nominal plant into a worse
+//! local optimum; docs/experiments/pendulum.md has both.) The program's own region starts
+//! each step at twice the radius the previous step's program ended with (threaded
+//! through the history, so a learner rebuilt from it proposes the same).
 //!
-//! Without model steps (`ilc_model_steps = 0`, the default), with J the nominal model's
+//! Without model steps (`ilc_model_steps = 0`, the map before model steps), with J the nominal model's
 //! sensitivities along θ_b's trial, RK4 stage by stage, each stage linearised at its own
 //! state (every sample interval started from the state estimated from the measured wrist
 //! and bob paths, the default; or the exact Jacobian of the model's simulator along its own
@@ -39,8 +41,9 @@
 //!
 //! (one second-order cone program). Either way the fixed point is a θ where no step lowers
 //! the model's prediction of the measured cost: with a model equal to the plant, a
-//! stationary point of the cost itself. The radius ρ starts at `ilc_trust_radius` and
-//! follows each trial's outcome: doubled when the trial delivered at least ¾ of the fall
+//! stationary point of the cost itself. The radius ρ starts at `ilc_trust_radius` (with
+//! model steps at `ilc_model_radius`, by default unbounded) and follows each trial's
+//! outcome: doubled when the trial delivered at least ¾ of the fall
 //! the model predicted for it at the region's edge, and cut to a quarter of the step when
 //! the trial did not lower the best cost, which then stays the base; a trial that improved
 //! by less than predicted leaves ρ as it was (on the ±20 % plants, shrinking it then too
@@ -52,8 +55,8 @@
 //! have.
 
 use super::PendulumOptimumOptions;
-use super::optimum::{Region, Scp, subproblem};
-use super::{Pendulum, signal_values};
+use super::optimum::{Region, Scp, subproblem, sum_of_norms};
+use super::{ModelSlope, Pendulum, signal_values};
 use direx_core::{
     Exploration, ExploreContext, Explored, Explorer, Params, ProposalId, StreamRng, Trial,
 };
@@ -173,7 +176,7 @@ impl Pendulum {
         Self::check_paths(&[("e", &error)], self.config.samples)?;
         let jac = self.tv_jacobian(&wrist, &bob, &command, true)?;
         let (delta, value) = subproblem(&jac, &error, &Region::ball(radius))?;
-        let now: f64 = error.row_iter().map(|r| r.norm()).sum();
+        let now = sum_of_norms(&error);
         Ok(Step {
             delta,
             predicted: now - value,
@@ -185,8 +188,8 @@ impl Pendulum {
     /// convex programming on the nominal model, its error corrected by the base trial's
     /// measured one (e_model(θ) + e_measured(θ_b) − e_model(θ_b)) and, with
     /// `ilc_model_slope`, its slope by [`Pendulum::slope_correction`]'s M (which is 0 when
-    /// `ilc_tv_states = model`), every iterate within `radius` of θ_b. The predicted fall
-    /// is the corrected model's, at the end.
+    /// `ilc_tv_states = model`), every iterate within `radius` of θ_b (an infinite radius
+    /// bounds nothing). The predicted fall is the corrected model's, at the end.
     fn model_step(&self, base: &Trial, radius: f64, inner: f64) -> direx_core::Result<Step> {
         let error = signal_values(base, direx_core::signal::ILC_ERROR)?;
         Self::check_paths(&[("e", &error)], self.config.samples)?;
@@ -201,17 +204,10 @@ impl Pendulum {
         if let Some(step) = self.step_cache.get(&key) {
             return Ok(step);
         }
-        let model = Scp {
-            dynamics: &self.model_dynamics,
-            l: self.config.model.l,
-            bias: None,
-            anchor: None,
-            tilt: None,
-        };
-        let tilt = if self.config.ilc_model_slope {
-            Some(self.slope_correction(base)?)
-        } else {
-            None
+        let model = Scp::new(&self.model_dynamics, self.config.model.l);
+        let tilt = match self.config.ilc_model_slope {
+            ModelSlope::None => None,
+            slope => Some(self.slope_correction(base, slope)?),
         };
         let at_base =
             self.modelled_error(&model, &base.theta)
@@ -222,7 +218,7 @@ impl Pendulum {
         let bias = &error - at_base;
         let corrected = Scp {
             bias: Some(&bias),
-            anchor: Some((&base.theta, radius)),
+            anchor: radius.is_finite().then_some((&base.theta, radius)),
             tilt: tilt.as_ref().map(|m| (m, &base.theta)),
             ..model
         };
@@ -233,7 +229,7 @@ impl Pendulum {
             ..PendulumOptimumOptions::default()
         };
         let end = self.scp(&corrected, &base.theta, &options)?;
-        let now: f64 = error.row_iter().map(|r| r.norm()).sum();
+        let now = sum_of_norms(&error);
         let step = Step {
             delta: end.theta - &base.theta,
             predicted: now - end.cost,
@@ -245,10 +241,19 @@ impl Pendulum {
         Ok(step)
     }
 
-    /// M = J_model(θ_b) − J_b: the model's exact Jacobian along its own response to the
-    /// base's command minus its Jacobian along the states estimated from the base's
-    /// measured paths (the default map's), both 2n × p.
-    fn slope_correction(&self, base: &Trial) -> direx_core::Result<DMatrix<f64>> {
+    /// M = J_own − J_b: the model's Jacobian along the states estimated from its own
+    /// simulated paths for the base's command minus the same estimate from the base's
+    /// measured paths (the default map's J_b), both 2n × p. Both go through one estimator
+    /// (states from sampled wrist and bob positions), so its error cancels: on a plant
+    /// equal to the model M is 0 exactly, and otherwise M is what the measured states
+    /// change in the linearisation. With [`ModelSlope::Exact`] J_own is instead the model
+    /// simulator's exact Jacobian along its own response (the estimator's error then
+    /// stays in M).
+    fn slope_correction(
+        &self,
+        base: &Trial,
+        slope: ModelSlope,
+    ) -> direx_core::Result<DMatrix<f64>> {
         let (wrist, bob, command) = (
             signal_values(base, super::WRIST)?,
             signal_values(base, super::BOB)?,
@@ -256,14 +261,27 @@ impl Pendulum {
         );
         let measured = self.tv_jacobian(&wrist, &bob, &command, true)?;
         let c = &self.config;
-        let (own, _) = super::ltv::simulator_jacobian(
-            &self.model_dynamics,
-            c.model.l,
-            &self.policy().command(&base.theta),
-            self.policy().basis_matrix(),
-            c.sample_dt / c.steps_per_sample as f64,
-            c.steps_per_sample,
-        );
+        let rows = self.policy().command(&base.theta);
+        let own = if slope == ModelSlope::Exact {
+            super::ltv::simulator_jacobian(
+                &self.model_dynamics,
+                c.model.l,
+                &rows,
+                self.policy().basis_matrix(),
+                c.sample_dt / c.steps_per_sample as f64,
+                c.steps_per_sample,
+            )
+            .0
+        } else {
+            let r = super::sim::simulate(
+                &self.model_dynamics,
+                &rows,
+                c.sample_dt / c.steps_per_sample as f64,
+                c.steps_per_sample,
+            );
+            let path = |p: &[[f64; 2]]| DMatrix::from_fn(p.len(), 2, |k, a| p[k][a]);
+            self.tv_jacobian(&path(&r.wrist), &path(&r.bob), &command, true)?
+        };
         Ok(own - measured)
     }
 
@@ -300,13 +318,20 @@ impl Explorer for TrustIlc {
             });
         };
         let eta = self.eta;
-        let max_radius = if self.task.config().ilc_model_steps > 0 {
+        let config = self.task.config();
+        let max_radius = if config.ilc_model_steps > 0 {
             MAX_MODEL_RADIUS
         } else {
             MAX_RADIUS
         };
         let mut best = first;
-        let mut radius = self.task.config().ilc_trust_radius;
+        // With model steps and no first region the steps are unbounded (∞ is no anchor)
+        // until a trial fails; ∞ never doubles, and a failure sets a finite region.
+        let mut radius = if config.ilc_model_steps > 0 {
+            config.ilc_model_radius.unwrap_or(f64::INFINITY)
+        } else {
+            config.ilc_trust_radius
+        };
         let mut inner = INNER_RADIUS;
         for &trial in later {
             let step = self.step(best, radius, inner)?;
@@ -351,6 +376,7 @@ mod tests {
             samples: 120,
             kernels: 10,
             ilc_map: super::super::PendulumIlcMap::TrustRegion,
+            ilc_model_steps: 0,
             ..PendulumConfig::default()
         };
         Arc::new(Pendulum::new(config.check().unwrap()).unwrap())
@@ -435,11 +461,21 @@ mod tests {
     }
 
     fn with_model_steps(plant: crate::pendulum::Physical) -> Arc<Pendulum> {
+        with_model_steps_within(plant, None)
+    }
+
+    /// A small task whose model steps start within `first` of the base (`None`: unbounded
+    /// until a trial fails, the default).
+    fn with_model_steps_within(
+        plant: crate::pendulum::Physical,
+        first: Option<f64>,
+    ) -> Arc<Pendulum> {
         let config = PendulumConfig {
             samples: 120,
             kernels: 10,
             plant,
             ilc_model_steps: 4,
+            ilc_model_radius: first,
             ..PendulumConfig::default()
         };
         Arc::new(Pendulum::new(config.check().unwrap()).unwrap())
@@ -473,20 +509,46 @@ mod tests {
     fn model_steps_stay_in_the_trials_region_and_replay_from_the_history() {
         // A plant 20 % off the model: the corrected model, not the plant, plans the steps.
         let plant = crate::pendulum::Physical::default().scaled([1.2, 0.8, 1.2, 0.8, 1.2]);
-        let task = with_model_steps(plant);
+        let radius = 0.05;
+        let task = with_model_steps_within(plant, Some(radius));
         let history = directed_run(&task, 4);
         let first = &history.trials()[1].theta - &history.trials()[0].theta;
-        let radius = task.config().ilc_trust_radius;
         assert!(first.norm() <= radius * (1.0 + 1e-6), "{}", first.norm());
         assert!(first.norm() > 0.0);
+        // Unbounded, the same first step goes further.
+        let free = directed_run(&with_model_steps(plant), 2);
+        let unbounded = &free.trials()[1].theta - &free.trials()[0].theta;
+        assert!(unbounded.norm() > radius * 1.1, "{}", unbounded.norm());
         // A learner rebuilt from the stored history, on a task whose step cache is empty,
         // proposes the same θ as one that shared the cache.
-        let fresh = with_model_steps(plant);
+        let fresh = with_model_steps_within(plant, Some(radius));
         let mut rebuilt = TrustIlc::new(fresh.clone(), 1.0);
         let mut warm = TrustIlc::new(task.clone(), 1.0);
         let a = propose(&mut rebuilt, &fresh, &history);
         let b = propose(&mut warm, &task, &history);
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn unbounded_model_steps_are_bounded_after_a_failed_trial() {
+        let task = with_model_steps(crate::pendulum::Physical::default());
+        let mut explorer = TrustIlc::new(task.clone(), 1.0);
+        let mut history = History::new();
+        let theta_1 = task.theta_1().clone();
+        history.push(trial(&task, 0, &theta_1));
+        let length = (&propose(&mut explorer, &task, &history) - &theta_1).norm();
+        assert!(length > 0.0);
+        // A trial worse than θ₁ in its place: the next step is from θ₁, within a quarter
+        // of the first one's length.
+        let bad = &theta_1 + Params::from_fn(20, |i, _| (i as f64).sin());
+        history.push(trial(&task, 1, &bad));
+        assert!(history.trials()[1].total > history.trials()[0].total);
+        let shrunk = (&propose(&mut explorer, &task, &history) - &theta_1).norm();
+        assert!(
+            shrunk <= 0.25 * length * (1.0 + 1e-6),
+            "{shrunk} vs {length}"
+        );
+        assert!(shrunk > 0.0);
     }
 
     #[test]
@@ -496,13 +558,7 @@ mod tests {
         let theta = task.theta_1().clone();
         let measured = trial(&task, 0, &theta);
         let error = signal_values(&measured, direx_core::signal::ILC_ERROR).unwrap();
-        let model = Scp {
-            dynamics: &task.model_dynamics,
-            l: task.config().model.l,
-            bias: None,
-            anchor: None,
-            tilt: None,
-        };
+        let model = Scp::new(&task.model_dynamics, task.config().model.l);
         let at_base = task.modelled_error(&model, &theta).unwrap();
         assert!(
             (&error - &at_base).norm() > 1e-3,
@@ -515,9 +571,9 @@ mod tests {
         };
         let again = task.modelled_error(&corrected, &theta).unwrap();
         assert!((again - &error).norm() <= 1e-12 * error.norm());
-        // With the slope term the corrected error's derivative at θ_b is −J_b, the
+        // With the exact slope term the corrected error's derivative at θ_b is −J_b, the
         // Jacobian along the measured states (central differences, x-rows then y-rows).
-        let m = task.slope_correction(&measured).unwrap();
+        let m = task.slope_correction(&measured, ModelSlope::Exact).unwrap();
         let tilted = Scp {
             tilt: Some((&m, &theta)),
             ..corrected
@@ -548,5 +604,32 @@ mod tests {
         let own = (plain - plain_minus) / (2.0 * h);
         let own = nalgebra::DVector::from_fn(2 * n, |r, _| own[(r % n, r / n)]);
         assert!((&own - &want).norm() > 1e-2 * want.norm());
+    }
+
+    #[test]
+    fn the_estimated_slope_term_is_zero_on_the_model_and_cancels_the_estimators_error() {
+        let nominal = with_model_steps(crate::pendulum::Physical::default());
+        let plant = crate::pendulum::Physical::default().scaled([1.2, 0.8, 1.2, 0.8, 1.2]);
+        let off = with_model_steps(plant);
+        let theta = nominal.theta_1().clone();
+        let at = |task: &Arc<Pendulum>, slope| {
+            task.slope_correction(&trial(task, 0, &theta), slope)
+                .unwrap()
+        };
+        // On a plant equal to the model the measured paths are the model's: no correction,
+        // where the exact term keeps the state estimator's error.
+        assert_eq!(at(&nominal, ModelSlope::Estimated).amax(), 0.0);
+        let estimator_error = at(&nominal, ModelSlope::Exact);
+        assert!(estimator_error.amax() > 1e-6, "{}", estimator_error.amax());
+        // On another plant the two terms differ by that same error (it depends on the
+        // command and the model alone), and the estimated term is not zero.
+        let (exact, estimated) = (at(&off, ModelSlope::Exact), at(&off, ModelSlope::Estimated));
+        assert!(
+            estimated.amax() > 1e-3 * exact.amax(),
+            "{}",
+            estimated.amax()
+        );
+        let gap = (exact - &estimated - &estimator_error).amax();
+        assert!(gap <= 1e-12 * estimator_error.amax().max(1.0), "{gap}");
     }
 }
