@@ -141,6 +141,19 @@ pub enum Error {
         /// The known names.
         known: &'static str,
     },
+    /// A simulated series failed at one trial: the error of that trial's rollout, or of
+    /// the policy's evaluation after it, with where in the run it happened.
+    #[error("series {series}, trial {trial} ({stage}): {source}")]
+    InSeries {
+        /// The series.
+        series: u64,
+        /// The trial, from 1.
+        trial: usize,
+        /// "the trial's rollout" or "the policy's evaluation after it".
+        stage: &'static str,
+        /// What failed.
+        source: Box<Error>,
+    },
     /// A snapshot does not fit the learner it is restored into.
     #[error("snapshot does not fit this learner: {0}")]
     Snapshot(String),

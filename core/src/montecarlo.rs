@@ -146,9 +146,22 @@ pub fn run_series(
     let mut policy_costs = Vec::with_capacity(trials);
     let mut policy_parts: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     for k in 0..trials {
-        let stepped = learner.run_trial()?;
+        let at = |stage: &'static str, series: u64| {
+            move |e: crate::Error| crate::Error::InSeries {
+                series,
+                trial: k + 1,
+                stage,
+                source: Box::new(e),
+            }
+        };
+        let series = learner.series();
+        let stepped = learner
+            .run_trial()
+            .map_err(at("the trial's rollout", series))?;
         costs.push(stepped.told.total);
-        let eval = learner.evaluate()?;
+        let eval = learner
+            .evaluate()
+            .map_err(at("the policy's evaluation after it", series))?;
         policy_costs.push(eval.total());
         for p in &eval.parts {
             policy_parts

@@ -768,3 +768,56 @@ fn while_the_explorer_directs_the_policy_is_the_best_trial_or_the_update() {
         );
     }
 }
+
+/// Fails from its `fail_from`-th run on (counting from 1), as a simulation that blows up.
+struct FailsLater {
+    runs: std::sync::atomic::AtomicUsize,
+    fail_from: usize,
+}
+
+impl Task for FailsLater {
+    fn run(&self, plan: &Plan, theta: &Params, rng: &mut StreamRng) -> Result<Outcome> {
+        let n = self.runs.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+        if n >= self.fail_from {
+            return Err(Error::NotFinite {
+                what: "the simulated path",
+                index: 0,
+                value: f64::NAN,
+            });
+        }
+        Target.run(plan, theta, rng)
+    }
+}
+
+#[test]
+fn a_failing_rollout_in_a_series_names_the_series_the_trial_and_the_stage() {
+    let build = |fail_from| {
+        Learner::builder()
+            .policy(Line)
+            .explorer(Jitter)
+            .updater(Greedy)
+            .task(FailsLater {
+                runs: 0.into(),
+                fail_from,
+            })
+            .theta_1(DVector::from_vec(vec![0.0, 0.0]))
+            .series(4)
+            .build()
+            .unwrap()
+    };
+    // Each trial runs the task twice: the trial, then the policy's evaluation. The 5th run
+    // is trial 3's rollout, the 6th its evaluation.
+    for (fail_from, stage) in [
+        (5, "the trial's rollout"),
+        (6, "the policy's evaluation after it"),
+    ] {
+        let err = run_series(&mut build(fail_from), 10, 0, &()).unwrap_err();
+        let text = err.to_string();
+        assert!(
+            text.starts_with(&format!("series 4, trial 3 ({stage}): ")),
+            "{text}"
+        );
+        assert!(text.contains("the simulated path"), "{text}");
+        assert!(matches!(err, Error::InSeries { trial: 3, .. }), "{err:?}");
+    }
+}
