@@ -19,7 +19,7 @@
 //! subproblems from θ_b (the reference optimum's method, module [`super::optimum`], with
 //! the model's exact Jacobian along its own response), and Δ = θ_end − θ_b. The
 //! corrected model reproduces the measured error at θ_b exactly, so on a plant equal to
-//! the model the steps are the reference optimum's own, many per trial; on a mismatched
+//! the model the steps are nearly the reference optimum's own, many per trial; on a mismatched
 //! plant each trial measures afresh what the model misses. The iterates are bounded by
 //! the program's own trust region and, once a directed trial has failed to lower the best
 //! cost (or from the start with `ilc_model_radius`), by ‖θ − θ_b‖ ≤ ρ, the trials'
