@@ -80,7 +80,7 @@ impl TaskDef for Pendulum {
         ),
         (
             "ilc_model_slope",
-            "the model steps' slope correction: estimated (both Jacobians from estimated states), exact (the model's exact one against the measured-states one) or none",
+            "the model steps' slope correction: estimated (both Jacobians from estimated states), exact (the model's exact one against the measured-states one) or none (true and false read as exact and none)",
         ),
         (
             "ilc_model_radius",

@@ -117,8 +117,9 @@ pub enum TvStates {
 
 /// How the trust-region map's model steps correct the nominal model's slope at the base
 /// trial θ_b (the M of the `trust` module's ê(θ) = e_model(θ) + e_b − e_model(θ_b) +
-/// M (θ − θ_b)).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+/// M (θ − θ_b)). Read from `"estimated"`, `"exact"` or `"none"`; the earlier boolean
+/// setting's `true` and `false` still read as `Exact` and `None`, what they meant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ModelSlope {
     /// M = J_est(model paths) − J_est(measured paths): the model's Jacobian along states
@@ -134,6 +135,28 @@ pub enum ModelSlope {
     Exact,
     /// M = 0: the error term only (a zeroth-order modifier; the slope is the model's).
     None,
+}
+
+impl<'de> Deserialize<'de> for ModelSlope {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Flag(bool),
+            Name(String),
+        }
+        const NAMES: &[&str] = &["estimated", "exact", "none"];
+        match Raw::deserialize(d)? {
+            Raw::Flag(true) => Ok(Self::Exact),
+            Raw::Flag(false) => Ok(Self::None),
+            Raw::Name(name) => match name.as_str() {
+                "estimated" => Ok(Self::Estimated),
+                "exact" => Ok(Self::Exact),
+                "none" => Ok(Self::None),
+                other => Err(serde::de::Error::unknown_variant(other, NAMES)),
+            },
+        }
+    }
 }
 
 /// The pendulum task's settings: every number that defines the benchmark.
@@ -1151,6 +1174,34 @@ mod map_tests {
             assert!(check(1.002), "{samples} samples, {kernels} kernels");
             assert!(!check(0.998), "{samples} samples, {kernels} kernels");
         }
+    }
+
+    #[test]
+    fn the_model_slope_reads_its_names_and_the_earlier_booleans() {
+        let read = |v: serde_json::Value| {
+            serde_json::from_value::<PendulumConfig>(serde_json::json!({ "ilc_model_slope": v }))
+                .map(|c| c.ilc_model_slope)
+        };
+        assert_eq!(read("estimated".into()).unwrap(), ModelSlope::Estimated);
+        assert_eq!(read("exact".into()).unwrap(), ModelSlope::Exact);
+        assert_eq!(read("none".into()).unwrap(), ModelSlope::None);
+        assert_eq!(read(true.into()).unwrap(), ModelSlope::Exact);
+        assert_eq!(read(false.into()).unwrap(), ModelSlope::None);
+        let bad = read("steep".into()).unwrap_err().to_string();
+        assert!(
+            bad.contains("`steep`") && bad.contains("`estimated`, `exact`, `none`"),
+            "{bad}"
+        );
+        assert!(read(1.into()).is_err());
+        // It writes back as its name, which reads as itself.
+        for slope in [ModelSlope::Estimated, ModelSlope::Exact, ModelSlope::None] {
+            let v = serde_json::to_value(slope).unwrap();
+            assert_eq!(read(v).unwrap(), slope);
+        }
+        assert_eq!(
+            PendulumConfig::default().ilc_model_slope,
+            ModelSlope::Estimated
+        );
     }
 
     #[test]
